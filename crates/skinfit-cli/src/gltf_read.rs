@@ -1,0 +1,1 @@
+//! Reads a glTF document into a `Source`: animated meshes sampled into core `Animation`s.

@@ -1,0 +1,1 @@
+//! Writes a `Source` and its fitted skinnings as a skinned glTF (.glb or .gltf).

@@ -1,0 +1,11 @@
+//! The skinfit command's library half: file formats (glTF, PC2, OBJ), reports and commands,
+//! around `skinfit-core`, which does the math.
+
+pub mod error;
+pub mod gltf_doc;
+pub mod gltf_read;
+pub mod gltf_write;
+pub mod meshseq;
+pub mod source;
+
+pub use error::{Error, Result};

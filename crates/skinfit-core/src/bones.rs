@@ -1,0 +1,1 @@
+//! The bone update for fixed weights: rigid (Procrustes, bone by bone) or affine (one linear solve).

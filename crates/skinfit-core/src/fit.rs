@@ -1,0 +1,162 @@
+//! The whole fit: initialise, then run the chosen method(s).
+
+use crate::animation::Animation;
+use crate::error::{Error, Result};
+use crate::options::{FitOptions, Init, Method};
+use crate::skinning::Skinning;
+use crate::{init, lbfgs, linear};
+
+/// Which solver produced an iteration record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    Init,
+    Linear,
+    Lbfgs,
+}
+
+/// The state after one solver iteration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IterationRecord {
+    pub phase: Phase,
+    /// Iteration number within its phase (0 = the starting point).
+    pub iteration: usize,
+    /// Σ_p Σ_i ‖v'ᵢᵖ − vᵢᵖ‖², the squared reconstruction error.
+    pub sq_error: f64,
+    /// ERMS = 100·√(sq_error / 3NP).
+    pub erms: f64,
+}
+
+/// A fitted model and how the solvers got there.
+#[derive(Debug, Clone)]
+pub struct FitResult {
+    pub skinning: Skinning,
+    /// One record per iteration, in order.
+    pub history: Vec<IterationRecord>,
+}
+
+/// Fits an LBS model to `anim`.
+///
+/// `given` is the input's own rig (a skinned model's joints and weights), required by
+/// [`Init::GivenBones`] and [`Init::GivenWeights`]. `observe` sees every iteration as it ends.
+pub fn fit(
+    anim: &Animation,
+    opts: &FitOptions,
+    given: Option<&Skinning>,
+    observe: &(dyn Fn(&IterationRecord) + Sync),
+) -> Result<FitResult> {
+    check_options(anim, opts, given)?;
+    let start = init::initialise(anim, opts, given)?;
+    let mut history = Vec::new();
+    let mut record = |r: IterationRecord| {
+        observe(&r);
+        history.push(r);
+    };
+    let skinning = match opts.method {
+        Method::Linear => linear::solve(anim, start, opts, &mut record)?,
+        Method::Lbfgs => lbfgs::solve(anim, start, opts, &mut record)?,
+        Method::Both => {
+            let s = linear::solve(anim, start, opts, &mut record)?;
+            lbfgs::solve(anim, s, opts, &mut record)?
+        }
+    };
+    Ok(FitResult { skinning, history })
+}
+
+/// Rejects options that cannot work on this animation, naming the option.
+fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) -> Result<()> {
+    let n = anim.num_vertices();
+    let bad = |name, reason: String| Err(Error::InvalidOption { name, reason });
+    let bones = match (opts.init, given) {
+        (Init::GivenBones | Init::GivenWeights, None) => return Err(Error::MissingRig(
+            "--init given-bones/given-weights needs a skinned input; this animation has no skin"
+                .into(),
+        )),
+        (Init::GivenBones | Init::GivenWeights, Some(g)) => g.num_bones,
+        _ => opts.bones,
+    };
+    if bones == 0 {
+        return bad("bones", "must be at least 1".into());
+    }
+    if bones > n {
+        return bad(
+            "bones",
+            format!("{bones} bones for {n} vertices: at most one bone per vertex"),
+        );
+    }
+    if opts.max_influences == 0 || opts.max_influences > 8 {
+        return bad(
+            "max-influences",
+            format!("{} is not in 1..=8", opts.max_influences),
+        );
+    }
+    if opts.max_influences > bones {
+        return bad(
+            "max-influences",
+            format!("{} influences but only {bones} bones", opts.max_influences),
+        );
+    }
+    if !(opts.tolerance.is_finite() && opts.tolerance > 0.0) {
+        return bad(
+            "tolerance",
+            format!("{} must be a positive number", opts.tolerance),
+        );
+    }
+    if !(opts.lbfgs.ftol.is_finite() && opts.lbfgs.ftol > 0.0) {
+        return bad(
+            "ftol",
+            format!("{} must be a positive number", opts.lbfgs.ftol),
+        );
+    }
+    if !(opts.lbfgs.lambda.is_finite() && opts.lbfgs.lambda >= 0.0) {
+        return bad(
+            "lambda",
+            format!("{} must be a non-negative number", opts.lbfgs.lambda),
+        );
+    }
+    if !(opts.smooth.is_finite() && opts.smooth >= 0.0) {
+        return bad(
+            "smooth",
+            format!("{} must be a non-negative number", opts.smooth),
+        );
+    }
+    if let Some(g) = given {
+        if g.weights.num_vertices() != n || g.num_frames() != anim.num_frames() {
+            return Err(Error::MissingRig(format!(
+                "the given rig has {} vertices and {} frames, the animation {n} and {}",
+                g.weights.num_vertices(),
+                g.num_frames(),
+                anim.num_frames()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Σ_p Σ_i ‖v'ᵢᵖ − vᵢᵖ‖² of `s` against `anim`, in parallel and independent of thread count.
+pub fn squared_error(anim: &Animation, s: &Skinning) -> f64 {
+    use rayon::prelude::*;
+    let n = anim.num_vertices();
+    let partial: Vec<f64> = (0..anim.num_frames())
+        .into_par_iter()
+        .map(|p| {
+            (0..n)
+                .map(|i| {
+                    (s.deform_vertex(p, i, &anim.rest[i]) - anim.position(p, i)).norm_squared()
+                })
+                .sum::<f64>()
+        })
+        .collect();
+    partial.iter().sum()
+}
+
+/// A record for the state `s` reached at `iteration` of `phase`.
+pub fn record(anim: &Animation, s: &Skinning, phase: Phase, iteration: usize) -> IterationRecord {
+    let sq_error = squared_error(anim, s);
+    let count = (3 * anim.num_vertices() * anim.num_frames()) as f64;
+    IterationRecord {
+        phase,
+        iteration,
+        sq_error,
+        erms: 100.0 * (sq_error / count).sqrt(),
+    }
+}

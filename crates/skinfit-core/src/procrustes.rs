@@ -1,0 +1,1 @@
+//! Weighted rigid (Procrustes) fits.
