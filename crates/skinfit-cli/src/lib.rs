@@ -1,11 +1,21 @@
 //! The skinfit command's library half: file formats (glTF, PC2, OBJ), reports and commands,
 //! around `skinfit-core`, which does the math.
 
+pub mod bake;
+pub mod cli;
+pub mod compress;
 pub mod error;
 pub mod gltf_doc;
 pub mod gltf_read;
 pub mod gltf_write;
+pub mod input;
+pub mod inspect;
+pub mod memory;
 pub mod meshseq;
+pub mod output;
+pub mod progress;
+pub mod report;
+pub mod run;
 pub mod source;
 
 pub use error::{Error, Result};

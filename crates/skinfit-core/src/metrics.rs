@@ -49,58 +49,140 @@ pub fn compare(reference: &[[f32; 3]], approx: &[[f32; 3]], n: usize, diag: f64)
         n > 0 && reference.len() % n == 0,
         "compare: not a whole number of frames"
     );
-    let p = reference.len() / n;
-    let mut frame_sq = vec![0.0; p];
-    let mut frame_max = vec![0.0f64; p];
-    let mut spread_sq = 0.0;
-    let mut vertex_sq = vec![0.0; n];
-    for f in 0..p {
-        let r = &reference[f * n..(f + 1) * n];
-        let a = &approx[f * n..(f + 1) * n];
-        // centroid of the reference frame: V_avg for this frame
-        let mut c = [0.0f64; 3];
-        for v in r {
-            for k in 0..3 {
-                c[k] += v[k] as f64;
-            }
-        }
-        c.iter_mut().for_each(|x| *x /= n as f64);
-        for i in 0..n {
-            let mut d2 = 0.0;
-            for k in 0..3 {
-                let d = r[i][k] as f64 - a[i][k] as f64;
-                d2 += d * d;
-                let s = r[i][k] as f64 - c[k];
-                spread_sq += s * s;
-            }
-            frame_sq[f] += d2;
-            vertex_sq[i] += d2;
-            frame_max[f] = frame_max[f].max(d2.sqrt());
+    let mut acc = ErrorAccumulator::new(n, diag);
+    for (r, a) in reference.chunks(n).zip(approx.chunks(n)) {
+        acc.add_frame(r, a);
+    }
+    acc.finish()
+}
+
+/// Builds an [`ErrorReport`] one frame at a time, so that neither animation has to be held
+/// whole in memory.
+#[derive(Debug, Clone)]
+pub struct ErrorAccumulator {
+    n: usize,
+    diag: f64,
+    frame_sq: Vec<f64>,
+    frame_max: Vec<f64>,
+    vertex_sq: Vec<f64>,
+    spread_sq: f64,
+}
+
+impl ErrorAccumulator {
+    /// An empty comparison of frames of `n` vertices; `diag` scales `erms_diag`.
+    pub fn new(n: usize, diag: f64) -> Self {
+        Self {
+            n,
+            diag,
+            frame_sq: Vec::new(),
+            frame_max: Vec::new(),
+            vertex_sq: vec![0.0; n],
+            spread_sq: 0.0,
         }
     }
-    let total_sq: f64 = frame_sq.iter().sum();
-    let rms = (total_sq / (3 * n * p) as f64).sqrt();
-    let metrics = ErrorMetrics {
-        erms: 100.0 * rms,
-        disper: if spread_sq > 0.0 {
-            100.0 * (total_sq / spread_sq).sqrt()
-        } else {
-            0.0
-        },
-        max_avg_dist: frame_max.iter().sum::<f64>() / p as f64,
-        max: frame_max.iter().copied().fold(0.0, f64::max),
-        rms,
-        erms_diag: if diag > 0.0 { 1000.0 * rms / diag } else { 0.0 },
-        diag,
-    };
-    ErrorReport {
-        metrics,
-        frame_rms: frame_sq
-            .iter()
-            .map(|s| (s / (3 * n) as f64).sqrt())
-            .collect(),
-        frame_max,
-        vertex_rms: vertex_sq.iter().map(|s| (s / p as f64).sqrt()).collect(),
+
+    /// Adds one frame: `reference` and `approx` hold its n positions. Panics on other lengths.
+    pub fn add_frame<R: Position, A: Position>(&mut self, reference: &[R], approx: &[A]) {
+        assert!(
+            reference.len() == self.n && approx.len() == self.n,
+            "add_frame: frame of the wrong size"
+        );
+        // V_avg for this frame: the centroid of its reference vertices
+        let mut c = [0.0f64; 3];
+        for v in reference {
+            let v = v.xyz();
+            for k in 0..3 {
+                c[k] += v[k];
+            }
+        }
+        c.iter_mut().for_each(|x| *x /= self.n as f64);
+        let (mut sq, mut max) = (0.0, 0.0f64);
+        for (i, (r, a)) in reference.iter().zip(approx).enumerate() {
+            let (r, a) = (r.xyz(), a.xyz());
+            let mut d2 = 0.0;
+            for k in 0..3 {
+                d2 += (r[k] - a[k]).powi(2);
+                self.spread_sq += (r[k] - c[k]).powi(2);
+            }
+            sq += d2;
+            self.vertex_sq[i] += d2;
+            max = max.max(d2.sqrt());
+        }
+        self.frame_sq.push(sq);
+        self.frame_max.push(max);
+    }
+
+    /// The metrics of all frames added so far (all zero for none).
+    pub fn finish(self) -> ErrorReport {
+        let (n, p) = (self.n, self.frame_sq.len());
+        if p == 0 || n == 0 {
+            return ErrorReport::default();
+        }
+        let total_sq: f64 = self.frame_sq.iter().sum();
+        let rms = (total_sq / (3 * n * p) as f64).sqrt();
+        let metrics = ErrorMetrics {
+            erms: 100.0 * rms,
+            disper: if self.spread_sq > 0.0 {
+                100.0 * (total_sq / self.spread_sq).sqrt()
+            } else {
+                0.0
+            },
+            max_avg_dist: self.frame_max.iter().sum::<f64>() / p as f64,
+            max: self.frame_max.iter().copied().fold(0.0, f64::max),
+            rms,
+            erms_diag: if self.diag > 0.0 {
+                1000.0 * rms / self.diag
+            } else {
+                0.0
+            },
+            diag: self.diag,
+        };
+        ErrorReport {
+            metrics,
+            frame_rms: self
+                .frame_sq
+                .iter()
+                .map(|s| (s / (3 * n) as f64).sqrt())
+                .collect(),
+            frame_max: self.frame_max,
+            vertex_rms: self
+                .vertex_sq
+                .iter()
+                .map(|s| (s / p as f64).sqrt())
+                .collect(),
+        }
+    }
+}
+
+/// The error of a fitted `skinning` against the animation it was fitted to, in fit space,
+/// with `diag` = the rest-pose diagonal. Frames are evaluated one at a time.
+pub fn measure_fit(anim: &crate::Animation, skinning: &crate::Skinning) -> ErrorReport {
+    let n = anim.num_vertices();
+    let mut acc = ErrorAccumulator::new(n, anim.rest_diagonal());
+    let mut approx = vec![nalgebra::Vector3::zeros(); n];
+    for p in 0..anim.num_frames() {
+        skinning.deform_frame(p, &anim.rest, &mut approx);
+        acc.add_frame(anim.frame(p), &approx);
+    }
+    acc.finish()
+}
+
+/// A 3-D point in either storage precision.
+pub trait Position {
+    fn xyz(&self) -> [f64; 3];
+}
+
+impl Position for [f32; 3] {
+    #[inline]
+    fn xyz(&self) -> [f64; 3] {
+        [self[0] as f64, self[1] as f64, self[2] as f64]
+    }
+}
+
+impl Position for nalgebra::Vector3<f64> {
+    #[inline]
+    fn xyz(&self) -> [f64; 3] {
+        [self.x, self.y, self.z]
     }
 }
 

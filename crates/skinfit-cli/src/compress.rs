@@ -1,0 +1,206 @@
+//! `skinfit compress`: read → fit every animated group → write → decode the written file
+//! again and measure its error → rename it into place → report.
+
+use crate::cli::CompressArgs;
+use crate::error::{Error, Result};
+use crate::gltf_read::{self, ReadOptions};
+use crate::gltf_write::{self, Format};
+use crate::input;
+use crate::memory;
+use crate::output::{check_output, PendingFile};
+use crate::progress::Progress;
+use crate::report::{Bandwidth, Bytes, GroupReport, HistoryEntry, Report};
+use crate::source::Source;
+use skinfit_core::metrics::{measure_fit, ErrorAccumulator, ErrorReport};
+use skinfit_core::{FitOptions, Skinning};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The outcome of one input: the report, plus the per-frame and per-vertex error of the
+/// written file (for plots).
+pub struct Compressed {
+    pub report: Report,
+    pub error_detail: ErrorReport,
+}
+
+/// Compresses `inputs` (one input; several only for OBJ frames) into `output`.
+pub fn compress(
+    inputs: &[PathBuf],
+    output: &Path,
+    args: &CompressArgs,
+    progress: &Progress,
+) -> Result<Compressed> {
+    let started = Instant::now();
+    let first = &inputs[0];
+    check_output(first, output, args.force)?;
+    let format = Format::from_path(output)?;
+    let opts = args.fit_options();
+    let mut warnings = Vec::new();
+    if opts.max_influences > 4 {
+        warnings.push(format!(
+            "{} influences are written as JOINTS_0/WEIGHTS_0 + JOINTS_1/WEIGHTS_1; three.js and many engines read only the first 4",
+            opts.max_influences
+        ));
+    }
+
+    progress.phase(&format!("reading {}", first.display()));
+    let src = input::read_source(inputs, &args.read)?;
+    let frames = src.clips.iter().map(|c| c.times.len()).sum::<usize>();
+    let limit = args
+        .max_memory
+        .map(|m| m << 20)
+        .unwrap_or_else(memory::default_limit);
+    memory::check(
+        &format!(
+            "{} ({} vertices × {frames} frames)",
+            first.display(),
+            src.num_vertices()
+        ),
+        memory::estimate_compress(src.num_vertices(), frames, &opts),
+        limit,
+    )?;
+
+    let mut fits = Vec::with_capacity(src.groups.len());
+    let mut groups = Vec::with_capacity(src.groups.len());
+    let mut history = Vec::new();
+    for g in &src.groups {
+        progress.phase(&format!(
+            "fitting {} ({} vertices)",
+            g.name,
+            g.animation.num_vertices()
+        ));
+        let given = g.rig.as_ref().map(|r| &r.skinning);
+        let fitted = skinfit_core::fit(&g.animation, &opts, given, &|r| progress.iteration(r))
+            .map_err(|e| contextualise(first, e))?;
+        let fit_error = measure_fit(&g.animation, &fitted.skinning);
+        let entries: Vec<HistoryEntry> = fitted.history.iter().map(HistoryEntry::from).collect();
+        history.extend(entries.iter().cloned());
+        groups.push(GroupReport {
+            name: g.name.clone(),
+            vertices: g.animation.num_vertices(),
+            bones: fitted.skinning.num_bones,
+            fit_error: fit_error.metrics.into(),
+            history: entries,
+        });
+        fits.push(fitted.skinning);
+    }
+
+    progress.phase(&format!("writing {}", output.display()));
+    let bytes = gltf_write::write_skinned(&src, &fits, format)?;
+    let pending = PendingFile::write(output, &bytes)?;
+    progress.phase("measuring the written file");
+    let read_opts = ReadOptions {
+        clip: None,
+        fps: args.read.fps,
+        merge: false,
+    };
+    let written = gltf_read::read_gltf(pending.path(), &read_opts)
+        .map_err(|e| Error::Internal(format!("the written file does not read back: {e}")))?;
+    let error_detail = compare_sources(&src, &written)?;
+    pending.commit(args.force)?;
+
+    let bones: usize = fits.iter().map(|s| s.num_bones).sum();
+    let report = Report {
+        status: "ok",
+        input: first.display().to_string(),
+        output: output.display().to_string(),
+        vertices: src.num_vertices(),
+        frames,
+        bones,
+        max_influences: opts.max_influences,
+        method: format!("{:?}", opts.method).to_lowercase(),
+        init: init_name(&opts),
+        bone_model: format!("{:?}", opts.bone_model).to_lowercase(),
+        iterations: history.iter().filter(|h| h.iteration > 0).count(),
+        seconds: started.elapsed().as_secs_f64(),
+        error: error_detail.metrics.into(),
+        fit_error: fit_error(&src, &fits).metrics.into(),
+        bandwidth: Bandwidth::new(src.num_vertices(), bones),
+        bytes: Bytes {
+            input: input::input_bytes(inputs, &args.read),
+            output: bytes.len() as u64,
+        },
+        seed: opts.seed,
+        threads: rayon::current_num_threads(),
+        groups,
+        history,
+        warnings,
+    };
+    Ok(Compressed {
+        report,
+        error_detail,
+    })
+}
+
+/// Compares what a viewer shows of `written` with the input, frame by frame in world space.
+/// The scale is the world-space rest-pose diagonal of the input.
+pub fn compare_sources(input: &Source, written: &Source) -> Result<ErrorReport> {
+    let (n, frames) = (
+        input.num_vertices(),
+        input.clips.iter().map(|c| c.times.len()).sum::<usize>(),
+    );
+    let written_frames = written.clips.iter().map(|c| c.times.len()).sum::<usize>();
+    if written.num_vertices() != n || written_frames != frames {
+        return Err(Error::Internal(format!(
+            "the written file reads back as {} vertices × {written_frames} frames, the input has {n} × {frames}",
+            written.num_vertices()
+        )));
+    }
+    let mut acc = ErrorAccumulator::new(n, world_rest_diagonal(input));
+    for p in 0..frames {
+        acc.add_frame(&world_frame(input, p), &world_frame(written, p));
+    }
+    Ok(acc.finish())
+}
+
+/// Frame p of every group in world space, groups concatenated.
+fn world_frame(src: &Source, p: usize) -> Vec<[f32; 3]> {
+    src.groups.iter().flat_map(|g| g.world_frame(p)).collect()
+}
+
+/// Bounding-box diagonal of the rest poses placed in the world as at frame 0.
+fn world_rest_diagonal(src: &Source) -> f64 {
+    skinfit_core::animation::bounding_diagonal(src.groups.iter().flat_map(|g| {
+        let m = g.to_world[0];
+        g.animation
+            .rest
+            .iter()
+            .map(move |r| (m * r.push(1.0)).xyz())
+    }))
+}
+
+/// The error of the fitted models as solved, in world space like `compare_sources`.
+fn fit_error(src: &Source, fits: &[Skinning]) -> ErrorReport {
+    let frames = src.clips.iter().map(|c| c.times.len()).sum::<usize>();
+    let mut acc = ErrorAccumulator::new(src.num_vertices(), world_rest_diagonal(src));
+    for p in 0..frames {
+        let mut approx = Vec::with_capacity(src.num_vertices());
+        for (g, s) in src.groups.iter().zip(fits) {
+            let m = g.to_world[p];
+            approx.extend(g.animation.rest.iter().enumerate().map(|(i, r)| {
+                let v = m * s.deform_vertex(p, i, r).push(1.0);
+                [v.x as f32, v.y as f32, v.z as f32]
+            }));
+        }
+        acc.add_frame(&world_frame(src, p), &approx);
+    }
+    acc.finish()
+}
+
+fn init_name(opts: &FitOptions) -> String {
+    match opts.init {
+        skinfit_core::Init::Auto => "auto",
+        skinfit_core::Init::RandomWeights => "random-weights",
+        skinfit_core::Init::GivenBones => "given-bones",
+        skinfit_core::Init::GivenWeights => "given-weights",
+    }
+    .into()
+}
+
+/// Core errors about options keep their form; others name the input.
+fn contextualise(file: &Path, e: skinfit_core::Error) -> Error {
+    match e {
+        skinfit_core::Error::InvalidOption { .. } => Error::Fit(e),
+        other => Error::input(file, other.to_string()),
+    }
+}

@@ -1,0 +1,106 @@
+//! Picks the reader for an input path: glTF, PC2 point cache (+ OBJ rest mesh) or OBJ frames.
+
+use crate::cli::ReadArgs;
+use crate::error::{Error, Result};
+use crate::gltf_read::{self, ReadOptions};
+use crate::meshseq;
+use crate::source::Source;
+use std::path::{Path, PathBuf};
+
+/// The kinds of input skinfit reads, by file extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InputKind {
+    Gltf,
+    PointCache,
+    ObjSequence,
+}
+
+/// What kind of input `path` is: .glb/.gltf, .pc2, or a directory / .obj file of OBJ frames.
+pub fn input_kind(path: &Path) -> Result<InputKind> {
+    if path.is_dir() {
+        return Ok(InputKind::ObjSequence);
+    }
+    match extension(path).as_str() {
+        "glb" | "gltf" => Ok(InputKind::Gltf),
+        "pc2" => Ok(InputKind::PointCache),
+        "obj" => Ok(InputKind::ObjSequence),
+        _ => Err(Error::input(
+            path,
+            "unknown input type: expected .glb, .gltf, .pc2, .obj or a directory of .obj frames",
+        )),
+    }
+}
+
+/// Reads `paths` (one input, or several .obj frames of one sequence).
+pub fn read_source(paths: &[PathBuf], args: &ReadArgs) -> Result<Source> {
+    let first = paths
+        .first()
+        .ok_or_else(|| Error::Usage("no input given".into()))?;
+    let kind = input_kind(first)?;
+    if kind != InputKind::ObjSequence && paths.len() > 1 {
+        return Err(Error::Usage(
+            "only OBJ frames can be given as several files of one input".into(),
+        ));
+    }
+    if kind != InputKind::PointCache && args.mesh.is_some() {
+        return Err(Error::Usage(
+            "--mesh goes with a .pc2 point cache input only".into(),
+        ));
+    }
+    let opts = ReadOptions {
+        clip: args.clip.clone(),
+        fps: args.fps,
+        merge: args.merge,
+    };
+    if let Some(fps) = args.fps {
+        if !(fps.is_finite() && fps > 0.0) {
+            return Err(Error::Usage(format!(
+                "--fps {fps}: must be a positive number"
+            )));
+        }
+    }
+    match kind {
+        InputKind::Gltf => gltf_read::read_gltf(first, &opts),
+        InputKind::PointCache => {
+            let mesh = args.mesh.as_ref().ok_or_else(|| {
+                Error::Usage(format!(
+                    "{}: a .pc2 point cache needs its rest mesh: --mesh REST.obj",
+                    first.display()
+                ))
+            })?;
+            meshseq::read_point_cache(first, mesh)
+        }
+        InputKind::ObjSequence => meshseq::read_obj_sequence(paths),
+    }
+}
+
+/// Total bytes of the input files (0 for ones that cannot be read).
+pub fn input_bytes(paths: &[PathBuf], args: &ReadArgs) -> u64 {
+    let mut files: Vec<PathBuf> = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            if let Ok(dir) = std::fs::read_dir(p) {
+                files.extend(
+                    dir.flatten()
+                        .map(|e| e.path())
+                        .filter(|f| extension(f) == "obj"),
+                );
+            }
+        } else {
+            files.push(p.clone());
+        }
+    }
+    files.extend(args.mesh.iter().cloned());
+    files
+        .iter()
+        .filter_map(|f| std::fs::metadata(f).ok())
+        .map(|m| m.len())
+        .sum()
+}
+
+/// The lower-case extension of a path ("" for none).
+pub fn extension(path: &Path) -> String {
+    path.extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default()
+}

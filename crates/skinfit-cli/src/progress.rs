@@ -1,0 +1,65 @@
+//! Progress on stderr: a spinner with the current phase and error, drawn only when stderr is a
+//! terminal; `-q` silences it, `-v` also prints every iteration as a line.
+
+use crate::report::phase_name;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use skinfit_core::IterationRecord;
+use std::time::Duration;
+
+pub struct Progress {
+    bar: ProgressBar,
+    verbose: bool,
+}
+
+impl Progress {
+    pub fn new(quiet: bool, verbose: bool) -> Self {
+        let bar = if quiet {
+            ProgressBar::hidden()
+        } else {
+            // indicatif draws nothing when stderr is not a terminal
+            let bar = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr());
+            bar.set_style(
+                ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
+                    .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+            );
+            bar.enable_steady_tick(Duration::from_millis(120));
+            bar
+        };
+        Self {
+            bar,
+            verbose: verbose && !quiet,
+        }
+    }
+
+    /// A new phase (reading, fitting, writing …).
+    pub fn phase(&self, what: &str) {
+        self.bar.set_message(what.to_string());
+        if self.verbose {
+            self.bar.suspend(|| eprintln!("skinfit: {what}"));
+        }
+    }
+
+    /// A solver iteration ended.
+    pub fn iteration(&self, r: &IterationRecord) {
+        let line = format!(
+            "{} iteration {}: ERMS {:.5}",
+            phase_name(r.phase),
+            r.iteration,
+            r.erms
+        );
+        self.bar.set_message(line.clone());
+        if self.verbose {
+            self.bar.suspend(|| eprintln!("skinfit:   {line}"));
+        }
+    }
+
+    /// Prints a line above the spinner (or plainly when there is none).
+    pub fn println(&self, line: &str) {
+        self.bar.suspend(|| eprintln!("{line}"));
+    }
+
+    /// Removes the spinner.
+    pub fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}

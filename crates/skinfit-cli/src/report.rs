@@ -1,0 +1,234 @@
+//! The report of one `compress` run: a JSON record (`--report`) and the summary printed at the end.
+
+use serde::Serialize;
+use skinfit_core::metrics::ErrorMetrics;
+use skinfit_core::{IterationRecord, Phase};
+use std::fmt::Write as _;
+
+/// Frames per second and bits per number of the streaming comparison (as in the original work).
+pub const STREAM_FPS: u64 = 24;
+pub const STREAM_BITS: u64 = 64;
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ErrorFigures {
+    pub erms: f64,
+    pub disper: f64,
+    pub max_avg_dist: f64,
+    pub max: f64,
+    pub rms: f64,
+    pub erms_diag: f64,
+    pub diag: f64,
+}
+
+impl From<ErrorMetrics> for ErrorFigures {
+    fn from(m: ErrorMetrics) -> Self {
+        Self {
+            erms: m.erms,
+            disper: m.disper,
+            max_avg_dist: m.max_avg_dist,
+            max: m.max,
+            rms: m.rms,
+            erms_diag: m.erms_diag,
+            diag: m.diag,
+        }
+    }
+}
+
+/// What streaming the animation costs as vertex positions versus as bone transforms.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Bandwidth {
+    /// 3N numbers a frame.
+    pub mesh_floats_per_frame: u64,
+    /// 12B numbers a frame (a 3×4 matrix per bone).
+    pub skin_floats_per_frame: u64,
+    /// 3N · 64 bit · 24 fps.
+    pub mesh_bits_per_second: u64,
+    /// 12B · 64 bit · 24 fps.
+    pub skin_bits_per_second: u64,
+    /// mesh / skin.
+    pub ratio: f64,
+}
+
+impl Bandwidth {
+    pub fn new(vertices: usize, bones: usize) -> Self {
+        let mesh = 3 * vertices as u64;
+        let skin = 12 * bones as u64;
+        Self {
+            mesh_floats_per_frame: mesh,
+            skin_floats_per_frame: skin,
+            mesh_bits_per_second: mesh * STREAM_BITS * STREAM_FPS,
+            skin_bits_per_second: skin * STREAM_BITS * STREAM_FPS,
+            ratio: if skin > 0 {
+                mesh as f64 / skin as f64
+            } else {
+                0.0
+            },
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Bytes {
+    pub input: u64,
+    pub output: u64,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct HistoryEntry {
+    pub phase: &'static str,
+    pub iteration: usize,
+    pub erms: f64,
+}
+
+impl From<&IterationRecord> for HistoryEntry {
+    fn from(r: &IterationRecord) -> Self {
+        Self {
+            phase: phase_name(r.phase),
+            iteration: r.iteration,
+            erms: r.erms,
+        }
+    }
+}
+
+/// The name of a solver phase in reports.
+pub fn phase_name(p: Phase) -> &'static str {
+    match p {
+        Phase::Init => "init",
+        Phase::Linear => "linear",
+        Phase::Lbfgs => "lbfgs",
+    }
+}
+
+/// One fitted skeleton (one per animated mesh, or one for all with --merge).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct GroupReport {
+    pub name: String,
+    pub vertices: usize,
+    pub bones: usize,
+    /// Error of the model as solved, in its fit space.
+    pub fit_error: ErrorFigures,
+    pub history: Vec<HistoryEntry>,
+}
+
+/// The whole record of a successful run.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Report {
+    pub status: &'static str,
+    pub input: String,
+    pub output: String,
+    pub vertices: usize,
+    pub frames: usize,
+    pub bones: usize,
+    pub max_influences: usize,
+    pub method: String,
+    pub init: String,
+    pub bone_model: String,
+    /// Solver iterations over all groups and phases.
+    pub iterations: usize,
+    /// Wall time of the whole run (read, fit, write, re-measure).
+    pub seconds: f64,
+    /// Error of the file as written, measured by decoding it again, in world space.
+    pub error: ErrorFigures,
+    /// Error of the models as solved (differs from `error` for affine bones written as TRS).
+    pub fit_error: ErrorFigures,
+    pub bandwidth: Bandwidth,
+    pub bytes: Bytes,
+    pub seed: u64,
+    pub threads: usize,
+    pub groups: Vec<GroupReport>,
+    /// Error after each iteration (all groups, in order).
+    pub history: Vec<HistoryEntry>,
+    pub warnings: Vec<String>,
+}
+
+/// The record of a failed run.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct FailureReport {
+    pub status: &'static str,
+    pub input: String,
+    pub output: String,
+    pub message: String,
+    pub exit_code: i32,
+}
+
+impl Report {
+    /// The summary table printed at the end of a run.
+    pub fn summary(&self) -> String {
+        let mut s = String::new();
+        let e = &self.error;
+        let b = &self.bandwidth;
+        let rows: Vec<(&str, String)> = vec![
+            ("input", self.input.clone()),
+            ("output", self.output.clone()),
+            (
+                "vertices × frames",
+                format!("{} × {}", self.vertices, self.frames),
+            ),
+            (
+                "bones, influences",
+                format!("{}, {}", self.bones, self.max_influences),
+            ),
+            (
+                "method",
+                format!(
+                    "{} (init {}, {} bones)",
+                    self.method, self.init, self.bone_model
+                ),
+            ),
+            (
+                "iterations, time",
+                format!("{}, {:.2} s", self.iterations, self.seconds),
+            ),
+            ("ERMS", format!("{:.4}", e.erms)),
+            ("DisPer", format!("{:.4} %", e.disper)),
+            ("MaxAvgDist", format!("{:.6}", e.max_avg_dist)),
+            ("max error", format!("{:.6}", e.max)),
+            (
+                "RMS / diagonal",
+                format!("{:.4} ‰ (diagonal {:.4})", e.erms_diag, e.diag),
+            ),
+            (
+                "floats a frame",
+                format!(
+                    "{} → {} ({:.1}×)",
+                    b.mesh_floats_per_frame, b.skin_floats_per_frame, b.ratio
+                ),
+            ),
+            (
+                "bit/s at 24 fps",
+                format!("{} → {}", b.mesh_bits_per_second, b.skin_bits_per_second),
+            ),
+            (
+                "file size",
+                format!("{} → {} bytes", self.bytes.input, self.bytes.output),
+            ),
+        ];
+        let width = rows
+            .iter()
+            .map(|(k, _)| k.chars().count())
+            .max()
+            .unwrap_or(0);
+        for (k, v) in rows {
+            let _ = writeln!(s, "  {k:<width$}  {v}");
+        }
+        for w in &self.warnings {
+            let _ = writeln!(s, "  warning: {w}");
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bandwidth_matches_the_worked_example() {
+        // 5,006 vertices and 52 bones at 24 fps, 64-bit values (the brief's figures)
+        let b = Bandwidth::new(5006, 52);
+        assert_eq!(b.mesh_bits_per_second, 23_067_648);
+        assert_eq!(b.skin_bits_per_second, 958_464);
+        assert_eq!(b.mesh_floats_per_frame, 15_018);
+        assert_eq!(b.skin_floats_per_frame, 624);
+    }
+}
