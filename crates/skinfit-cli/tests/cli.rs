@@ -1,0 +1,157 @@
+//! The `skinfit` binary end to end on the samples shipped in the repository.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn samples() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../samples")
+}
+
+fn skinfit(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_skinfit")).args(args).output().expect("run skinfit");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "skinfit panicked: {stderr}");
+    out
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn report(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn compresses_the_sample_and_reports_the_written_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("bone.glb");
+    let json = dir.path().join("bone.json");
+    let input = samples().join("dembones-bone.glb");
+    let r = skinfit(&["compress", s(&input), s(&out), "--bones", "10", "--report", s(&json), "-q"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let rep = report(&json);
+    assert_eq!(rep["vertices"], 754);
+    assert_eq!(rep["frames"], 100);
+    assert_eq!(rep["bones"], 10);
+    assert_eq!(rep["bandwidth"]["mesh_floats_per_frame"], 3 * 754);
+    assert_eq!(rep["bandwidth"]["skin_floats_per_frame"], 120);
+    // a 10-bone fit of this sample is good to a few thousandths of the model's size
+    let erms_diag = rep["error"]["erms_diag"].as_f64().unwrap();
+    assert!(erms_diag > 0.0 && erms_diag < 5.0, "erms_diag {erms_diag}");
+    // the file is much smaller than the vertex animation it replaces
+    assert!(rep["bytes"]["output"].as_u64().unwrap() < rep["bytes"]["input"].as_u64().unwrap() / 4);
+    assert!(std::fs::metadata(&out).unwrap().len() > 0);
+}
+
+#[test]
+fn output_is_identical_for_one_and_two_threads() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = samples().join("dembones-bone.glb");
+    let (a, b) = (dir.path().join("a.glb"), dir.path().join("b.glb"));
+    for (out, threads) in [(&a, "1"), (&b, "2")] {
+        let r = skinfit(&["compress", s(&input), s(out), "--bones", "6", "--seed", "7", "-j", threads, "-q"]);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    }
+    assert!(std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(), "outputs differ between 1 and 2 threads");
+}
+
+#[test]
+fn given_bones_finds_the_true_rig_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rs.glb");
+    let json = dir.path().join("rs.json");
+    let input = samples().join("RiggedSimple/RiggedSimple.glb");
+    let r = skinfit(&["compress", s(&input), s(&out), "--init", "given-bones", "--report", s(&json), "-q"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let e = report(&json)["error"]["erms_diag"].as_f64().unwrap();
+    assert!(e < 0.05, "erms_diag {e}");
+}
+
+#[test]
+fn bad_options_exit_2_with_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = samples().join("dembones-bone.glb");
+    let out = dir.path().join("o.glb");
+    for args in [
+        vec!["--bones", "0"],
+        vec!["--bones", "100000"],
+        vec!["--max-influences", "0"],
+        vec!["--max-influences", "9"],
+        vec!["--bones", "3", "--max-influences", "4"],
+        vec!["--tolerance", "0"],
+        vec!["--fps", "-1"],
+        vec!["--init", "given-bones"],
+    ] {
+        let mut all = vec!["compress", s(&input), s(&out)];
+        all.extend(args.iter().copied());
+        let r = skinfit(&all);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?} wrote an output");
+    }
+}
+
+#[test]
+fn existing_output_is_kept_without_force_and_input_is_never_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in.glb");
+    std::fs::copy(samples().join("dembones-bone.glb"), &input).unwrap();
+    let before = std::fs::read(&input).unwrap();
+    let out = dir.path().join("out.glb");
+    std::fs::write(&out, b"keep me").unwrap();
+    let r = skinfit(&["compress", s(&input), s(&out), "--bones", "4", "-q"]);
+    assert_eq!(r.status.code(), Some(2));
+    assert_eq!(std::fs::read(&out).unwrap(), b"keep me");
+    let r = skinfit(&["compress", s(&input), s(&input), "--bones", "4", "-q", "--force"]);
+    assert_eq!(r.status.code(), Some(2), "writing over the input must be refused");
+    let r = skinfit(&["compress", s(&input), s(&out), "--bones", "4", "-q", "--force"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_ne!(std::fs::read(&out).unwrap(), b"keep me");
+    assert_eq!(std::fs::read(&input).unwrap(), before);
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(".skinfit-"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left behind");
+}
+
+#[test]
+fn missing_input_and_missing_output_dir_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = skinfit(&["compress", s(&dir.path().join("nope.glb")), s(&dir.path().join("o.glb"))]);
+    assert_eq!(r.status.code(), Some(2));
+    let input = samples().join("dembones-bone.glb");
+    let r = skinfit(&["compress", s(&input), s(&dir.path().join("no/such/dir/o.glb"))]);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("does not exist"));
+}
+
+#[test]
+fn failed_run_still_writes_a_json_error_record() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("r.json");
+    let r = skinfit(&["compress", s(&dir.path().join("nope.glb")), s(&dir.path().join("o.glb")), "--report", s(&json)]);
+    assert_eq!(r.status.code(), Some(2));
+    let rep = report(&json);
+    assert_eq!(rep["status"], "error");
+    assert_eq!(rep["exit_code"], 2);
+    assert!(rep["message"].as_str().unwrap().contains("nope.glb"));
+}
+
+#[test]
+fn bake_and_inspect_run_on_the_samples() {
+    let dir = tempfile::tempdir().unwrap();
+    let pc2 = dir.path().join("bone.pc2");
+    let input = samples().join("dembones-bone.glb");
+    let r = skinfit(&["bake", s(&input), s(&pc2)]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    // 32-byte header + 100 frames × 754 vertices × 3 floats
+    assert_eq!(std::fs::metadata(&pc2).unwrap().len(), 32 + 100 * 754 * 12);
+    let r = skinfit(&["inspect", s(&input)]);
+    assert!(r.status.success());
+    let text = String::from_utf8_lossy(&r.stdout);
+    assert!(text.contains("754 vertices"), "{text}");
+}
