@@ -125,6 +125,9 @@ pub struct CompressArgs {
     /// Write the report as JSON.
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<PathBuf>,
+    /// Write a self-contained HTML page with the summary and plots of the error.
+    #[arg(long, value_name = "FILE.html")]
+    pub report_html: Option<PathBuf>,
     /// Overwrite an existing output.
     #[arg(short = 'f', long)]
     pub force: bool,

@@ -8,6 +8,7 @@ pub mod error;
 pub mod gltf_doc;
 pub mod gltf_read;
 pub mod gltf_write;
+pub mod html;
 pub mod input;
 pub mod inspect;
 pub mod memory;

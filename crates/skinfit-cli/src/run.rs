@@ -7,7 +7,7 @@ use crate::error::{Error, Result};
 use crate::output::PendingFile;
 use crate::progress::Progress;
 use crate::report::FailureReport;
-use crate::{bake, inspect};
+use crate::{bake, html, inspect};
 use std::path::{Path, PathBuf};
 
 /// Runs one command line; returns the process exit code.
@@ -86,15 +86,37 @@ fn run_compress(args: &CompressArgs) -> i32 {
         Ok(j) => j,
         Err(e) => return finish(Err(e)),
     };
-    let progress = Progress::new(args.quiet, args.verbose);
     let several = jobs.len() > 1;
+    if several && args.report_html.is_some() {
+        return finish(Err(Error::Usage(
+            "--report-html takes a single input".into(),
+        )));
+    }
+    let progress = Progress::new(args.quiet, args.verbose);
     let mut records = Vec::new();
     let mut worst = 0;
     for job in &jobs {
         let result = compress(&job.inputs, &job.output, args, &progress);
         progress.finish();
         match result {
-            Ok(Compressed { report, .. }) => {
+            Ok(Compressed {
+                report,
+                error_detail,
+            }) => {
+                if let Some(path) = &args.report_html {
+                    let options = format!(
+                        "{}\n\n{:#?}",
+                        std::env::args().collect::<Vec<_>>().join(" "),
+                        args.fit_options()
+                    );
+                    let page = html::page(&report, &error_detail, &options);
+                    if let Err(e) =
+                        PendingFile::write(path, page.as_bytes()).and_then(|f| f.commit(true))
+                    {
+                        eprintln!("skinfit: error: {e}");
+                        worst = worst.max(e.exit_code());
+                    }
+                }
                 if !args.quiet {
                     if several {
                         println!(

@@ -8,7 +8,10 @@ fn samples() -> PathBuf {
 }
 
 fn skinfit(args: &[&str]) -> Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_skinfit")).args(args).output().expect("run skinfit");
+    let out = Command::new(env!("CARGO_BIN_EXE_skinfit"))
+        .args(args)
+        .output()
+        .expect("run skinfit");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!stderr.contains("panicked"), "skinfit panicked: {stderr}");
     out
@@ -28,7 +31,16 @@ fn compresses_the_sample_and_reports_the_written_error() {
     let out = dir.path().join("bone.glb");
     let json = dir.path().join("bone.json");
     let input = samples().join("dembones-bone.glb");
-    let r = skinfit(&["compress", s(&input), s(&out), "--bones", "10", "--report", s(&json), "-q"]);
+    let r = skinfit(&[
+        "compress",
+        s(&input),
+        s(&out),
+        "--bones",
+        "10",
+        "--report",
+        s(&json),
+        "-q",
+    ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let rep = report(&json);
     assert_eq!(rep["vertices"], 754);
@@ -50,10 +62,24 @@ fn output_is_identical_for_one_and_two_threads() {
     let input = samples().join("dembones-bone.glb");
     let (a, b) = (dir.path().join("a.glb"), dir.path().join("b.glb"));
     for (out, threads) in [(&a, "1"), (&b, "2")] {
-        let r = skinfit(&["compress", s(&input), s(out), "--bones", "6", "--seed", "7", "-j", threads, "-q"]);
+        let r = skinfit(&[
+            "compress",
+            s(&input),
+            s(out),
+            "--bones",
+            "6",
+            "--seed",
+            "7",
+            "-j",
+            threads,
+            "-q",
+        ]);
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     }
-    assert!(std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(), "outputs differ between 1 and 2 threads");
+    assert!(
+        std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(),
+        "outputs differ between 1 and 2 threads"
+    );
 }
 
 #[test]
@@ -62,7 +88,16 @@ fn given_bones_finds_the_true_rig_again() {
     let out = dir.path().join("rs.glb");
     let json = dir.path().join("rs.json");
     let input = samples().join("RiggedSimple/RiggedSimple.glb");
-    let r = skinfit(&["compress", s(&input), s(&out), "--init", "given-bones", "--report", s(&json), "-q"]);
+    let r = skinfit(&[
+        "compress",
+        s(&input),
+        s(&out),
+        "--init",
+        "given-bones",
+        "--report",
+        s(&json),
+        "-q",
+    ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let e = report(&json)["error"]["erms_diag"].as_f64().unwrap();
     assert!(e < 0.05, "erms_diag {e}");
@@ -104,9 +139,29 @@ fn existing_output_is_kept_without_force_and_input_is_never_written() {
     let r = skinfit(&["compress", s(&input), s(&out), "--bones", "4", "-q"]);
     assert_eq!(r.status.code(), Some(2));
     assert_eq!(std::fs::read(&out).unwrap(), b"keep me");
-    let r = skinfit(&["compress", s(&input), s(&input), "--bones", "4", "-q", "--force"]);
-    assert_eq!(r.status.code(), Some(2), "writing over the input must be refused");
-    let r = skinfit(&["compress", s(&input), s(&out), "--bones", "4", "-q", "--force"]);
+    let r = skinfit(&[
+        "compress",
+        s(&input),
+        s(&input),
+        "--bones",
+        "4",
+        "-q",
+        "--force",
+    ]);
+    assert_eq!(
+        r.status.code(),
+        Some(2),
+        "writing over the input must be refused"
+    );
+    let r = skinfit(&[
+        "compress",
+        s(&input),
+        s(&out),
+        "--bones",
+        "4",
+        "-q",
+        "--force",
+    ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert_ne!(std::fs::read(&out).unwrap(), b"keep me");
     assert_eq!(std::fs::read(&input).unwrap(), before);
@@ -121,10 +176,18 @@ fn existing_output_is_kept_without_force_and_input_is_never_written() {
 #[test]
 fn missing_input_and_missing_output_dir_exit_2() {
     let dir = tempfile::tempdir().unwrap();
-    let r = skinfit(&["compress", s(&dir.path().join("nope.glb")), s(&dir.path().join("o.glb"))]);
+    let r = skinfit(&[
+        "compress",
+        s(&dir.path().join("nope.glb")),
+        s(&dir.path().join("o.glb")),
+    ]);
     assert_eq!(r.status.code(), Some(2));
     let input = samples().join("dembones-bone.glb");
-    let r = skinfit(&["compress", s(&input), s(&dir.path().join("no/such/dir/o.glb"))]);
+    let r = skinfit(&[
+        "compress",
+        s(&input),
+        s(&dir.path().join("no/such/dir/o.glb")),
+    ]);
     assert_eq!(r.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&r.stderr).contains("does not exist"));
 }
@@ -133,7 +196,13 @@ fn missing_input_and_missing_output_dir_exit_2() {
 fn failed_run_still_writes_a_json_error_record() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("r.json");
-    let r = skinfit(&["compress", s(&dir.path().join("nope.glb")), s(&dir.path().join("o.glb")), "--report", s(&json)]);
+    let r = skinfit(&[
+        "compress",
+        s(&dir.path().join("nope.glb")),
+        s(&dir.path().join("o.glb")),
+        "--report",
+        s(&json),
+    ]);
     assert_eq!(r.status.code(), Some(2));
     let rep = report(&json);
     assert_eq!(rep["status"], "error");

@@ -1,0 +1,258 @@
+//! `--report-html`: one self-contained page (no scripts, no network) with the summary, the
+//! error per frame, a histogram of the per-vertex error, the bandwidth and the options used.
+
+use crate::report::Report;
+use skinfit_core::metrics::ErrorReport;
+use std::fmt::Write as _;
+
+const WIDTH: f64 = 720.0;
+const HEIGHT: f64 = 220.0;
+const MARGIN: f64 = 48.0;
+
+/// The page for one run. `detail` is the error of the written file per frame and per vertex.
+pub fn page(report: &Report, detail: &ErrorReport, options: &str) -> String {
+    let mut h = String::new();
+    let title = format!("skinfit report: {}", escape(&report.input));
+    let _ = write!(
+        h,
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{title}</title>\n<style>\
+         body{{font:14px/1.4 system-ui,sans-serif;margin:2em auto;max-width:{w}px;color:#222}}\
+         table{{border-collapse:collapse}}td,th{{padding:2px 12px 2px 0;text-align:left}}\
+         td.n{{text-align:right;font-variant-numeric:tabular-nums}}h2{{margin-top:1.6em}}\
+         svg text{{font:11px system-ui,sans-serif;fill:#444}}pre{{background:#f4f4f4;padding:8px;white-space:pre-wrap}}\
+         </style></head><body>\n<h1>{title}</h1>\n",
+        w = WIDTH as usize + 40
+    );
+    summary_table(&mut h, report);
+    let worst = argmax(&detail.frame_rms);
+    let _ = write!(
+        h,
+        "<h2>Error per frame</h2>\n<p>RMS (blue) and largest (orange) vertex distance in every frame of the \
+         written file; the worst frame is {worst} (RMS {:.4e}).</p>\n",
+        detail.frame_rms.get(worst).copied().unwrap_or(0.0)
+    );
+    h.push_str(&frame_plot(&detail.frame_rms, &detail.frame_max));
+    let worst_v = argmax(&detail.vertex_rms);
+    let _ = write!(
+        h,
+        "<h2>Error per vertex</h2>\n<p>How many vertices have each RMS distance over all frames; the worst \
+         vertex is {worst_v} (RMS {:.4e}).</p>\n",
+        detail.vertex_rms.get(worst_v).copied().unwrap_or(0.0)
+    );
+    h.push_str(&histogram(&detail.vertex_rms, 40));
+    bandwidth(&mut h, report);
+    let _ = write!(
+        h,
+        "<h2>Options</h2>\n<pre>{}</pre>\n</body></html>\n",
+        escape(options)
+    );
+    h
+}
+
+fn summary_table(h: &mut String, r: &Report) {
+    let e = &r.error;
+    let rows = [
+        ("input → output", format!("{} → {}", r.input, r.output)),
+        (
+            "vertices × frames",
+            format!("{} × {}", r.vertices, r.frames),
+        ),
+        (
+            "bones, influences",
+            format!("{}, {}", r.bones, r.max_influences),
+        ),
+        (
+            "method",
+            format!(
+                "{} (init {}, {} bones), {} iterations",
+                r.method, r.init, r.bone_model, r.iterations
+            ),
+        ),
+        (
+            "time",
+            format!("{:.2} s on {} threads", r.seconds, r.threads),
+        ),
+        ("ERMS", format!("{:.5}", e.erms)),
+        ("DisPer", format!("{:.5} %", e.disper)),
+        ("MaxAvgDist", format!("{:.6}", e.max_avg_dist)),
+        ("max distance", format!("{:.6}", e.max)),
+        (
+            "RMS / diagonal",
+            format!("{:.5} ‰ of {:.4}", e.erms_diag, e.diag),
+        ),
+        (
+            "file size",
+            format!("{} → {} bytes", r.bytes.input, r.bytes.output),
+        ),
+    ];
+    h.push_str("<h2>Summary</h2>\n<table>\n");
+    for (k, v) in rows {
+        let _ = writeln!(h, "<tr><th>{k}</th><td>{}</td></tr>", escape(&v));
+    }
+    h.push_str("</table>\n");
+    if !r.warnings.is_empty() {
+        h.push_str("<ul>");
+        for w in &r.warnings {
+            let _ = write!(h, "<li>warning: {}</li>", escape(w));
+        }
+        h.push_str("</ul>\n");
+    }
+}
+
+fn bandwidth(h: &mut String, r: &Report) {
+    let b = &r.bandwidth;
+    let max = b.mesh_bits_per_second.max(1) as f64;
+    let bar = |label: &str, v: u64, colour: &str, y: f64| {
+        let w = (WIDTH - 2.0 * MARGIN - 160.0) * v as f64 / max;
+        format!(
+            "<text x=\"0\" y=\"{ty}\">{label}</text><rect x=\"160\" y=\"{y}\" width=\"{w:.1}\" height=\"22\" fill=\"{colour}\"/>\
+             <text x=\"{tx:.1}\" y=\"{ty}\">{v} bit/s</text>",
+            ty = y + 15.0,
+            tx = 166.0 + w
+        )
+    };
+    let _ = write!(
+        h,
+        "<h2>Bandwidth at 24 fps, 64-bit numbers</h2>\n<p>{} numbers a frame as vertex positions (3N) against {} \
+         as bone matrices (12B): {:.1}× less.</p>\n<svg width=\"{WIDTH}\" height=\"70\" role=\"img\">{}{}</svg>\n",
+        b.mesh_floats_per_frame,
+        b.skin_floats_per_frame,
+        b.ratio,
+        bar("vertex animation", b.mesh_bits_per_second, "#888", 4.0),
+        bar("skinning", b.skin_bits_per_second, "#2a7", 36.0),
+    );
+}
+
+/// A line plot of two series over frames, with axes and tick labels.
+fn frame_plot(rms: &[f64], max: &[f64]) -> String {
+    let top = max
+        .iter()
+        .chain(rms)
+        .copied()
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE);
+    let n = rms.len().max(2) - 1;
+    let x = |i: usize| MARGIN + (WIDTH - 2.0 * MARGIN) * i as f64 / n as f64;
+    let y = |v: f64| HEIGHT - MARGIN + (2.0 * MARGIN - HEIGHT) * v / top;
+    let line = |s: &[f64], colour: &str| {
+        let pts: Vec<String> = s
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| format!("{:.1},{:.1}", x(i), y(v)))
+            .collect();
+        format!(
+            "<polyline fill=\"none\" stroke=\"{colour}\" stroke-width=\"1.5\" points=\"{}\"/>",
+            pts.join(" ")
+        )
+    };
+    let mut svg = format!(
+        "<svg width=\"{WIDTH}\" height=\"{HEIGHT}\" role=\"img\" aria-label=\"error per frame\">"
+    );
+    svg.push_str(&axes(top, rms.len().saturating_sub(1), "frame"));
+    svg.push_str(&line(max, "#e80"));
+    svg.push_str(&line(rms, "#26c"));
+    svg.push_str("</svg>\n");
+    svg
+}
+
+/// A histogram of `values` in `bins` equal bins from 0 to the largest value.
+fn histogram(values: &[f64], bins: usize) -> String {
+    let top = values
+        .iter()
+        .copied()
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE);
+    let mut counts = vec![0usize; bins];
+    for &v in values {
+        counts[((v / top * bins as f64) as usize).min(bins - 1)] += 1;
+    }
+    let highest = counts.iter().copied().max().unwrap_or(1).max(1) as f64;
+    let bw = (WIDTH - 2.0 * MARGIN) / bins as f64;
+    let mut svg = format!("<svg width=\"{WIDTH}\" height=\"{HEIGHT}\" role=\"img\" aria-label=\"per-vertex error histogram\">");
+    for (k, &c) in counts.iter().enumerate() {
+        let hgt = (HEIGHT - 2.0 * MARGIN) * c as f64 / highest;
+        let _ = write!(
+            svg,
+            "<rect x=\"{:.1}\" y=\"{:.1}\" width=\"{:.1}\" height=\"{hgt:.1}\" fill=\"#26c\"><title>{c} vertices</title></rect>",
+            MARGIN + k as f64 * bw,
+            HEIGHT - MARGIN - hgt,
+            (bw - 1.0).max(0.5)
+        );
+    }
+    let _ = write!(
+        svg,
+        "<text x=\"{MARGIN}\" y=\"{:.1}\">0</text><text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{top:.3e} (vertex RMS)</text>\
+         <text x=\"4\" y=\"{:.1}\">{} vertices</text></svg>\n",
+        HEIGHT - MARGIN + 16.0,
+        WIDTH - MARGIN,
+        HEIGHT - MARGIN + 16.0,
+        MARGIN - 8.0,
+        highest as usize
+    );
+    svg
+}
+
+/// Axes with the value range on y and frames on x.
+fn axes(top: f64, last: usize, xlabel: &str) -> String {
+    let (l, r, t, b) = (MARGIN, WIDTH - MARGIN, MARGIN, HEIGHT - MARGIN);
+    format!(
+        "<line x1=\"{l}\" y1=\"{b}\" x2=\"{r}\" y2=\"{b}\" stroke=\"#444\"/><line x1=\"{l}\" y1=\"{t}\" x2=\"{l}\" y2=\"{b}\" stroke=\"#444\"/>\
+         <text x=\"{l}\" y=\"{:.1}\">0</text><text x=\"{r}\" y=\"{:.1}\" text-anchor=\"end\">{last}</text>\
+         <text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{xlabel}</text>\
+         <text x=\"{:.1}\" y=\"{t}\" text-anchor=\"end\">{top:.2e}</text><text x=\"{:.1}\" y=\"{b}\" text-anchor=\"end\">0</text>",
+        b + 16.0,
+        b + 16.0,
+        (l + r) / 2.0,
+        b + 30.0,
+        l - 4.0,
+        l - 4.0
+    )
+}
+
+fn argmax(v: &[f64]) -> usize {
+    v.iter()
+        .enumerate()
+        .fold((0, f64::NEG_INFINITY), |best, (i, &x)| {
+            if x > best.1 {
+                (i, x)
+            } else {
+                best
+            }
+        })
+        .0
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn histogram_counts_every_vertex_once() {
+        let values = [0.0, 0.1, 0.2, 0.2, 1.0];
+        let svg = histogram(&values, 4);
+        let total: usize = svg
+            .match_indices("<title>")
+            .map(|(i, _)| {
+                svg[i + 7..]
+                    .split(' ')
+                    .next()
+                    .unwrap()
+                    .parse::<usize>()
+                    .unwrap()
+            })
+            .sum();
+        assert_eq!(total, values.len());
+    }
+
+    #[test]
+    fn escapes_markup() {
+        assert_eq!(escape("<a&b>"), "&lt;a&amp;b&gt;");
+    }
+}
