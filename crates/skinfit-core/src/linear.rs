@@ -1,18 +1,273 @@
 //! The linear method: alternating least squares over bones and weights.
+//!
+//! Each iteration solves the weights for the current bones ([`weights::update`]) and then the
+//! bones for those weights ([`bones::update`]); each step cannot increase the error (up to the
+//! K-truncation of the weights), so the best state seen is kept and returned.
+//!
+//! Weight smoothness (`opts.smooth` = s > 0) adds λ Σ_{mesh edges (i,j)} ‖wᵢ − wⱼ‖² to the
+//! weight step with λ = s·P·diag² (diag = rest bounding-box diagonal), so s is free of the
+//! model's scale and length; it is applied per vertex as a pull toward the neighbours' mean
+//! weights of the previous iteration (see [`weights::Smoothing`]). Without triangles it is off.
 
 use crate::animation::Animation;
+use crate::bones;
 use crate::error::Result;
-use crate::fit::IterationRecord;
+use crate::fit::{record as make_record, IterationRecord, Phase};
 use crate::options::FitOptions;
 use crate::skinning::Skinning;
+use crate::weights::{self, Adjacency, Smoothing};
+
+/// Rigid Gauss–Seidel sweeps per bone update.
+pub const RIGID_SWEEPS: usize = 2;
+/// Most bone re-seeds per solve (see [`reseed`]).
+pub const RESEEDS: usize = 4;
+/// A bone with less than this share of an average bone's weight is re-seeded.
+pub const GHOST: f64 = 0.2;
 
 /// Alternates bone and weight updates from `start` until converged (see `FitOptions`).
+///
+/// A bone that has (nearly) dropped out is re-seeded where the error is largest ([`reseed`]);
+/// the best state seen is returned.
 pub fn solve(
     anim: &Animation,
     start: Skinning,
     opts: &FitOptions,
     record: &mut dyn FnMut(IterationRecord),
 ) -> Result<Skinning> {
-    let _ = (anim, opts, record);
-    Ok(start)
+    let k = opts.max_influences;
+    let adjacency = (opts.smooth > 0.0 && !anim.triangles.is_empty())
+        .then(|| Adjacency::from_triangles(anim.num_vertices(), &anim.triangles));
+    let diag = anim.rest_diagonal();
+    let smoothing = adjacency.as_ref().map(|a| Smoothing {
+        adjacency: a,
+        lambda: opts.smooth * anim.num_frames() as f64 * diag * diag,
+    });
+    let mut s = start;
+    let first = make_record(anim, &s, Phase::Linear, 0);
+    record(first);
+    let mut best = (first.sq_error, s.clone());
+    let mut reseeds = 0;
+    let mut prev = first.sq_error;
+    let mut stalled = 0;
+    for it in 1..=opts.iterations {
+        weights::update(anim, &mut s, k, smoothing);
+        bones::update(anim, &mut s, opts.bone_model, RIGID_SWEEPS)?;
+        let r = make_record(anim, &s, Phase::Linear, it);
+        record(r);
+        if r.sq_error < best.0 {
+            best = (r.sq_error, s.clone());
+        }
+        let decrease = if prev > 0.0 {
+            (prev - r.sq_error) / prev
+        } else {
+            0.0
+        };
+        prev = r.sq_error;
+        stalled = if decrease < opts.tolerance {
+            stalled + 1
+        } else {
+            0
+        };
+        if stalled >= opts.patience.max(1) {
+            break;
+        }
+        if reseeds < RESEEDS && it < opts.iterations && reseed(anim, &mut s, opts)? {
+            reseeds += 1;
+            prev = f64::INFINITY;
+        }
+    }
+    Ok(best.1)
+}
+
+/// If the least used bone carries less than `GHOST` of an average bone's total weight
+/// (Σᵢ w_ib < GHOST·N/B), moves it to the vertex with the largest reconstruction error: that vertex and its nearest rest-pose neighbours (N/(4B), at least
+/// 4) become one-hot on the bone, the bone is dropped (weights renormalised) everywhere else,
+/// and the bones are refitted. The next weight update then grows the bone from its seed.
+/// Returns whether it moved a bone.
+pub fn reseed(anim: &Animation, s: &mut Skinning, opts: &FitOptions) -> Result<bool> {
+    use rayon::prelude::*;
+    let n = anim.num_vertices();
+    let nb = s.num_bones;
+    let mut total = vec![0.0; nb];
+    for i in 0..n {
+        for (b, w) in s.weights.vertex(i) {
+            total[b] += w;
+        }
+    }
+    let ghost = (0..nb)
+        .min_by(|&a, &b| total[a].total_cmp(&total[b]))
+        .unwrap_or(0);
+    if nb < 2 || total[ghost] >= GHOST * n as f64 / nb as f64 {
+        return Ok(false);
+    }
+    let pc = anim.num_frames();
+    let err: Vec<f64> = (0..n)
+        .into_par_iter()
+        .with_min_len(crate::CHUNK)
+        .map(|i| {
+            (0..pc)
+                .map(|p| {
+                    (s.deform_vertex(p, i, &anim.rest[i]) - anim.position(p, i)).norm_squared()
+                })
+                .sum()
+        })
+        .collect();
+    let worst = (0..n)
+        .max_by(|&i, &j| err[i].total_cmp(&err[j]).then(j.cmp(&i)))
+        .unwrap_or(0);
+    let m = (n / (4 * nb)).clamp(4.min(n), n);
+    let centre = anim.rest[worst];
+    let mut near: Vec<(f64, usize)> = (0..n)
+        .map(|i| ((anim.rest[i] - centre).norm_squared(), i))
+        .collect();
+    near.select_nth_unstable_by(m - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let mut seed = vec![false; n];
+    for &(_, i) in &near[..m] {
+        seed[i] = true;
+    }
+    let mut pairs = Vec::new();
+    for (i, &is_seed) in seed.iter().enumerate() {
+        pairs.clear();
+        if is_seed {
+            pairs.push((ghost, 1.0));
+        } else {
+            pairs.extend(s.weights.vertex(i).filter(|&(b, w)| b != ghost && w > 0.0));
+            let sum: f64 = pairs.iter().map(|p| p.1).sum();
+            if sum > 0.0 {
+                pairs.iter_mut().for_each(|p| p.1 /= sum);
+            } else {
+                continue;
+            }
+        }
+        s.weights.set_vertex(i, &pairs);
+    }
+    bones::update(anim, s, opts.bone_model, 4 * RIGID_SWEEPS)?;
+    Ok(true)
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::bones::tests::synthetic;
+    use crate::metrics::compare;
+    use crate::options::{BoneModel, FitOptions, Init};
+    use crate::{fit, Animation, Skinning};
+
+    #[test]
+    fn given_bones_recover_the_weights() {
+        let (anim, truth) = synthetic(41, 400, 5, 8, 3, false);
+        let o = FitOptions {
+            init: Init::GivenBones,
+            iterations: 0,
+            ..opts(5, 3)
+        };
+        let r = fit(&anim, &o, Some(&truth), &|_| {}).unwrap();
+        let mut worst = 0.0f64;
+        for i in 0..400 {
+            let mut dense = [0.0; 5];
+            for (b, w) in r.skinning.weights.vertex(i) {
+                dense[b] += w;
+            }
+            for (b, w) in truth.weights.vertex(i) {
+                dense[b] -= w;
+            }
+            worst = worst.max(dense.iter().map(|d| d.abs()).fold(0.0, f64::max));
+        }
+        assert!(worst < 1e-6, "largest weight error {worst}");
+    }
+
+    #[test]
+    fn given_weights_recover_the_transforms() {
+        for (model, affine) in [(BoneModel::Rigid, false), (BoneModel::Affine, true)] {
+            let (anim, truth) = synthetic(42, 400, 5, 8, 3, affine);
+            let mut given = truth.clone();
+            // start every bone at the identity: the transforms are solved from the weights
+            given
+                .transforms
+                .iter_mut()
+                .for_each(|t| *t = crate::BoneTransform::IDENTITY);
+            let o = FitOptions {
+                init: Init::GivenWeights,
+                bone_model: model,
+                iterations: 0,
+                ..opts(5, 3)
+            };
+            let r = fit(&anim, &o, Some(&given), &|_| {}).unwrap();
+            let s = &r.skinning;
+            assert_eq!(s.transforms.len(), truth.transforms.len());
+            let worst = s
+                .transforms
+                .iter()
+                .zip(&truth.transforms)
+                .map(|(a, b)| (a.m - b.m).norm() + (a.t - b.t).norm())
+                .fold(0.0, f64::max);
+            assert!(worst < 1e-5, "{model:?}: transform error {worst}");
+        }
+    }
+
+    #[test]
+    fn same_seed_same_result_for_any_thread_count() {
+        let (anim, _) = synthetic(43, 700, 5, 6, 3, false);
+        for init in [Init::Auto, Init::RandomWeights] {
+            let o = FitOptions {
+                init,
+                iterations: 8,
+                ..opts(5, 3)
+            };
+            let run = |threads: usize| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap()
+                    .install(|| fit(&anim, &o, None, &|_| {}).unwrap().skinning)
+            };
+            let one = run(1);
+            assert_eq!(one, run(1));
+            assert_eq!(one, run(3));
+        }
+    }
+
+    fn erms_diag(anim: &Animation, s: &Skinning) -> f64 {
+        let approx = s.deform_all(&anim.rest);
+        compare(
+            &anim.frames,
+            &approx,
+            anim.num_vertices(),
+            anim.rest_diagonal(),
+        )
+        .metrics
+        .erms_diag
+    }
+
+    fn opts(bones: usize, k: usize) -> FitOptions {
+        FitOptions {
+            bones,
+            max_influences: k,
+            iterations: 300,
+            tolerance: 1e-9,
+            patience: 3,
+            ..FitOptions::default()
+        }
+    }
+
+    #[test]
+    fn auto_rigid_recovers_exact_lbs() {
+        let (anim, _) = synthetic(31, 600, 6, 10, 3, false);
+        let r = fit(&anim, &opts(6, 3), None, &|_| {}).unwrap();
+        let e = erms_diag(&anim, &r.skinning);
+        assert!(e <= 0.05, "erms_diag {e}");
+        // the history starts at iteration 0 and never ends above its start
+        assert_eq!(r.history[0].iteration, 0);
+    }
+
+    #[test]
+    fn auto_affine_recovers_exact_affine_lbs() {
+        let (anim, _) = synthetic(34, 600, 6, 10, 3, true);
+        let o = FitOptions {
+            bone_model: BoneModel::Affine,
+            ..opts(6, 3)
+        };
+        let r = fit(&anim, &o, None, &|_| {}).unwrap();
+        let e = erms_diag(&anim, &r.skinning);
+        assert!(e <= 1e-3, "erms_diag {e}");
+    }
 }

@@ -1,1 +1,701 @@
 //! The weight update: per-vertex least squares on the simplex with at most K non-zeros.
+//!
+//! For fixed bones, vertex i's weights minimise ‖A w − v‖² over the 3P stacked coordinates,
+//! where column b of A is aᵢᵦ = [T_bᵖ vᵢᴿ]ₚ and v = [vᵢᵖ]ₚ, subject to w ≥ 0, Σ w = 1 and at most
+//! K non-zeros. Because Σ w = 1, ‖A w − v‖² = ‖(A − v 1ᵀ) w‖² = wᵀ Q w with
+//!
+//! ```text
+//! Q_bc = G_bc − h_b − h_c + ‖v‖²,   G = AᵀA,   h = Aᵀv,
+//! ```
+//!
+//! (Q_bb is the error of bone b alone), which keeps the problem well scaled. G never costs
+//! O(P) per vertex: with r̃ = [vᵢᴿ; 1] and T̃ = [M | t] (3×4),
+//! G_bc = r̃ᵀ (Σ_p T̃_bᵖᵀ T̃_cᵖ) r̃, and the 4×4 sums are computed once per update. h_b =
+//! r̃ · Σ_p T̃_bᵖᵀ vᵢᵖ is O(PB) per vertex. The simplex QP is solved by a primal active-set
+//! method on all B bones (exact KKT on the free set, warm-started from the current weights);
+//! if more than K bones end up non-zero, the K largest are kept and the QP is solved again on
+//! them.
+//!
+//! Optional smoothness λ Σ_{edges (i,j)} ‖wᵢ − wⱼ‖² is handled per vertex as a proximal term
+//! toward the neighbours' mean weights (Jacobi: the neighbours' weights of the previous
+//! update): λ dᵢ ‖wᵢ − w̄ᵢ‖², dᵢ the number of neighbours. See [`Smoothing`].
+
+use crate::animation::Animation;
+use crate::skinning::{Skinning, Weights};
+use crate::CHUNK;
+use rayon::prelude::*;
+
+/// The ten (k, l), k ≤ l, index pairs of a symmetric 4×4 quadratic form.
+const PAIRS: [(usize, usize); 10] = [
+    (0, 0),
+    (0, 1),
+    (0, 2),
+    (0, 3),
+    (1, 1),
+    (1, 2),
+    (1, 3),
+    (2, 2),
+    (2, 3),
+    (3, 3),
+];
+
+/// Vertex neighbourhoods (from triangle edges), compressed rows.
+#[derive(Debug, Clone)]
+pub struct Adjacency {
+    offsets: Vec<usize>,
+    list: Vec<u32>,
+}
+
+impl Adjacency {
+    /// The edge neighbours of each of `n` vertices, sorted, without duplicates.
+    pub fn from_triangles(n: usize, triangles: &[[u32; 3]]) -> Self {
+        let mut pairs: Vec<(u32, u32)> = Vec::with_capacity(6 * triangles.len());
+        for t in triangles {
+            for (a, b) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
+                if a != b {
+                    pairs.push((a, b));
+                    pairs.push((b, a));
+                }
+            }
+        }
+        pairs.sort_unstable();
+        pairs.dedup();
+        let mut offsets = vec![0usize; n + 1];
+        for &(a, _) in &pairs {
+            offsets[a as usize + 1] += 1;
+        }
+        for i in 0..n {
+            offsets[i + 1] += offsets[i];
+        }
+        Self {
+            offsets,
+            list: pairs.into_iter().map(|(_, b)| b).collect(),
+        }
+    }
+
+    /// The neighbours of vertex i.
+    pub fn neighbours(&self, i: usize) -> &[u32] {
+        &self.list[self.offsets[i]..self.offsets[i + 1]]
+    }
+}
+
+/// Weight smoothness of one update: vertex i's problem gets λᵢ ‖w − w̄ᵢ‖² added, with
+/// λᵢ = `lambda`·dᵢ and w̄ᵢ the mean of its neighbours' current weights.
+#[derive(Debug, Clone, Copy)]
+pub struct Smoothing<'a> {
+    pub adjacency: &'a Adjacency,
+    /// λ in the units of the data term (squared distance summed over frames).
+    pub lambda: f64,
+}
+
+/// Solves the weights of every vertex for the bones in `s` (in place), with at most `k`
+/// influences. The current weights warm-start each vertex. Deterministic, parallel.
+pub fn update(anim: &Animation, s: &mut Skinning, k: usize, smooth: Option<Smoothing>) {
+    let nb = s.num_bones;
+    let n = anim.num_vertices();
+    let ctx = Context {
+        anim,
+        nb,
+        k,
+        flat: flat_transforms(s),
+        coef: pair_moments(s),
+        old: &s.weights.clone(),
+        smooth,
+    };
+    let mut out = Weights::zeros(n, k);
+    out.bones
+        .par_chunks_mut(CHUNK * k)
+        .zip(out.values.par_chunks_mut(CHUNK * k))
+        .enumerate()
+        .for_each(|(chunk, (bones, values))| {
+            let mut sc = Scratch::new(nb);
+            for (j, (ob, ow)) in bones.chunks_mut(k).zip(values.chunks_mut(k)).enumerate() {
+                ctx.solve_vertex(chunk * CHUNK + j, &mut sc, ob, ow);
+            }
+        });
+    s.weights = out;
+}
+
+/// Every T̃_bᵖ as 12 numbers, the columns of [M | t] in order, frame-major.
+fn flat_transforms(s: &Skinning) -> Vec<[f64; 12]> {
+    s.transforms
+        .iter()
+        .map(|t| {
+            let m = t.m.as_slice();
+            [
+                m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8], t.t.x, t.t.y, t.t.z,
+            ]
+        })
+        .collect()
+}
+
+/// M_bc = Σ_p T̃_bᵖᵀ T̃_cᵖ (4×4, (M)_kl = Σ_p col_k(T̃_bᵖ)·col_l(T̃_cᵖ)), folded so that
+/// r̃ᵀ M_bc r̃ = Σ_{(k,l) ∈ PAIRS} coef[k,l] r̃_k r̃_l. Row-major over (b, c); O(B²P).
+fn pair_moments(s: &Skinning) -> Vec<[f64; 10]> {
+    let nb = s.num_bones;
+    let p_count = s.num_frames();
+    let flat = flat_transforms(s);
+    let rows: Vec<Vec<[f64; 10]>> = (0..nb)
+        .into_par_iter()
+        .map(|b| {
+            (0..nb)
+                .map(|c| {
+                    let mut m = [[0.0f64; 4]; 4];
+                    for p in 0..p_count {
+                        let tb = &flat[p * nb + b];
+                        let tc = &flat[p * nb + c];
+                        for (k, mk) in m.iter_mut().enumerate() {
+                            for (l, mkl) in mk.iter_mut().enumerate() {
+                                *mkl += tb[3 * k] * tc[3 * l]
+                                    + tb[3 * k + 1] * tc[3 * l + 1]
+                                    + tb[3 * k + 2] * tc[3 * l + 2];
+                            }
+                        }
+                    }
+                    let mut out = [0.0; 10];
+                    for (o, &(k, l)) in out.iter_mut().zip(PAIRS.iter()) {
+                        *o = if k == l { m[k][k] } else { m[k][l] + m[l][k] };
+                    }
+                    out
+                })
+                .collect()
+        })
+        .collect();
+    rows.into_iter().flatten().collect()
+}
+
+/// Everything the per-vertex solves share.
+struct Context<'a> {
+    anim: &'a Animation,
+    nb: usize,
+    k: usize,
+    flat: Vec<[f64; 12]>,
+    coef: Vec<[f64; 10]>,
+    old: &'a Weights,
+    smooth: Option<Smoothing<'a>>,
+}
+
+/// Per-thread buffers of the vertex solves (no allocation per vertex).
+struct Scratch {
+    /// u_b = Σ_p T̃_bᵖᵀ vᵢᵖ
+    u: Vec<[f64; 4]>,
+    /// h_b = u_b · r̃
+    h: Vec<f64>,
+    diag: Vec<f64>,
+    /// Linear term c of the QP (the smoothness pull λ w̄).
+    c: Vec<f64>,
+    all: Vec<usize>,
+    keep: Vec<usize>,
+    pairs: Vec<(usize, f64)>,
+    qp: SimplexQp,
+}
+
+impl Scratch {
+    fn new(nb: usize) -> Self {
+        Self {
+            u: vec![[0.0; 4]; nb],
+            h: vec![0.0; nb],
+            diag: vec![0.0; nb],
+            c: vec![0.0; nb],
+            all: (0..nb).collect(),
+            keep: Vec::with_capacity(nb),
+            pairs: Vec::with_capacity(nb),
+            qp: SimplexQp::new(nb),
+        }
+    }
+}
+
+impl Context<'_> {
+    fn solve_vertex(&self, i: usize, sc: &mut Scratch, out_b: &mut [u32], out_w: &mut [f64]) {
+        let nb = self.nb;
+        let anim = self.anim;
+        let n = anim.num_vertices();
+        let r = anim.rest[i];
+        let rt = [r.x, r.y, r.z, 1.0];
+        // u_b = Σ_p T̃_bᵖᵀ vᵢᵖ and ‖v‖² = Σ_p ‖vᵢᵖ‖²: the O(PB) part
+        sc.u.iter_mut().for_each(|u| *u = [0.0; 4]);
+        let mut vv = 0.0;
+        for p in 0..anim.num_frames() {
+            let v = anim.frames[p * n + i];
+            let (x, y, z) = (v[0] as f64, v[1] as f64, v[2] as f64);
+            vv += x * x + y * y + z * z;
+            for (u, t) in sc.u.iter_mut().zip(&self.flat[p * nb..(p + 1) * nb]) {
+                u[0] += t[0] * x + t[1] * y + t[2] * z;
+                u[1] += t[3] * x + t[4] * y + t[5] * z;
+                u[2] += t[6] * x + t[7] * y + t[8] * z;
+                u[3] += t[9] * x + t[10] * y + t[11] * z;
+            }
+        }
+        let mut rr = [0.0; 10];
+        for (o, &(k, l)) in rr.iter_mut().zip(PAIRS.iter()) {
+            *o = rt[k] * rt[l];
+        }
+        let quad = |c: &[f64; 10]| -> f64 { c.iter().zip(&rr).map(|(a, b)| a * b).sum() };
+        for (h, u) in sc.h.iter_mut().zip(&sc.u) {
+            *h = u[0] * rt[0] + u[1] * rt[1] + u[2] * rt[2] + u[3];
+        }
+        // smoothness: λᵢ and c = λᵢ w̄ᵢ
+        sc.c.iter_mut().for_each(|c| *c = 0.0);
+        let mut lambda = 0.0;
+        if let Some(sm) = &self.smooth {
+            let nbrs = sm.adjacency.neighbours(i);
+            if !nbrs.is_empty() && sm.lambda > 0.0 {
+                lambda = sm.lambda * nbrs.len() as f64;
+                let share = sm.lambda; // λᵢ / dᵢ per neighbour weight
+                for &j in nbrs {
+                    for (b, w) in self.old.vertex(j as usize) {
+                        sc.c[b] += share * w;
+                    }
+                }
+            }
+        }
+        // Q_bb = G_bb − 2 h_b + ‖v‖² (+ λᵢ)
+        let mut gscale = vv;
+        for b in 0..nb {
+            let g = quad(&self.coef[b * nb + b]);
+            gscale += g / nb as f64;
+            sc.diag[b] = g - 2.0 * sc.h[b] + vv + lambda;
+        }
+        // the Gram subtraction loses ~1e-16·G; the ridge stays above that noise
+        let floor = 1e-13 * gscale + 1e-250;
+        let (coef, h) = (&self.coef, &sc.h);
+        let mut column = |c: usize, out: &mut [f64]| {
+            for (j, o) in out.iter_mut().enumerate() {
+                *o = quad(&coef[j * nb + c]) - h[j] - h[c] + vv;
+            }
+            out[c] += lambda;
+        };
+        sc.pairs.clear();
+        sc.pairs
+            .extend(self.old.vertex(i).filter(|&(_, w)| w > 0.0));
+        sc.qp.reset();
+        sc.qp
+            .solve(&sc.diag, &sc.c, &mut column, floor, &sc.all, &sc.pairs);
+        sc.pairs.clear();
+        sc.pairs.extend(sc.qp.support());
+        if sc.pairs.len() > self.k {
+            sc.pairs
+                .sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+            sc.pairs.truncate(self.k);
+            sc.keep.clear();
+            sc.keep.extend(sc.pairs.iter().map(|&(b, _)| b));
+            sc.qp
+                .solve(&sc.diag, &sc.c, &mut column, floor, &sc.keep, &sc.pairs);
+            sc.pairs.clear();
+            sc.pairs.extend(sc.qp.support());
+        }
+        write_slots(&mut sc.pairs, out_b, out_w);
+    }
+}
+
+/// Writes (bone, weight) pairs into K slots the way [`Weights::set_vertex`] does: decreasing
+/// weight (ties by bone), padded with (0, 0).
+fn write_slots(pairs: &mut [(usize, f64)], out_b: &mut [u32], out_w: &mut [f64]) {
+    pairs.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    for (s, (ob, ow)) in out_b.iter_mut().zip(out_w.iter_mut()).enumerate() {
+        let (b, w) = pairs.get(s).copied().unwrap_or((0, 0.0));
+        *ob = b as u32;
+        *ow = w;
+    }
+}
+
+/// A primal active-set solver for
+///
+/// ```text
+/// min wᵀ Q w − 2 cᵀ w   subject to   w ≥ 0,  Σ w = 1,  w_j = 0 for j not allowed
+/// ```
+///
+/// with Q symmetric positive semi-definite, read column by column on demand. On the free set
+/// F the equality-constrained optimum solves (Q_FF + ρI) z = c_F + α 1 with α fixed by Σ z = 1,
+/// i.e. z = x + α y, Q x = c, Q y = 1, α = (1 − Σx)/Σy (Cholesky, ρ a tiny ridge). A bone j ∉ F
+/// enters when its multiplier (Q w − c)_j − α is negative; a step that would make some z_f
+/// negative stops at the boundary and drops f.
+pub struct SimplexQp {
+    nb: usize,
+    cols: Vec<f64>,
+    have: Vec<bool>,
+    w: Vec<f64>,
+    free: Vec<usize>,
+    in_free: Vec<bool>,
+    banned: Vec<bool>,
+    chol: Vec<f64>,
+    x: Vec<f64>,
+    y: Vec<f64>,
+}
+
+impl SimplexQp {
+    /// A solver for problems over `nb` variables.
+    pub fn new(nb: usize) -> Self {
+        Self {
+            nb,
+            cols: vec![0.0; nb * nb],
+            have: vec![false; nb],
+            w: vec![0.0; nb],
+            free: Vec::with_capacity(nb),
+            in_free: vec![false; nb],
+            banned: vec![false; nb],
+            chol: vec![0.0; nb * nb],
+            x: vec![0.0; nb],
+            y: vec![0.0; nb],
+        }
+    }
+
+    /// Forgets the cached columns of Q (call before a new Q).
+    pub fn reset(&mut self) {
+        self.have.iter_mut().for_each(|h| *h = false);
+    }
+
+    /// The non-zero (variable, value) pairs of the last solution.
+    pub fn support(&self) -> impl Iterator<Item = (usize, f64)> + '_ {
+        self.free
+            .iter()
+            .map(|&j| (j, self.w[j]))
+            .filter(|&(_, w)| w > 0.0)
+    }
+
+    /// Solves the QP. `diag` is the diagonal of Q, `column(j, out)` writes column j of Q,
+    /// `ridge` is a floor for ρ, `allowed` lists the variables that may be non-zero and
+    /// `start` is a warm start (pairs with positive value are used, renormalised; empty: the
+    /// best single variable).
+    pub fn solve(
+        &mut self,
+        diag: &[f64],
+        c: &[f64],
+        column: &mut dyn FnMut(usize, &mut [f64]),
+        ridge: f64,
+        allowed: &[usize],
+        start: &[(usize, f64)],
+    ) {
+        let nb = self.nb;
+        for &j in &self.free {
+            self.w[j] = 0.0;
+            self.in_free[j] = false;
+        }
+        self.free.clear();
+        self.banned.iter_mut().for_each(|b| *b = false);
+        // warm start, restricted to `allowed` (caller guarantees indices < nb)
+        let total: f64 = start
+            .iter()
+            .filter(|&&(j, w)| w > 0.0 && allowed.contains(&j))
+            .map(|&(_, w)| w)
+            .sum();
+        if total > 0.0 {
+            for &(j, w) in start {
+                if w > 0.0 && allowed.contains(&j) && !self.in_free[j] {
+                    self.free.push(j);
+                    self.in_free[j] = true;
+                    self.w[j] = w / total;
+                }
+            }
+        } else {
+            self.start_single(diag, c, allowed);
+        }
+        let mut last_added = usize::MAX;
+        for _ in 0..(4 * nb + 20) {
+            for &j in &self.free {
+                if !self.have[j] {
+                    column(j, &mut self.cols[j * nb..(j + 1) * nb]);
+                    self.have[j] = true;
+                }
+            }
+            let alpha = self.equality_optimum(c, ridge);
+            let f = self.free.len();
+            if (0..f).all(|a| self.x[a] > 0.0) {
+                for a in 0..f {
+                    self.w[self.free[a]] = self.x[a];
+                }
+                // pricing: g_j = (Q w − c)_j must be ≥ α for every j outside F
+                let mut scale = ridge;
+                for &j in &self.free {
+                    scale = scale.max(diag[j].abs());
+                }
+                let tol = 1e-11 * scale;
+                let mut best = (usize::MAX, -tol);
+                for &j in allowed {
+                    if self.in_free[j] || self.banned[j] {
+                        continue;
+                    }
+                    let g: f64 = self
+                        .free
+                        .iter()
+                        .map(|&f| self.cols[f * nb + j] * self.w[f])
+                        .sum::<f64>()
+                        - c[j];
+                    if g - alpha < best.1 {
+                        best = (j, g - alpha);
+                    }
+                }
+                if best.0 == usize::MAX {
+                    break;
+                }
+                self.free.push(best.0);
+                self.in_free[best.0] = true;
+                last_added = best.0;
+            } else {
+                // step from w toward z until the first variable reaches 0
+                let mut t = 1.0f64;
+                let mut block = 0;
+                for a in 0..f {
+                    let (wj, zj) = (self.w[self.free[a]], self.x[a]);
+                    if zj <= 0.0 {
+                        let ta = if wj > 0.0 { wj / (wj - zj) } else { 0.0 };
+                        if ta < t {
+                            t = ta;
+                            block = a;
+                        }
+                    }
+                }
+                let bj = self.free[block];
+                if t <= 0.0 && bj == last_added {
+                    // a degenerate entry: it cannot move; stop offering it until w changes
+                    self.banned[bj] = true;
+                } else if t > 0.0 {
+                    self.banned.iter_mut().for_each(|b| *b = false);
+                }
+                for a in 0..f {
+                    let j = self.free[a];
+                    self.w[j] += t * (self.x[a] - self.w[j]);
+                }
+                self.w[bj] = 0.0;
+                last_added = usize::MAX;
+                let (w, in_free) = (&mut self.w, &mut self.in_free);
+                self.free.retain(|&j| {
+                    let keep = w[j] > 0.0;
+                    if !keep {
+                        w[j] = 0.0;
+                        in_free[j] = false;
+                    }
+                    keep
+                });
+                if self.free.is_empty() {
+                    self.start_single(diag, c, allowed);
+                }
+            }
+        }
+        // exact feasibility: Σ w = 1 on the support
+        let sum: f64 = self.free.iter().map(|&j| self.w[j].max(0.0)).sum();
+        for &j in &self.free {
+            self.w[j] = if sum > 0.0 {
+                self.w[j].max(0.0) / sum
+            } else {
+                1.0 / self.free.len() as f64
+            };
+        }
+    }
+
+    /// F = {the allowed j minimising Q_jj − 2 c_j}, w = e_j.
+    fn start_single(&mut self, diag: &[f64], c: &[f64], allowed: &[usize]) {
+        let j = allowed
+            .iter()
+            .copied()
+            .min_by(|&a, &b| (diag[a] - 2.0 * c[a]).total_cmp(&(diag[b] - 2.0 * c[b])))
+            .unwrap_or(0);
+        self.free.push(j);
+        self.in_free[j] = true;
+        self.w[j] = 1.0;
+    }
+
+    /// The optimum on F with Σ z = 1, into `x[..|F|]`; returns α.
+    fn equality_optimum(&mut self, c: &[f64], ridge: f64) -> f64 {
+        let nb = self.nb;
+        let f = self.free.len();
+        let mut maxd = 0.0f64;
+        for &j in &self.free {
+            maxd = maxd.max(self.cols[j * nb + j].abs());
+        }
+        let mut rho = ridge.max(1e-12 * maxd);
+        loop {
+            // L Lᵀ = Q_FF + ρ I, lower triangle of `chol`, row-major f×f
+            let mut ok = true;
+            for a in 0..f {
+                for b in 0..=a {
+                    let mut s = self.cols[self.free[b] * nb + self.free[a]];
+                    if a == b {
+                        s += rho;
+                    }
+                    for k in 0..b {
+                        s -= self.chol[a * f + k] * self.chol[b * f + k];
+                    }
+                    if a == b {
+                        if s.is_nan() || s <= 0.0 {
+                            ok = false;
+                            break;
+                        }
+                        self.chol[a * f + a] = s.sqrt();
+                    } else {
+                        self.chol[a * f + b] = s / self.chol[b * f + b];
+                    }
+                }
+                if !ok {
+                    break;
+                }
+            }
+            if ok {
+                break;
+            }
+            rho = (rho * 100.0).max(1e-300);
+        }
+        // x = (Q+ρI)⁻¹ c_F, y = (Q+ρI)⁻¹ 1
+        for a in 0..f {
+            self.x[a] = c[self.free[a]];
+            self.y[a] = 1.0;
+        }
+        for v in [&mut self.x, &mut self.y] {
+            for a in 0..f {
+                let row = &self.chol[a * f..a * f + a];
+                let s = v[a] - row.iter().zip(&v[..a]).map(|(l, x)| l * x).sum::<f64>();
+                v[a] = s / self.chol[a * f + a];
+            }
+            for a in (0..f).rev() {
+                let mut s = v[a];
+                for (k, x) in v.iter().enumerate().take(f).skip(a + 1) {
+                    s -= self.chol[k * f + a] * x;
+                }
+                v[a] = s / self.chol[a * f + a];
+            }
+        }
+        let sx: f64 = self.x[..f].iter().sum();
+        let sy: f64 = self.y[..f].iter().sum();
+        let alpha = (1.0 - sx) / sy;
+        for a in 0..f {
+            self.x[a] += alpha * self.y[a];
+        }
+        alpha
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Q = DᵀD for a random m×nb D, plus c.
+    fn random_problem(rng: &mut ChaCha8Rng, nb: usize, m: usize) -> (Vec<f64>, Vec<f64>) {
+        let d: Vec<f64> = (0..m * nb).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let mut q = vec![0.0; nb * nb];
+        for a in 0..nb {
+            for b in 0..nb {
+                q[a * nb + b] = (0..m).map(|r| d[r * nb + a] * d[r * nb + b]).sum();
+            }
+        }
+        let c = (0..nb).map(|_| rng.gen_range(-0.5..0.5)).collect();
+        (q, c)
+    }
+
+    fn objective(q: &[f64], c: &[f64], w: &[f64]) -> f64 {
+        let nb = c.len();
+        let mut s = 0.0;
+        for a in 0..nb {
+            for b in 0..nb {
+                s += w[a] * q[a * nb + b] * w[b];
+            }
+            s -= 2.0 * c[a] * w[a];
+        }
+        s
+    }
+
+    /// Brute force: every support S (with the allowed ones), the KKT point on S if feasible,
+    /// keeping the best; exact for a strictly convex objective.
+    fn brute_force(q: &[f64], c: &[f64], allowed: &[usize]) -> f64 {
+        let nb = c.len();
+        let mut best = f64::INFINITY;
+        for mask in 1u32..(1 << allowed.len()) {
+            let s: Vec<usize> = (0..allowed.len())
+                .filter(|&a| mask & (1 << a) != 0)
+                .map(|a| allowed[a])
+                .collect();
+            let f = s.len();
+            // [Q_SS 1; 1ᵀ 0] [z; −α] = [c_S; 1]
+            let mut m = nalgebra::DMatrix::zeros(f + 1, f + 1);
+            let mut rhs = nalgebra::DVector::zeros(f + 1);
+            for a in 0..f {
+                for b in 0..f {
+                    m[(a, b)] = q[s[a] * nb + s[b]];
+                }
+                m[(a, f)] = 1.0;
+                m[(f, a)] = 1.0;
+                rhs[a] = c[s[a]];
+            }
+            rhs[f] = 1.0;
+            if let Some(z) = m.lu().solve(&rhs) {
+                if (0..f).all(|a| z[a] >= -1e-12) {
+                    let mut w = vec![0.0; nb];
+                    for a in 0..f {
+                        w[s[a]] = z[a].max(0.0);
+                    }
+                    best = best.min(objective(q, c, &w));
+                }
+            }
+        }
+        best
+    }
+
+    fn run_qp(q: &[f64], c: &[f64], allowed: &[usize], start: &[(usize, f64)]) -> Vec<f64> {
+        let nb = c.len();
+        let diag: Vec<f64> = (0..nb).map(|j| q[j * nb + j]).collect();
+        let mut qp = SimplexQp::new(nb);
+        qp.reset();
+        let mut col = |j: usize, out: &mut [f64]| out.copy_from_slice(&q[j * nb..(j + 1) * nb]);
+        qp.solve(&diag, c, &mut col, 0.0, allowed, start);
+        let mut w = vec![0.0; nb];
+        for (j, v) in qp.support() {
+            w[j] = v;
+        }
+        w
+    }
+
+    #[test]
+    fn active_set_matches_support_enumeration() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for trial in 0..300 {
+            let nb = 2 + trial % 7;
+            // m < nb gives singular Q (the ridge path), m ≥ nb strictly convex
+            let m = if trial % 3 == 0 { nb / 2 + 1 } else { nb + 3 };
+            let (q, mut c) = random_problem(&mut rng, nb, m);
+            if trial % 2 == 0 {
+                c.iter_mut().for_each(|x| *x = 0.0);
+            }
+            let all: Vec<usize> = (0..nb).collect();
+            let start: Vec<(usize, f64)> = if trial % 4 == 1 {
+                vec![(nb - 1, 0.3), (0, 0.7)]
+            } else {
+                vec![]
+            };
+            let w = run_qp(&q, &c, &all, &start);
+            assert!(w.iter().all(|&x| x >= 0.0));
+            assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            let got = objective(&q, &c, &w);
+            if m >= nb {
+                let want = brute_force(&q, &c, &all);
+                assert!(got <= want + 1e-9 * (1.0 + want.abs()), "{got} vs {want}");
+            } else {
+                // singular Q: compare against a dense random search of the simplex
+                for _ in 0..2000 {
+                    let mut v: Vec<f64> = (0..nb).map(|_| rng.gen::<f64>().powi(3)).collect();
+                    let s: f64 = v.iter().sum();
+                    v.iter_mut().for_each(|x| *x /= s);
+                    assert!(got <= objective(&q, &c, &v) + 1e-9);
+                }
+            }
+            // restricted to a subset
+            let sub: Vec<usize> = (0..nb).filter(|j| j % 2 == 0).collect();
+            let w = run_qp(&q, &c, &sub, &[]);
+            assert!((0..nb).all(|j| j % 2 == 0 || w[j] == 0.0));
+            if m >= nb {
+                let want = brute_force(&q, &c, &sub);
+                let got = objective(&q, &c, &w);
+                assert!(got <= want + 1e-9 * (1.0 + want.abs()), "{got} vs {want}");
+            }
+        }
+    }
+
+    #[test]
+    fn adjacency_lists_edge_neighbours() {
+        let a = Adjacency::from_triangles(5, &[[0, 1, 2], [2, 1, 3]]);
+        assert_eq!(a.neighbours(0), &[1, 2]);
+        assert_eq!(a.neighbours(1), &[0, 2, 3]);
+        assert_eq!(a.neighbours(2), &[0, 1, 3]);
+        assert_eq!(a.neighbours(4), &[] as &[u32]);
+    }
+}
