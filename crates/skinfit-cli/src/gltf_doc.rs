@@ -1,7 +1,11 @@
 //! A glTF document as JSON plus loaded buffers: loading .glb/.gltf (data URIs, external
 //! files) and decoding accessors, with errors that name the accessor.
 
-use std::path::PathBuf;
+use crate::error::{Error, Result};
+use crate::gltf_json::Root;
+use base64::Engine;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
 
 /// A loaded glTF document.
 #[derive(Debug, Clone)]
@@ -12,4 +16,240 @@ pub struct GltfFile {
     pub buffers: Vec<Vec<u8>>,
     /// The file it was read from (for messages and for resolving relative URIs).
     pub path: PathBuf,
+}
+
+const GLB_MAGIC: &[u8; 4] = b"glTF";
+const CHUNK_JSON: u32 = 0x4E4F_534A;
+const CHUNK_BIN: u32 = 0x004E_4942;
+/// Extensions that change how geometry is stored, which this reader cannot decode.
+const UNSUPPORTED_REQUIRED: &[&str] = &["KHR_draco_mesh_compression", "EXT_meshopt_compression"];
+
+impl GltfFile {
+    /// Reads a .glb or .gltf file and every buffer it references. A file starting with the
+    /// GLB magic is read as GLB; a `.glb` file without it is an error; anything else is JSON.
+    pub fn load(path: &Path) -> Result<GltfFile> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let is_glb_name = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("glb"));
+        let (json_bytes, bin) = if bytes.starts_with(GLB_MAGIC) {
+            let (j, b) = split_glb(&bytes).map_err(|m| Error::input(path, m))?;
+            (j, b)
+        } else if is_glb_name {
+            let magic = &bytes[..bytes.len().min(4)];
+            return Err(Error::input(
+                path,
+                format!("not a GLB file: magic {magic:02x?}, expected \"glTF\""),
+            ));
+        } else {
+            (&bytes[..], None)
+        };
+        let json_bytes = json_bytes
+            .strip_prefix(b"\xEF\xBB\xBF")
+            .unwrap_or(json_bytes);
+        let json: serde_json::Value = serde_json::from_slice(json_bytes)
+            .map_err(|e| Error::input(path, format!("invalid JSON: {e}")))?;
+        let mut file = GltfFile {
+            json,
+            buffers: Vec::new(),
+            path: path.to_path_buf(),
+        };
+        let root = file.root()?;
+        if let Some(ext) = root
+            .extensions_required
+            .iter()
+            .find(|e| UNSUPPORTED_REQUIRED.contains(&e.as_str()))
+        {
+            return Err(Error::input(
+                path,
+                format!("required extension {ext} is not supported"),
+            ));
+        }
+        for (i, b) in root.buffers.iter().enumerate() {
+            let data = match &b.uri {
+                None if i == 0 && bin.is_some() => bin.unwrap_or_default().to_vec(),
+                None => {
+                    return Err(Error::input(
+                        path,
+                        format!("buffer {i} has no uri and no GLB BIN chunk"),
+                    ))
+                }
+                Some(uri) => load_uri(path, i, uri)?,
+            };
+            if (data.len() as u64) < b.byte_length {
+                return Err(Error::input(
+                    path,
+                    format!(
+                        "buffer {i} has {} bytes, byteLength says {}",
+                        data.len(),
+                        b.byte_length
+                    ),
+                ));
+            }
+            let mut data = data;
+            data.truncate(b.byte_length as usize);
+            file.buffers.push(data);
+        }
+        Ok(file)
+    }
+
+    /// The typed view of the JSON (errors name the file).
+    pub fn root(&self) -> Result<Root> {
+        Root::deserialize(&self.json)
+            .map_err(|e| Error::input(&self.path, format!("not a glTF 2.0 document: {e}")))
+    }
+}
+
+/// Splits a GLB container into its JSON chunk and optional BIN chunk, checking the header
+/// (magic, version 2, total length) and that every chunk lies inside the file.
+fn split_glb(bytes: &[u8]) -> std::result::Result<(&[u8], Option<&[u8]>), String> {
+    let u32_at = |o: usize| -> Option<u32> {
+        bytes
+            .get(o..o.checked_add(4)?)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    };
+    if bytes.len() < 12 {
+        return Err(format!(
+            "truncated GLB: {} bytes, the header alone is 12",
+            bytes.len()
+        ));
+    }
+    let version = u32_at(4).unwrap_or(0);
+    if version != 2 {
+        return Err(format!("GLB version {version}, only 2 is supported"));
+    }
+    let total = u32_at(8).unwrap_or(0) as usize;
+    if total > bytes.len() {
+        return Err(format!(
+            "truncated GLB: header says {total} bytes, the file has {}",
+            bytes.len()
+        ));
+    }
+    if total < 12 {
+        return Err(format!(
+            "GLB header length {total} is shorter than the header"
+        ));
+    }
+    let mut off = 12usize;
+    let mut json = None;
+    let mut bin = None;
+    let mut index = 0;
+    while off < total {
+        let (Some(len), Some(kind)) = (u32_at(off), u32_at(off + 4)) else {
+            return Err(format!(
+                "GLB chunk {index} header at byte {off} is truncated"
+            ));
+        };
+        let start = off + 8;
+        let end = start
+            .checked_add(len as usize)
+            .filter(|&e| e <= total)
+            .ok_or_else(|| {
+                format!(
+                    "GLB chunk {index} length {len} at byte {off} runs past the {total}-byte file"
+                )
+            })?;
+        let data = &bytes[start..end];
+        match kind {
+            CHUNK_JSON if index == 0 => json = Some(data),
+            CHUNK_JSON => return Err("GLB has more than one JSON chunk".into()),
+            CHUNK_BIN if index == 1 => bin = Some(data),
+            CHUNK_BIN => return Err(format!("GLB BIN chunk at position {index}, expected 1")),
+            _ if index == 0 => return Err("GLB does not start with a JSON chunk".into()),
+            _ => {} // unknown chunks are skipped, as the spec says
+        }
+        off = end;
+        index += 1;
+    }
+    let json = json.ok_or("GLB has no JSON chunk")?;
+    Ok((json, bin))
+}
+
+/// The bytes of buffer `index` from a `data:` URI (base64) or a file relative to `gltf`.
+fn load_uri(gltf: &Path, index: usize, uri: &str) -> Result<Vec<u8>> {
+    if let Some(rest) = uri.strip_prefix("data:") {
+        let (header, payload) = rest
+            .split_once(',')
+            .ok_or_else(|| Error::input(gltf, format!("buffer {index}: data URI without ','")))?;
+        if !header.ends_with(";base64") {
+            return Err(Error::input(
+                gltf,
+                format!("buffer {index}: data URI is not base64 ({header})"),
+            ));
+        }
+        return base64::engine::general_purpose::STANDARD
+            .decode(payload.trim())
+            .map_err(|e| Error::input(gltf, format!("buffer {index}: bad base64 data URI: {e}")));
+    }
+    if uri.contains("://") {
+        return Err(Error::input(
+            gltf,
+            format!("buffer {index}: remote URI {uri} is not supported"),
+        ));
+    }
+    let name = percent_decode(uri)
+        .ok_or_else(|| Error::input(gltf, format!("buffer {index}: bad URI {uri}")))?;
+    let file = gltf.parent().unwrap_or(Path::new("")).join(name);
+    std::fs::read(&file).map_err(|e| {
+        Error::input(
+            gltf,
+            format!("buffer {index}: cannot read {}: {e}", file.display()),
+        )
+    })
+}
+
+/// Decodes %XX escapes (RFC 3986) into UTF-8; None for a malformed escape or bad UTF-8.
+fn percent_decode(s: &str) -> Option<String> {
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' {
+            let hex = std::str::from_utf8(b.get(i + 1..i + 3)?).ok()?;
+            out.push(u8::from_str_radix(hex, 16).ok()?);
+            i += 3;
+        } else {
+            out.push(b[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8(out).ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percent_decoding() {
+        assert_eq!(
+            percent_decode("a%20b%C3%A9.bin").as_deref(),
+            Some("a bé.bin")
+        );
+        assert_eq!(percent_decode("bad%2"), None);
+        assert_eq!(percent_decode("bad%zz"), None);
+    }
+
+    #[test]
+    fn glb_container_checks() {
+        let json = br#"{"asset":{"version":"2.0"}}  "#;
+        let mut glb = Vec::new();
+        glb.extend_from_slice(b"glTF");
+        glb.extend_from_slice(&2u32.to_le_bytes());
+        glb.extend_from_slice(&((12 + 8 + json.len()) as u32).to_le_bytes());
+        glb.extend_from_slice(&(json.len() as u32).to_le_bytes());
+        glb.extend_from_slice(&CHUNK_JSON.to_le_bytes());
+        glb.extend_from_slice(json);
+        assert!(split_glb(&glb).is_ok());
+        assert!(split_glb(&glb[..10]).unwrap_err().contains("truncated"));
+        assert!(split_glb(&glb[..glb.len() - 1])
+            .unwrap_err()
+            .contains("truncated"));
+        let mut lying = glb.clone();
+        lying[12..16].copy_from_slice(&1000u32.to_le_bytes());
+        assert!(split_glb(&lying).unwrap_err().contains("runs past"));
+        let mut v1 = glb.clone();
+        v1[4] = 1;
+        assert!(split_glb(&v1).unwrap_err().contains("version 1"));
+    }
 }

@@ -1,1 +1,716 @@
 //! Reads a glTF document into a `Source`: animated meshes sampled into core `Animation`s.
+//!
+//! Which meshes become groups: every instance (a node with a mesh, in the default scene, in
+//! depth-first scene order) that the chosen clips animate. A mesh instanced on several nodes
+//! gives one group per animated instance.
+//! - Skinned (node.skin): animated when a TRS track moves one of its joints (or a node above
+//!   one), or a weights track drives its morph targets. Fitted in world space
+//!   (`SkeletonParent::World`): per frame v = Σ_j w_j (G_j · IBM_j) · (base + Σ_k μ_k Δ_k),
+//!   the skinned mesh node's own transform ignored (glTF 2.0 §3.7.3.3).
+//! - Morph-only (targets, no skin): animated when a weights track targets its node. Fitted in
+//!   the node's local mesh space (`SkeletonParent::Node`): v = base + Σ_k μ_k Δ_k, with
+//!   `to_world` = the node's world matrix per frame.
+//! - Meshes with neither (or not animated) pass through untouched and are not groups.
+
+use crate::error::{Error, Result};
+use crate::gltf_accessor::Accessors;
+use crate::gltf_anim::{load_clips, Clip, Property};
+use crate::gltf_doc::GltfFile;
+use crate::gltf_json::{Root, MODE_TRIANGLES};
+use crate::gltf_scene::{Hierarchy, Pose};
+use crate::source::{AnimatedGroup, ClipSampling, MeshPart, Rig, SkeletonParent, Source};
+use nalgebra::{Matrix4, Vector3, Vector4};
+use rayon::prelude::*;
+use skinfit_core::{Animation, BoneTransform, Clip as CoreClip, Skinning, Weights};
+use std::path::Path;
+
+/// Most skin influences kept per vertex (the strongest, renormalised).
+pub const MAX_INFLUENCES: usize = 8;
+/// Largest P·N (frames × vertices over all groups) a read may produce (checked before
+/// sampling: 2²⁹ positions are 6 GiB of f32).
+pub const MAX_VERTEX_FRAMES: usize = 1 << 29;
+
+/// What to read from an animated glTF.
+#[derive(Debug, Clone, Default)]
+pub struct ReadOptions {
+    /// Read only the animation with this name (default: all, frames concatenated).
+    pub clip: Option<String>,
+    /// Sample at k/fps, k = 0 ..= floor(duration·fps) (default: the union of key times).
+    pub fps: Option<f64>,
+    /// Fit every animated mesh together in world space, as one group.
+    pub merge: bool,
+}
+
+/// One primitive's geometry.
+struct Prim {
+    /// POSITION.
+    base: Vec<Vector3<f64>>,
+    /// POSITION deltas per morph target (zeros for a target without POSITION).
+    deltas: Vec<Vec<Vector3<f64>>>,
+    triangles: Vec<[u32; 3]>,
+    /// Per vertex (joint slot in skin.joints, weight), merged, normalised, ≤ MAX_INFLUENCES;
+    /// empty for a mesh without skin.
+    influences: Vec<Vec<(u32, f64)>>,
+}
+
+/// An animated mesh instance.
+struct Instance {
+    node: usize,
+    mesh: usize,
+    skin: Option<Skin>,
+    name: String,
+}
+
+struct Skin {
+    index: usize,
+    joints: Vec<usize>,
+    inverse_bind: Vec<Matrix4<f64>>,
+}
+
+/// Number of morph targets of each mesh (all primitives must agree).
+fn mesh_targets(root: &Root, path: &Path) -> Result<Vec<usize>> {
+    root.meshes
+        .iter()
+        .enumerate()
+        .map(|(mi, m)| {
+            let k = m.primitives.first().map_or(0, |p| p.targets.len());
+            if m.primitives.iter().any(|p| p.targets.len() != k) {
+                return Err(Error::input(
+                    path,
+                    format!("mesh {mi}: primitives have different numbers of morph targets"),
+                ));
+            }
+            Ok(k)
+        })
+        .collect()
+}
+
+fn to_vec3(d: &crate::gltf_accessor::AccessorData) -> Vec<Vector3<f64>> {
+    d.values
+        .chunks_exact(3)
+        .map(|c| Vector3::new(c[0], c[1], c[2]))
+        .collect()
+}
+
+/// Reads the primitives of mesh `mi` (with skin influences when `skinned`).
+fn read_mesh(acc: &Accessors, mi: usize, joints: Option<usize>) -> Result<Vec<Prim>> {
+    let path = &acc.file.path;
+    let mesh = &acc.root.meshes[mi];
+    let mut prims = Vec::with_capacity(mesh.primitives.len());
+    for (pi, p) in mesh.primitives.iter().enumerate() {
+        let of = |what: &str| format!("{what} of mesh {mi} primitive {pi}");
+        let err = |m: String| Error::input(path, format!("mesh {mi} primitive {pi}: {m}"));
+        let mode = p.mode.unwrap_or(MODE_TRIANGLES);
+        if mode != MODE_TRIANGLES {
+            return Err(err(format!(
+                "mode {mode} is not supported, only TRIANGLES (4)"
+            )));
+        }
+        let pos_index = *p
+            .attributes
+            .get("POSITION")
+            .ok_or_else(|| err("no POSITION attribute".into()))?;
+        let base = to_vec3(&acc.read_kind(pos_index, &of("POSITION"), "VEC3")?);
+        let n = base.len();
+        let check_count = |count: usize, what: &str| {
+            if count != n {
+                Err(err(format!(
+                    "{what} has {count} elements, POSITION has {n}"
+                )))
+            } else {
+                Ok(())
+            }
+        };
+        let mut deltas = Vec::with_capacity(p.targets.len());
+        for (ti, t) in p.targets.iter().enumerate() {
+            match t.get("POSITION") {
+                Some(&a) => {
+                    let what = of(&format!("POSITION of morph target {ti}"));
+                    let d = to_vec3(&acc.read_kind(a, &what, "VEC3")?);
+                    check_count(d.len(), &what)?;
+                    deltas.push(d);
+                }
+                None => deltas.push(vec![Vector3::zeros(); n]),
+            }
+        }
+        let triangles = match p.indices {
+            Some(a) => {
+                let idx = acc.read_indices(a, &of("indices"), "SCALAR", n)?;
+                if !idx.len().is_multiple_of(3) {
+                    return Err(err(format!(
+                        "{} indices do not make whole triangles",
+                        idx.len()
+                    )));
+                }
+                idx.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect()
+            }
+            None if n.is_multiple_of(3) => (0..n as u32 / 3)
+                .map(|t| [3 * t, 3 * t + 1, 3 * t + 2])
+                .collect(),
+            None => {
+                return Err(err(format!(
+                    "{n} vertices without indices do not make whole triangles"
+                )))
+            }
+        };
+        let influences = match joints {
+            Some(num_joints) => read_influences(acc, p, n, num_joints, &of, &check_count)?,
+            None => Vec::new(),
+        };
+        prims.push(Prim {
+            base,
+            deltas,
+            triangles,
+            influences,
+        });
+    }
+    Ok(prims)
+}
+
+/// Per vertex skin influences from every JOINTS_n/WEIGHTS_n set: weights of a joint named
+/// twice are summed, the MAX_INFLUENCES strongest kept and renormalised to Σ = 1. A vertex
+/// whose weights are all zero goes fully to the joint of its first slot (as three.js's
+/// `normalizeSkinWeights`).
+fn read_influences(
+    acc: &Accessors,
+    p: &crate::gltf_json::Primitive,
+    n: usize,
+    num_joints: usize,
+    of: &dyn Fn(&str) -> String,
+    check_count: &dyn Fn(usize, &str) -> Result<()>,
+) -> Result<Vec<Vec<(u32, f64)>>> {
+    let mut sets = Vec::new();
+    for s in 0.. {
+        let (Some(&j), Some(&w)) = (
+            p.attributes.get(&format!("JOINTS_{s}")),
+            p.attributes.get(&format!("WEIGHTS_{s}")),
+        ) else {
+            break;
+        };
+        let jw = of(&format!("JOINTS_{s}"));
+        let ww = of(&format!("WEIGHTS_{s}"));
+        let joints = acc.read_indices(j, &jw, "VEC4", num_joints)?;
+        let weights = acc.read_kind(w, &ww, "VEC4")?;
+        check_count(joints.len() / 4, &jw)?;
+        check_count(weights.count, &ww)?;
+        if let Some(k) = weights
+            .values
+            .iter()
+            .position(|w| !w.is_finite() || *w < 0.0)
+        {
+            return Err(Error::input(
+                &acc.file.path,
+                format!("accessor {w} ({ww}): weight {k} is negative or not finite"),
+            ));
+        }
+        sets.push((joints, weights.values));
+    }
+    if sets.is_empty() {
+        return Err(Error::input(
+            &acc.file.path,
+            format!(
+                "{} is skinned but has no JOINTS_0/WEIGHTS_0",
+                of("primitive")
+            ),
+        ));
+    }
+    let mut out = Vec::with_capacity(n);
+    for i in 0..n {
+        let mut pairs: Vec<(u32, f64)> = Vec::new();
+        for (j, w) in &sets {
+            for c in 4 * i..4 * i + 4 {
+                if w[c] > 0.0 {
+                    match pairs.iter_mut().find(|(b, _)| *b == j[c]) {
+                        Some(p) => p.1 += w[c],
+                        None => pairs.push((j[c], w[c])),
+                    }
+                }
+            }
+        }
+        pairs.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        pairs.truncate(MAX_INFLUENCES);
+        let sum: f64 = pairs.iter().map(|p| p.1).sum();
+        if sum > 0.0 {
+            pairs.iter_mut().for_each(|p| p.1 /= sum);
+        } else {
+            pairs = vec![(sets[0].0[4 * i], 1.0)];
+        }
+        out.push(pairs);
+    }
+    Ok(out)
+}
+
+fn read_skin(acc: &Accessors, si: usize) -> Result<Skin> {
+    let path = &acc.file.path;
+    let skin = acc
+        .root
+        .skins
+        .get(si)
+        .ok_or_else(|| Error::input(path, format!("skin {si} does not exist")))?;
+    if skin.joints.is_empty() {
+        return Err(Error::input(path, format!("skin {si} has no joints")));
+    }
+    if let Some(j) = skin.joints.iter().find(|&&j| j >= acc.root.nodes.len()) {
+        return Err(Error::input(
+            path,
+            format!("skin {si}: joint node {j} does not exist"),
+        ));
+    }
+    let inverse_bind = match skin.inverse_bind_matrices {
+        Some(a) => {
+            let what = format!("inverseBindMatrices of skin {si}");
+            let d = acc.read_kind(a, &what, "MAT4")?;
+            if d.count < skin.joints.len() {
+                return Err(Error::input(
+                    path,
+                    format!(
+                        "accessor {a} ({what}): {} matrices for {} joints",
+                        d.count,
+                        skin.joints.len()
+                    ),
+                ));
+            }
+            if d.values.iter().any(|v| !v.is_finite()) {
+                return Err(Error::input(
+                    path,
+                    format!("accessor {a} ({what}): not finite"),
+                ));
+            }
+            (0..skin.joints.len())
+                .map(|j| Matrix4::from_column_slice(d.element(j)))
+                .collect()
+        }
+        None => vec![Matrix4::identity(); skin.joints.len()],
+    };
+    Ok(Skin {
+        index: si,
+        joints: skin.joints.clone(),
+        inverse_bind,
+    })
+}
+
+/// Positions of a mesh's primitives (concatenated) with morph weights μ, skinned by the
+/// joint matrices when given: v = Σ_j w_j S_j (base + Σ_k μ_k Δ_k).
+fn deform(prims: &[Prim], weights: &[f64], joints: Option<&[Matrix4<f64>]>) -> Vec<Vector3<f64>> {
+    let mut out = Vec::with_capacity(prims.iter().map(|p| p.base.len()).sum());
+    for p in prims {
+        for (i, b) in p.base.iter().enumerate() {
+            let mut d = Vector3::zeros();
+            for (k, &mu) in weights.iter().enumerate() {
+                if mu != 0.0 {
+                    d += p.deltas[k][i] * mu;
+                }
+            }
+            let v = b + d;
+            out.push(match joints {
+                Some(s) => {
+                    let h = Vector4::new(v.x, v.y, v.z, 1.0);
+                    let mut acc = Vector3::zeros();
+                    for &(j, w) in &p.influences[i] {
+                        acc += (s[j as usize] * h).xyz() * w;
+                    }
+                    acc
+                }
+                None => v,
+            });
+        }
+    }
+    out
+}
+
+fn bone_transform(m: &Matrix4<f64>) -> BoneTransform {
+    BoneTransform::new(
+        m.fixed_view::<3, 3>(0, 0).into_owned(),
+        m.fixed_view::<3, 1>(0, 3).into_owned(),
+    )
+}
+
+/// Per frame output of one group.
+struct GroupFrame {
+    positions: Vec<[f32; 3]>,
+    to_world: Matrix4<f64>,
+    /// Skinning matrices G_j · IBM_j of a skinned group.
+    joints: Vec<Matrix4<f64>>,
+}
+
+/// Reads `path` and samples its animated meshes (see the module doc for which).
+pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
+    let doc = GltfFile::load(path)?;
+    let root = doc.root()?;
+    let acc = Accessors::new(&doc, &root);
+    let hierarchy = Hierarchy::new(&root, path)?;
+    let targets = mesh_targets(&root, path)?;
+    let node_targets = |n: usize| -> Option<usize> {
+        let m = root.nodes.get(n)?.mesh?;
+        targets.get(m).copied().filter(|&k| k > 0)
+    };
+    for (i, node) in root.nodes.iter().enumerate() {
+        if node.mesh.is_some_and(|m| m >= root.meshes.len()) {
+            return Err(Error::input(path, format!("node {i}: mesh does not exist")));
+        }
+    }
+    let all_clips = load_clips(&acc, path, node_targets)?;
+    if all_clips.is_empty() {
+        return Err(Error::input(
+            path,
+            "the file has no animation (nothing to fit)",
+        ));
+    }
+    let clips: Vec<&Clip> = match &opts.clip {
+        Some(name) => vec![all_clips.iter().find(|c| &c.name == name).ok_or_else(|| {
+            let names: Vec<&str> = all_clips.iter().map(|c| c.name.as_str()).collect();
+            Error::input(
+                path,
+                format!(
+                    "no animation named {name:?}; the file has: {}",
+                    names.join(", ")
+                ),
+            )
+        })?],
+        None => all_clips.iter().filter(|c| !c.tracks.is_empty()).collect(),
+    };
+    if clips.iter().all(|c| c.tracks.is_empty()) {
+        return Err(Error::input(
+            path,
+            "the file's animations have no channels to play",
+        ));
+    }
+    if let Some(fps) = opts.fps {
+        if !(fps.is_finite() && fps > 0.0) {
+            return Err(Error::Usage(format!(
+                "--fps must be a positive number, got {fps}"
+            )));
+        }
+    }
+    let samplings: Vec<ClipSampling> = clips
+        .iter()
+        .map(|c| ClipSampling {
+            name: c.name.clone(),
+            animation: Some(c.index),
+            times: match opts.fps {
+                Some(fps) => c.fps_times(fps),
+                None => c.key_times(),
+            },
+        })
+        .collect();
+
+    // Which instances are animated.
+    let moved = |node: usize| {
+        clips
+            .iter()
+            .flat_map(|c| &c.tracks)
+            .any(|t| t.property != Property::Weights && hierarchy.is_under(node, t.node))
+    };
+    let weighted = |node: usize| {
+        clips
+            .iter()
+            .flat_map(|c| &c.tracks)
+            .any(|t| t.property == Property::Weights && t.node == node)
+    };
+    let mut instances = Vec::new();
+    for &n in &hierarchy.scene_order {
+        let node = &root.nodes[n];
+        let Some(m) = node.mesh else { continue };
+        let name = node
+            .name
+            .clone()
+            .or_else(|| root.meshes[m].name.clone())
+            .unwrap_or_else(|| format!("mesh{m}_node{n}"));
+        let morphs = targets[m] > 0 && weighted(n);
+        match node.skin {
+            Some(si) => {
+                let skin = read_skin(&acc, si)?;
+                if morphs || skin.joints.iter().any(|&j| moved(j)) {
+                    instances.push(Instance {
+                        node: n,
+                        mesh: m,
+                        skin: Some(skin),
+                        name,
+                    });
+                }
+            }
+            None if morphs => instances.push(Instance {
+                node: n,
+                mesh: m,
+                skin: None,
+                name,
+            }),
+            None => {}
+        }
+    }
+    if instances.is_empty() {
+        return Err(Error::input(
+            path,
+            "no mesh is animated by the chosen animation(s)",
+        ));
+    }
+    let geometry: Vec<Vec<Prim>> = instances
+        .iter()
+        .map(|inst| read_mesh(&acc, inst.mesh, inst.skin.as_ref().map(|s| s.joints.len())))
+        .collect::<Result<_>>()?;
+
+    let frame_list: Vec<(usize, f64)> = samplings
+        .iter()
+        .enumerate()
+        .flat_map(|(c, s)| s.times.iter().map(move |&t| (c, t)))
+        .collect();
+    let total_vertices: usize = geometry.iter().flatten().map(|p| p.base.len()).sum();
+    if frame_list.len().saturating_mul(total_vertices) > MAX_VERTEX_FRAMES {
+        return Err(Error::input(
+            path,
+            format!(
+                "{} frames × {total_vertices} vertices exceed the limit of {MAX_VERTEX_FRAMES}",
+                frame_list.len()
+            ),
+        ));
+    }
+    let rest_pose = Pose::rest(&root, path, node_targets)?;
+
+    // frames[p][g]: every group's output at frame p.
+    let frames: Vec<Vec<GroupFrame>> = frame_list
+        .par_iter()
+        .map(|&(c, t)| {
+            let mut pose = rest_pose.clone();
+            pose.apply(clips[c], t);
+            let world = pose.world(&hierarchy);
+            instances
+                .iter()
+                .zip(&geometry)
+                .map(|(inst, prims)| {
+                    let weights = &pose.weights[inst.node];
+                    let (joints, to_world) = match &inst.skin {
+                        Some(s) => (
+                            s.joints
+                                .iter()
+                                .zip(&s.inverse_bind)
+                                .map(|(&j, ibm)| world[j] * ibm)
+                                .collect(),
+                            Matrix4::identity(),
+                        ),
+                        None => (Vec::new(), world[inst.node]),
+                    };
+                    let pos = deform(prims, weights, inst.skin.as_ref().map(|_| &joints[..]));
+                    GroupFrame {
+                        positions: pos
+                            .iter()
+                            .map(|v| [v.x as f32, v.y as f32, v.z as f32])
+                            .collect(),
+                        to_world,
+                        joints,
+                    }
+                })
+                .collect()
+        })
+        .collect();
+
+    let core_clips = {
+        let mut start = 0;
+        samplings
+            .iter()
+            .map(|s| {
+                let c = CoreClip {
+                    name: s.name.clone(),
+                    start,
+                    times: s.times.clone(),
+                };
+                start += s.times.len();
+                c
+            })
+            .collect::<Vec<_>>()
+    };
+    let mut groups = Vec::with_capacity(instances.len());
+    for (g, (inst, prims)) in instances.iter().zip(&geometry).enumerate() {
+        let rest = match &inst.skin {
+            Some(_) => deform(prims, &rest_pose.weights[inst.node], None),
+            None => frames[0][g]
+                .positions
+                .iter()
+                .map(|v| Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64))
+                .collect(),
+        };
+        let mut parts = Vec::with_capacity(prims.len());
+        let mut triangles = Vec::new();
+        let mut offset = 0;
+        for (pi, p) in prims.iter().enumerate() {
+            parts.push(MeshPart {
+                node: inst.node,
+                mesh: inst.mesh,
+                primitive: pi,
+                offset,
+                count: p.base.len(),
+            });
+            triangles.extend(p.triangles.iter().map(|t| t.map(|i| i + offset as u32)));
+            offset += p.base.len();
+        }
+        let positions: Vec<[f32; 3]> = frames
+            .iter()
+            .flat_map(|f| f[g].positions.iter().copied())
+            .collect();
+        let animation = Animation::new(rest, positions, core_clips.clone(), triangles)
+            .map_err(|e| Error::input(path, format!("{}: {e}", inst.name)))?;
+        let rig = inst.skin.as_ref().map(|s| {
+            let k = prims
+                .iter()
+                .flat_map(|p| p.influences.iter().map(|v| v.len()))
+                .max()
+                .unwrap_or(1);
+            let mut weights = Weights::zeros(animation.num_vertices(), k);
+            let mut i = 0;
+            for p in prims {
+                for v in &p.influences {
+                    let pairs: Vec<(usize, f64)> =
+                        v.iter().map(|&(b, w)| (b as usize, w)).collect();
+                    weights.set_vertex(i, &pairs);
+                    i += 1;
+                }
+            }
+            Rig {
+                skinning: Skinning {
+                    num_bones: s.joints.len(),
+                    transforms: frames
+                        .iter()
+                        .flat_map(|f| f[g].joints.iter().map(bone_transform))
+                        .collect(),
+                    weights,
+                },
+                joints: s.joints.clone(),
+            }
+        });
+        groups.push(AnimatedGroup {
+            name: inst.name.clone(),
+            animation,
+            parts,
+            parent: match inst.skin {
+                Some(_) => SkeletonParent::World,
+                None => SkeletonParent::Node(inst.node),
+            },
+            to_world: frames.iter().map(|f| f[g].to_world).collect(),
+            rig,
+        });
+    }
+    let skins: Vec<Option<usize>> = instances
+        .iter()
+        .map(|i| i.skin.as_ref().map(|s| s.index))
+        .collect();
+    let groups = if opts.merge && groups.len() > 1 {
+        vec![merge_groups(path, groups, &skins)?]
+    } else if opts.merge {
+        groups
+            .into_iter()
+            .map(|g| into_world(path, g))
+            .collect::<Result<_>>()?
+    } else {
+        groups
+    };
+    Ok(Source {
+        doc,
+        groups,
+        clips: samplings,
+    })
+}
+
+/// A group re-expressed in world space (`SkeletonParent::World`, identity `to_world`).
+fn into_world(path: &Path, g: AnimatedGroup) -> Result<AnimatedGroup> {
+    if g.parent == SkeletonParent::World {
+        return Ok(g);
+    }
+    let m0 = g.to_world[0];
+    let rest = g
+        .animation
+        .rest
+        .iter()
+        .map(|v| (m0 * v.push(1.0)).xyz())
+        .collect();
+    let frames = (0..g.animation.num_frames())
+        .flat_map(|p| g.world_frame(p))
+        .collect();
+    let animation = Animation::new(
+        rest,
+        frames,
+        g.animation.clips.clone(),
+        g.animation.triangles.clone(),
+    )
+    .map_err(|e| Error::input(path, format!("{}: {e}", g.name)))?;
+    Ok(AnimatedGroup {
+        to_world: vec![Matrix4::identity(); g.to_world.len()],
+        parent: SkeletonParent::World,
+        animation,
+        ..g
+    })
+}
+
+/// All groups as one, in world space. The rig survives when every group is skinned by the
+/// same skin.
+fn merge_groups(
+    path: &Path,
+    groups: Vec<AnimatedGroup>,
+    skins: &[Option<usize>],
+) -> Result<AnimatedGroup> {
+    let groups: Vec<AnimatedGroup> = groups
+        .into_iter()
+        .map(|g| into_world(path, g))
+        .collect::<Result<_>>()?;
+    let frames_n = groups[0].animation.num_frames();
+    let mut rest = Vec::new();
+    let mut parts = Vec::new();
+    let mut triangles = Vec::new();
+    for g in &groups {
+        let off = rest.len();
+        parts.extend(g.parts.iter().map(|p| MeshPart {
+            offset: p.offset + off,
+            ..p.clone()
+        }));
+        triangles.extend(
+            g.animation
+                .triangles
+                .iter()
+                .map(|t| t.map(|i| i + off as u32)),
+        );
+        rest.extend(g.animation.rest.iter().copied());
+    }
+    let frames = (0..frames_n)
+        .flat_map(|p| {
+            groups
+                .iter()
+                .flat_map(move |g| g.animation.frame(p).iter().copied())
+        })
+        .collect();
+    let same_skin = skins[0].is_some() && skins.iter().all(|s| *s == skins[0]);
+    let rig = match (same_skin, groups[0].rig.as_ref()) {
+        (true, Some(r0)) => {
+            let k = groups
+                .iter()
+                .filter_map(|g| g.rig.as_ref())
+                .map(|r| r.skinning.weights.max_influences)
+                .max()
+                .unwrap_or(1);
+            let mut weights = Weights::zeros(rest.len(), k);
+            let mut i = 0;
+            for r in groups.iter().filter_map(|g| g.rig.as_ref()) {
+                for v in 0..r.skinning.weights.num_vertices() {
+                    let pairs: Vec<(usize, f64)> = r.skinning.weights.vertex(v).collect();
+                    weights.set_vertex(i, &pairs);
+                    i += 1;
+                }
+            }
+            Some(Rig {
+                skinning: Skinning {
+                    weights,
+                    ..r0.skinning.clone()
+                },
+                joints: r0.joints.clone(),
+            })
+        }
+        _ => None,
+    };
+    let animation = Animation::new(rest, frames, groups[0].animation.clips.clone(), triangles)
+        .map_err(|e| Error::input(path, format!("merged meshes: {e}")))?;
+    Ok(AnimatedGroup {
+        name: "merged".into(),
+        animation,
+        parts,
+        parent: SkeletonParent::World,
+        to_world: vec![Matrix4::identity(); frames_n],
+        rig,
+    })
+}

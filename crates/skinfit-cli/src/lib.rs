@@ -2,10 +2,15 @@
 //! around `skinfit-core`, which does the math.
 
 pub mod error;
+pub mod gltf_accessor;
+pub mod gltf_anim;
 pub mod gltf_doc;
+pub mod gltf_json;
 pub mod gltf_read;
+pub mod gltf_scene;
 pub mod gltf_write;
 pub mod meshseq;
+pub mod obj;
 pub mod source;
 
 pub use error::{Error, Result};

@@ -1,1 +1,272 @@
 //! Point caches and mesh sequences: PC2 (+ OBJ rest mesh), OBJ sequences, as a `Source`.
+//!
+//! PC2 layout (little endian): `POINTCACHE2\0`, i32 version = 1, i32 points, f32 start
+//! frame, f32 sample rate, i32 samples, then samples × points × xyz f32.
+//!
+//! Sample times: PC2's "sample rate" is the frame step between samples (1 = every frame),
+//! not a rate per second, so the times are t_k = k · step / fps, with fps given by the caller
+//! (default 24) and step = the header's sample rate when it is positive and finite, else 1.
+//! OBJ sequences: t_k = k / fps.
+
+use crate::error::{Error, Result};
+use crate::obj::ObjMesh;
+use crate::source::{AnimatedGroup, ClipSampling, MeshPart, SkeletonParent, Source};
+use nalgebra::{Matrix4, Vector3};
+use skinfit_core::{Animation, Clip};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+const PC2_MAGIC: &[u8; 12] = b"POINTCACHE2\0";
+/// Frames per second when the caller gives none.
+pub const DEFAULT_FPS: f64 = 24.0;
+
+/// A PC2 point cache.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pc2 {
+    /// samples × points positions, frame-major.
+    pub frames: Vec<[f32; 3]>,
+    pub points: usize,
+    pub start_frame: f32,
+    pub sample_rate: f32,
+}
+
+impl Pc2 {
+    /// Number of samples (frames).
+    pub fn samples(&self) -> usize {
+        self.frames.len() / self.points.max(1)
+    }
+}
+
+/// Reads a PC2 file, checking the header and that the data is complete.
+pub fn read_pc2(path: &Path) -> Result<Pc2> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bad = |m: String| Error::input(path, m);
+    if bytes.len() < 32 {
+        return Err(bad(format!(
+            "{} bytes, shorter than the 32-byte PC2 header",
+            bytes.len()
+        )));
+    }
+    if &bytes[..12] != PC2_MAGIC {
+        return Err(bad(format!(
+            "bad magic {:?}, expected POINTCACHE2",
+            String::from_utf8_lossy(&bytes[..12])
+        )));
+    }
+    let i32_at =
+        |o: usize| i32::from_le_bytes([bytes[o], bytes[o + 1], bytes[o + 2], bytes[o + 3]]);
+    let f32_at =
+        |o: usize| f32::from_le_bytes([bytes[o], bytes[o + 1], bytes[o + 2], bytes[o + 3]]);
+    let version = i32_at(12);
+    if version != 1 {
+        return Err(bad(format!("PC2 version {version}, only 1 is supported")));
+    }
+    let (points, samples) = (i32_at(16), i32_at(28));
+    if points <= 0 || samples <= 0 {
+        return Err(bad(format!(
+            "{points} points × {samples} samples: nothing to read"
+        )));
+    }
+    let expected = 32 + points as u64 * samples as u64 * 12;
+    if (bytes.len() as u64) < expected {
+        return Err(bad(format!(
+            "{points} points × {samples} samples need {expected} bytes, the file has {}",
+            bytes.len()
+        )));
+    }
+    let frames = bytes[32..expected as usize]
+        .chunks_exact(12)
+        .map(|c| {
+            let f = |o: usize| f32::from_le_bytes([c[o], c[o + 1], c[o + 2], c[o + 3]]);
+            [f(0), f(4), f(8)]
+        })
+        .collect();
+    Ok(Pc2 {
+        frames,
+        points: points as usize,
+        start_frame: f32_at(20),
+        sample_rate: f32_at(24),
+    })
+}
+
+/// Writes `frames` (samples × points, frame-major) as PC2 version 1.
+pub fn write_pc2(
+    path: &Path,
+    frames: &[[f32; 3]],
+    points: usize,
+    start_frame: f32,
+    sample_rate: f32,
+) -> Result<()> {
+    if points == 0 || !frames.len().is_multiple_of(points) {
+        return Err(Error::Internal(format!(
+            "write_pc2: {} positions are not whole frames of {points} points",
+            frames.len()
+        )));
+    }
+    let samples = frames.len() / points;
+    let (Ok(p), Ok(s)) = (i32::try_from(points), i32::try_from(samples)) else {
+        return Err(Error::Internal(
+            "write_pc2: too many points or samples for PC2".into(),
+        ));
+    };
+    let mut out = Vec::with_capacity(32 + frames.len() * 12);
+    out.extend_from_slice(PC2_MAGIC);
+    out.extend_from_slice(&1i32.to_le_bytes());
+    out.extend_from_slice(&p.to_le_bytes());
+    out.extend_from_slice(&start_frame.to_le_bytes());
+    out.extend_from_slice(&sample_rate.to_le_bytes());
+    out.extend_from_slice(&s.to_le_bytes());
+    for v in frames {
+        for c in v {
+            out.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    std::fs::File::create(path)
+        .and_then(|mut f| f.write_all(&out))
+        .map_err(|e| Error::io(path, e))
+}
+
+/// The one-group source of a vertex animation of `mesh` (positions per original OBJ vertex,
+/// frame-major), with frame 0 as rest.
+fn source_from(
+    file: &Path,
+    mesh: &ObjMesh,
+    positions: &[[f32; 3]],
+    points: usize,
+    times: Vec<f64>,
+) -> Result<Source> {
+    let frames: Vec<[f32; 3]> = positions
+        .chunks_exact(points)
+        .flat_map(|f| mesh.position_of.iter().map(move |&i| f[i as usize]))
+        .collect();
+    let n = mesh.position_of.len();
+    let rest = frames[..n]
+        .iter()
+        .map(|v| Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64))
+        .collect();
+    let name = file
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "animation".into());
+    let clip = Clip {
+        name: name.clone(),
+        start: 0,
+        times: times.clone(),
+    };
+    let p = times.len();
+    let animation = Animation::new(rest, frames, vec![clip], mesh.triangles.clone())
+        .map_err(|e| Error::input(file, e.to_string()))?;
+    Ok(Source {
+        doc: mesh.to_gltf(file),
+        groups: vec![AnimatedGroup {
+            name: name.clone(),
+            animation,
+            parts: vec![MeshPart {
+                node: 0,
+                mesh: 0,
+                primitive: 0,
+                offset: 0,
+                count: n,
+            }],
+            parent: SkeletonParent::Node(0),
+            to_world: vec![Matrix4::identity(); p],
+            rig: None,
+        }],
+        clips: vec![ClipSampling {
+            name,
+            animation: None,
+            times,
+        }],
+    })
+}
+
+fn check_fps(fps: Option<f64>) -> Result<f64> {
+    match fps {
+        None => Ok(DEFAULT_FPS),
+        Some(f) if f.is_finite() && f > 0.0 => Ok(f),
+        Some(f) => Err(Error::Usage(format!(
+            "--fps must be a positive number, got {f}"
+        ))),
+    }
+}
+
+/// A PC2 cache on the rest mesh `obj` (which gives the triangles and UVs/normals; its vertex
+/// count must equal the cache's points). Times: see the module doc.
+pub fn read_point_cache(pc2: &Path, obj: &Path, fps: Option<f64>) -> Result<Source> {
+    let fps = check_fps(fps)?;
+    let cache = read_pc2(pc2)?;
+    let mesh = ObjMesh::read(obj)?;
+    if mesh.positions.len() != cache.points {
+        return Err(Error::input(
+            pc2,
+            format!(
+                "{} points, but {} has {} vertices",
+                cache.points,
+                obj.display(),
+                mesh.positions.len()
+            ),
+        ));
+    }
+    let step = if cache.sample_rate.is_finite() && cache.sample_rate > 0.0 {
+        cache.sample_rate as f64
+    } else {
+        1.0
+    };
+    let times = (0..cache.samples())
+        .map(|k| k as f64 * step / fps)
+        .collect();
+    source_from(pc2, &mesh, &cache.frames, cache.points, times)
+}
+
+/// The OBJ files of a sequence: `inputs` as given, or, for a single directory, its .obj
+/// files in name order.
+pub fn sequence_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    if let [dir] = inputs {
+        if dir.is_dir() {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+                .map_err(|e| Error::io(dir, e))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj")))
+                .collect();
+            files.sort();
+            if files.is_empty() {
+                return Err(Error::input(dir, "no .obj files in the directory"));
+            }
+            return Ok(files);
+        }
+    }
+    if inputs.is_empty() {
+        return Err(Error::Usage("no OBJ files given".into()));
+    }
+    Ok(inputs.to_vec())
+}
+
+/// A sequence of OBJ meshes with equal topology (the first gives the faces), one frame each
+/// at k/fps (default 24).
+pub fn read_obj_sequence(inputs: &[PathBuf], fps: Option<f64>) -> Result<Source> {
+    let fps = check_fps(fps)?;
+    let files = sequence_files(inputs)?;
+    let first = ObjMesh::read(&files[0])?;
+    let points = first.positions.len();
+    let mut positions: Vec<[f32; 3]> = Vec::with_capacity(points * files.len());
+    positions.extend(first.positions.iter().map(|v| v.map(|c| c as f32)));
+    for f in &files[1..] {
+        let m = ObjMesh::read(f)?;
+        if m.positions.len() != points || m.faces != first.faces {
+            return Err(Error::input(
+                f,
+                format!(
+                    "topology differs from {} ({} vertices, {} faces vs {} and {})",
+                    files[0].display(),
+                    m.positions.len(),
+                    m.faces.len(),
+                    points,
+                    first.faces.len()
+                ),
+            ));
+        }
+        positions.extend(m.positions.iter().map(|v| v.map(|c| c as f32)));
+    }
+    let times = (0..files.len()).map(|k| k as f64 / fps).collect();
+    source_from(&files[0], &first, &positions, points, times)
+}
