@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# How `skinfit compress` scales: wall time and peak memory as N·P grows (synthetic exact LBS
+# animations, B = 20, K = 4), then the BrainStem case (34,159 vertices × 1,309 frames).
+# Writes the sections "scaling" and "brainstem" of docs/benchmarks.md.
+#
+# usage: benches/scaling.sh
+# env:   SIZES      "N×P N×P ..." (default "2000×50 5000×100 10000×200 20000×500 40000×1000")
+#        PY         a Python with numpy (default ~/.cache/skinfit-peers/venv/bin/python, else
+#                   benches/peers/.venv/bin/python from compare.sh)
+#        TOOLS      the folder of make_lbs_anim.py (default ../shared/tools)
+#        SKINFIT_DATA  the data folder (default ../shared/data); BrainStem is skipped without it
+#        CACHE      where generated inputs are kept (default /tmp/skinfit-scaling)
+#        THREADS    (default 2);  BRAINSTEM=0 skips BrainStem
+set -euo pipefail
+here=$(cd "$(dirname "$0")" && pwd)
+root=$(cd "$here/.." && pwd)
+tools=${TOOLS:-$root/../shared/tools}
+data=${SKINFIT_DATA:-$root/../shared/data}
+cache=${CACHE:-/tmp/skinfit-scaling}
+threads=${THREADS:-2}
+sizes=${SIZES:-"2000×50 5000×100 10000×200 20000×500 40000×1000"}
+py=${PY:-$HOME/.cache/skinfit-peers/venv/bin/python}
+[ -x "$py" ] || py=$here/peers/.venv/bin/python
+doc=$root/docs/benchmarks.md
+skinfit=$root/target/release/skinfit
+if [ ! -x /usr/bin/time ]; then
+  echo "/usr/bin/time is missing (GNU time measures the peak memory): apt-get install time" >&2
+  exit 2
+fi
+if [ ! -f "$tools/make_lbs_anim.py" ]; then
+  echo "skip: $tools/make_lbs_anim.py is absent, cannot generate the inputs"
+  exit 0
+fi
+(cd "$root" && cargo build --release -q -p skinfit-cli)
+mkdir -p "$cache" "$root/docs"
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+
+# run NAME ARGS...: `skinfit compress ARGS`, timed, into $work/NAME.{time,report.json,run.json}
+run() {
+  local name=$1
+  shift
+  local t0 t1 rss
+  t0=$(date +%s.%N)
+  /usr/bin/time -v -o "$work/$name.time" "$skinfit" compress "$@" -j "$threads" \
+    --report "$work/$name.report.json" -f -q || true
+  t1=$(date +%s.%N)
+  rss=$(sed -n 's/.*Maximum resident set size (kbytes): //p' "$work/$name.time")
+  echo "{\"wall_seconds\": $(awk "BEGIN { print $t1 - $t0 }"), \"max_rss_kib\": ${rss:-0}}" \
+    >"$work/$name.run.json"
+}
+
+names=()
+for size in $sizes; do
+  n=${size%×*} p=${size#*×}
+  prefix=$cache/lbs-$n-$p
+  [ -f "$prefix.pc2" ] || "$py" "$tools/make_lbs_anim.py" --out "$prefix" -N "$n" -P "$p" -B 20 -K 4 >/dev/null
+  echo "== N≈$n × P=$p"
+  run "lbs-$n-$p" "$prefix.pc2" "$work/lbs-$n-$p.glb" --mesh "$prefix.obj" --bones 20 --max-influences 4
+  rm -f "$work/lbs-$n-$p.glb"
+  names+=("lbs-$n-$p")
+done
+
+brainstem=$data/gltf/BrainStem/BrainStem.glb
+if [ "${BRAINSTEM:-1}" != 0 ] && [ -f "$brainstem" ]; then
+  echo "== BrainStem"
+  run brainstem "$brainstem" "$work/brainstem.glb" --bones 18 --max-influences 4
+  rm -f "$work/brainstem.glb"
+elif [ "${BRAINSTEM:-1}" != 0 ]; then
+  echo "skip BrainStem: $brainstem is absent"
+fi
+
+python3 "$here/scaling_table.py" "$doc" "$work" "$threads" "${names[@]}"
+sed -n '/<!-- BEGIN scaling -->/,/<!-- END brainstem -->/p' "$doc"
