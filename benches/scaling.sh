@@ -4,7 +4,7 @@
 # Writes the sections "scaling" and "brainstem" of docs/benchmarks.md.
 #
 # usage: benches/scaling.sh
-# env:   SIZES      "N×P N×P ..." (default "2000×50 5000×100 10000×200 20000×500 40000×1000")
+# env:   SIZES      "N×P N×P ..." (default "2000×50 5000×100 10000×200 20000×500")
 #        PY         a Python with numpy (default ~/.cache/skinfit-peers/venv/bin/python, else
 #                   benches/peers/.venv/bin/python from compare.sh)
 #        TOOLS      the folder of make_lbs_anim.py (default ../shared/tools)
@@ -18,7 +18,7 @@ tools=${TOOLS:-$root/../shared/tools}
 data=${SKINFIT_DATA:-$root/../shared/data}
 cache=${CACHE:-/tmp/skinfit-scaling}
 threads=${THREADS:-2}
-sizes=${SIZES:-"2000×50 5000×100 10000×200 20000×500 40000×1000"}
+sizes=${SIZES:-"2000×50 5000×100 10000×200 20000×500"}
 py=${PY:-$HOME/.cache/skinfit-peers/venv/bin/python}
 [ -x "$py" ] || py=$here/peers/.venv/bin/python
 doc=$root/docs/benchmarks.md
@@ -46,7 +46,8 @@ run() {
     --report "$work/$name.report.json" -f -q || true
   t1=$(date +%s.%N)
   rss=$(sed -n 's/.*Maximum resident set size (kbytes): //p' "$work/$name.time")
-  echo "{\"wall_seconds\": $(awk "BEGIN { print $t1 - $t0 }"), \"max_rss_kib\": ${rss:-0}}" \
+  cpu=$(awk -F': ' '/(User|System) time \(seconds\)/ { s += $2 } END { print s + 0 }' "$work/$name.time")
+  echo "{\"wall_seconds\": $(awk "BEGIN { print $t1 - $t0 }"), \"cpu_seconds\": $cpu, \"max_rss_kib\": ${rss:-0}}" \
     >"$work/$name.run.json"
 }
 

@@ -16,7 +16,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "peers"))
-from peerlib import splice_section  # noqa: E402
+from mdsection import splice_section  # noqa: E402
 
 
 def load(workdir, name, kind):

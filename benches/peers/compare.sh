@@ -68,7 +68,9 @@ for c in "${cases[@]}"; do
     --report "$work/$name.report.json" -f -q
   t1=$(date +%s.%N)
   rss=$(sed -n 's/.*Maximum resident set size (kbytes): //p' "$work/$name.time" 2>/dev/null || true)
-  echo "{\"wall_seconds\": $(awk "BEGIN { print $t1 - $t0 }"), \"max_rss_kib\": ${rss:-0}}" >"$work/$name.run.json"
+  cpu=$(awk -F': ' '/(User|System) time \(seconds\)/ { s += $2 } END { print s + 0 }' "$work/$name.time" 2>/dev/null || echo 0)
+  echo "{\"wall_seconds\": $(awk "BEGIN { print $t1 - $t0 }"), \"cpu_seconds\": $cpu, \"max_rss_kib\": ${rss:-0}}" \
+    >"$work/$name.run.json"
   node "$root/tests/e2e/play.mjs" "$work/$name.glb" "$work/$name.three.pc2" >/dev/null
   "$py" "$here/score.py" "$data/$anim" "$work/$name.three.pc2" >"$work/$name.three.json"
   done_names+=("$name")

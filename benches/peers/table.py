@@ -13,7 +13,7 @@ import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from peerlib import splice_section  # noqa: E402
+from mdsection import splice_section  # noqa: E402
 
 # Diagonal behind Le & Deng's published horse-gallop E_RMS (their rest pose, not frame 0).
 PUBLISHED_DIAG = {"horse-gallop": 2.3377}
@@ -37,9 +37,9 @@ def main():
     doc, workdir, names = sys.argv[1], sys.argv[2], sys.argv[3:]
     meta = json.load(open(os.path.join(workdir, "meta.json")))
     timing = [
-        "| input | N × P | B, K | Dem Bones solve (s) | skinfit whole process (s) | skinfit peak RSS (MiB) "
-        "| skinfit / Dem Bones | goal ≤ 0.5 |",
-        "|---|---|---|---|---|---|---|---|",
+        "| input | N × P | B, K | Dem Bones solve (s) | skinfit whole process (s) | skinfit / Dem Bones "
+        "| goal ≤ 0.5 | CPU s Dem Bones | CPU s skinfit | CPU ratio | skinfit peak RSS (MiB) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     errors = [
         "| input | E_RMS_r Dem Bones | E_RMS_r skinfit (report) | E_RMS_r skinfit (three.js) | ratio | goal ≤ 0.9 "
@@ -54,8 +54,9 @@ def main():
         wall_ratio = run["wall_seconds"] / db["seconds"]
         timing.append(
             f"| {name} | {db['vertices']} × {db['frames']} | {rep['bones']}, {rep['max_influences']} "
-            f"| {db['seconds']:.2f} | {run['wall_seconds']:.2f} | {run['max_rss_kib'] / 1024:.0f} "
-            f"| {wall_ratio:.3f} | {verdict(wall_ratio <= 0.5)} |"
+            f"| {db['seconds']:.2f} | {run['wall_seconds']:.2f} | {wall_ratio:.3f} | {verdict(wall_ratio <= 0.5)} "
+            f"| {db['cpu_seconds']:.2f} | {run['cpu_seconds']:.2f} | {run['cpu_seconds'] / db['cpu_seconds']:.3f} "
+            f"| {run['max_rss_kib'] / 1024:.0f} |"
         )
         e_ratio = erms_r(se) / erms_r(de)
         errors.append(
@@ -82,7 +83,8 @@ def main():
         "Regenerate with `benches/peers/compare.sh`.",
         "",
         "Time: Dem Bones' solve alone (`compute()`, input already in memory) against skinfit's whole "
-        "process (`skinfit compress`: read, fit, write the .glb, re-measure the written file).",
+        "process (`skinfit compress`: read, fit, write the .glb, re-measure the written file). "
+        "CPU seconds (user + system, all threads) are less sensitive to other load on the machine.",
         "",
         *timing,
         "",
