@@ -65,7 +65,10 @@ done
 brainstem=$data/gltf/BrainStem/BrainStem.glb
 if [ "${BRAINSTEM:-1}" != 0 ] && [ -f "$brainstem" ]; then
   echo "== BrainStem"
-  run brainstem "$brainstem" "$work/brainstem.glb" --bones 18 --max-influences 4
+  # -v names each phase on stderr; monitor.py stamps it with the time and memory of the moment
+  python3 "$here/monitor.py" "$work/brainstem.log" "$work/brainstem.run.json" -- \
+    "$skinfit" compress "$brainstem" "$work/brainstem.glb" --bones 18 --max-influences 4 \
+    -j "$threads" --report "$work/brainstem.report.json" -f -v || true
   rm -f "$work/brainstem.glb"
 elif [ "${BRAINSTEM:-1}" != 0 ]; then
   echo "skip BrainStem: $brainstem is absent"

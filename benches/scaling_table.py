@@ -109,6 +109,12 @@ def main():
             f"| {goal / 2**20:.0f} | {'yes' if rss <= goal else '**no**'} | {2 * rep['error']['erms_diag']:.4f} "
             f"| {rep['error']['disper']:.4f} |",
         ]
+    log_path = os.path.join(workdir, "brainstem.log")
+    if os.path.exists(log_path):
+        # the phase lines and the memory samples, iterations dropped (they would be most lines)
+        kept = [l.rstrip() for l in open(log_path) if "iteration" not in l]
+        body += ["", "Time since the start, resident memory, and what skinfit was doing (`-v`; "
+                 "`(memory)` lines mark growth of 16 MiB or more):", "", "```", *kept, "```"]
     splice_section(doc, "brainstem", "\n".join([
         "## BrainStem: 44.7 M vertex-frames",
         "",
