@@ -20,7 +20,7 @@ pub fn bake(args: &BakeArgs) -> Result<String> {
     let frames = src.world_frames();
     let n = src.num_vertices();
     // PC2 stores a start frame and a frame step, not times: samples are frames 0, 1, 2, …
-    let bytes = meshseq::pc2_bytes(&frames, n, 0.0, 1.0);
+    let bytes = meshseq::pc2_bytes(&frames, n, 0.0, 1.0)?;
     PendingFile::write(&args.output, &bytes)?.commit(args.force)?;
     Ok(format!(
         "{}: {n} vertices × {} frames → {}",

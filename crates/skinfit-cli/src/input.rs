@@ -68,9 +68,9 @@ pub fn read_source(paths: &[PathBuf], args: &ReadArgs) -> Result<Source> {
                     first.display()
                 ))
             })?;
-            meshseq::read_point_cache(first, mesh)
+            meshseq::read_point_cache(first, mesh, args.fps)
         }
-        InputKind::ObjSequence => meshseq::read_obj_sequence(paths),
+        InputKind::ObjSequence => meshseq::read_obj_sequence(paths, args.fps),
     }
 }
 
