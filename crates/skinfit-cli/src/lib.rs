@@ -2,7 +2,9 @@
 //! around `skinfit-core`, which does the math.
 
 pub mod error;
+pub mod gltf_compact;
 pub mod gltf_doc;
+pub mod gltf_joints;
 pub mod gltf_read;
 pub mod gltf_write;
 pub mod meshseq;

@@ -1,0 +1,308 @@
+//! The skeleton a fitted `Skinning` becomes in glTF: one joint per bone, placed at the bone's
+//! rest-pose centroid, with a translation/rotation(/scale) track per frame.
+//!
+//! Joint b sits at c_b (weighted centroid of its vertices), so IBM_b = translate(−c_b) and the
+//! joint's local matrix at frame p is L_bᵖ = T_bᵖ·translate(c_b); then L_bᵖ·IBM_b = T_bᵖ and the
+//! glTF skin reproduces v' = Σ_b w_b T_bᵖ v. glTF joints are TRS, so an affine T_bᵖ = (M, t)
+//! is written as translation T_bᵖ(c_b) and the closest R·S (rotation R, diagonal S) to M.
+
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use rayon::prelude::*;
+use skinfit_core::{BoneTransform, Skinning};
+
+/// ‖MᵀM − I‖_max below this for every transform (and det M > 0) means rigid bones.
+const RIGID_TOLERANCE: f64 = 1e-5;
+/// Alternations of the rotation / scale fit for affine bones.
+const TRS_ITERATIONS: usize = 30;
+
+/// One joint's animation: P samples of each track.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointTrack {
+    pub translations: Vec<[f32; 3]>,
+    /// Unit quaternions [x, y, z, w], sign-continuous along the frames.
+    pub rotations: Vec<[f32; 4]>,
+    /// Present for affine bones only.
+    pub scales: Option<Vec<[f32; 3]>>,
+}
+
+/// The skeleton of one fitted group.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SkeletonPose {
+    /// c_b, the rest position of each joint (f32, as written: IBM_b = translate(−c_b)).
+    pub centers: Vec<[f32; 3]>,
+    /// One track per bone.
+    pub tracks: Vec<JointTrack>,
+}
+
+impl SkeletonPose {
+    /// Builds the skeleton of `fit` over the rest pose `rest`.
+    pub fn new(rest: &[Vector3<f64>], fit: &Skinning) -> Self {
+        let b_count = fit.num_bones;
+        let (centers, covariances) = bone_moments(rest, fit);
+        let rigid = fit.transforms.iter().all(is_rotation_transform);
+        let frames = fit.num_frames();
+        let tracks = (0..b_count)
+            .into_par_iter()
+            .map(|b| {
+                let c = Vector3::new(
+                    centers[b][0] as f64,
+                    centers[b][1] as f64,
+                    centers[b][2] as f64,
+                );
+                let mut translations = Vec::with_capacity(frames);
+                let mut rotations = Vec::with_capacity(frames);
+                let mut scales = Vec::with_capacity(if rigid { 0 } else { frames });
+                let mut previous: Option<UnitQuaternion<f64>> = None;
+                for p in 0..frames {
+                    let t = fit.transform(p, b);
+                    let pos = t.apply(&c);
+                    translations.push([pos.x as f32, pos.y as f32, pos.z as f32]);
+                    let (r, s) = if rigid {
+                        (closest_rotation(&t.m), Vector3::repeat(1.0))
+                    } else {
+                        closest_rotation_scale(&t.m, &covariances[b])
+                    };
+                    let mut q = UnitQuaternion::from_rotation_matrix(&r);
+                    if previous.is_some_and(|prev| prev.coords.dot(&q.coords) < 0.0) {
+                        q = UnitQuaternion::new_unchecked(-q.into_inner());
+                    }
+                    previous = Some(q);
+                    rotations.push(quaternion_f32(&q));
+                    scales.push([s.x as f32, s.y as f32, s.z as f32]);
+                }
+                JointTrack {
+                    translations,
+                    rotations,
+                    scales: (!rigid).then_some(scales),
+                }
+            })
+            .collect();
+        Self { centers, tracks }
+    }
+}
+
+/// Per bone: the weighted centroid c_b = Σᵢ w_ib vᵢ / Σᵢ w_ib (rounded to f32) and the
+/// weighted covariance C_b = Σᵢ w_ib (vᵢ − c_b)(vᵢ − c_b)ᵀ. A bone without vertices sits at
+/// the centroid of the whole rest pose. Summed sequentially in vertex order (deterministic).
+fn bone_moments(rest: &[Vector3<f64>], fit: &Skinning) -> (Vec<[f32; 3]>, Vec<Matrix3<f64>>) {
+    let b_count = fit.num_bones;
+    let mut mass = vec![0.0; b_count];
+    let mut first = vec![Vector3::zeros(); b_count];
+    for (i, v) in rest.iter().enumerate() {
+        for (b, w) in fit.weights.vertex(i) {
+            if w > 0.0 {
+                mass[b] += w;
+                first[b] += w * v;
+            }
+        }
+    }
+    let mean = rest.iter().fold(Vector3::zeros(), |a, v| a + v) / rest.len().max(1) as f64;
+    let centers: Vec<[f32; 3]> = (0..b_count)
+        .map(|b| {
+            let c = if mass[b] > 0.0 {
+                first[b] / mass[b]
+            } else {
+                mean
+            };
+            [c.x as f32, c.y as f32, c.z as f32]
+        })
+        .collect();
+    let mut cov = vec![Matrix3::zeros(); b_count];
+    for (i, v) in rest.iter().enumerate() {
+        for (b, w) in fit.weights.vertex(i) {
+            if w > 0.0 {
+                let c = &centers[b];
+                let d = v - Vector3::new(c[0] as f64, c[1] as f64, c[2] as f64);
+                cov[b] += w * d * d.transpose();
+            }
+        }
+    }
+    (centers, cov)
+}
+
+/// Whether T's linear part is a rotation (within `RIGID_TOLERANCE`).
+fn is_rotation_transform(t: &BoneTransform) -> bool {
+    let e = t.m.transpose() * t.m - Matrix3::identity();
+    e.amax() < RIGID_TOLERANCE && t.m.determinant() > 0.0
+}
+
+/// The rotation closest to `m` in Frobenius norm: U·diag(1, 1, det(UVᵀ))·Vᵀ from m = UΣVᵀ.
+pub fn closest_rotation(m: &Matrix3<f64>) -> Rotation3<f64> {
+    let svd = m.svd(true, true);
+    let (u, vt) = (svd.u.unwrap(), svd.v_t.unwrap());
+    let d = (u * vt).determinant().signum();
+    let fix = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, if d < 0.0 { -1.0 } else { 1.0 }));
+    Rotation3::from_matrix_unchecked(u * fix * vt)
+}
+
+/// The R·diag(s) closest to M on the bone's vertices: minimises
+/// Σᵢ wᵢ ‖(M − R S) dᵢ‖² = tr((M − RS) C (M − RS)ᵀ), C = the bone's covariance, by
+/// alternating R = closest rotation to M·C·S and sⱼ = (C aⱼ)ⱼ / Cⱼⱼ with aⱼ the j-th row of
+/// A = RᵀM, from R = closest rotation to M. C gets a small ridge so a flat bone still has
+/// a well-defined scale on every axis.
+pub fn closest_rotation_scale(
+    m: &Matrix3<f64>,
+    cov: &Matrix3<f64>,
+) -> (Rotation3<f64>, Vector3<f64>) {
+    let ridge = (cov.trace() / 3.0).max(f64::MIN_POSITIVE) * 1e-3;
+    let c = if cov.trace() > 0.0 {
+        cov + Matrix3::identity() * ridge
+    } else {
+        Matrix3::identity()
+    };
+    let mut r = closest_rotation(m);
+    let mut s = Vector3::zeros();
+    for _ in 0..TRS_ITERATIONS {
+        let a = r.matrix().transpose() * m;
+        for j in 0..3 {
+            let row = a.row(j).transpose();
+            s[j] = (c * row)[j] / c[(j, j)];
+        }
+        r = closest_rotation(&(m * c * Matrix3::from_diagonal(&s)));
+    }
+    let a = r.matrix().transpose() * m;
+    for j in 0..3 {
+        let row = a.row(j).transpose();
+        s[j] = (c * row)[j] / c[(j, j)];
+    }
+    (r, s)
+}
+
+/// [x, y, z, w] in f32, renormalised after rounding.
+fn quaternion_f32(q: &UnitQuaternion<f64>) -> [f32; 4] {
+    let c = q.coords;
+    let mut out = [c.x as f32, c.y as f32, c.z as f32, c.w as f32];
+    let n = out
+        .iter()
+        .map(|&x| (x as f64) * (x as f64))
+        .sum::<f64>()
+        .sqrt();
+    for x in &mut out {
+        *x = (*x as f64 / n) as f32;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use skinfit_core::Weights;
+
+    fn rot(axis: [f64; 3], angle: f64) -> Matrix3<f64> {
+        *Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(Vector3::from(axis)), angle)
+            .matrix()
+    }
+
+    /// Σ_i w_i ‖(M − RS) d_i‖² over points `d` with unit weights.
+    fn trs_error(
+        m: &Matrix3<f64>,
+        r: &Rotation3<f64>,
+        s: &Vector3<f64>,
+        d: &[Vector3<f64>],
+    ) -> f64 {
+        let e = m - r.matrix() * Matrix3::from_diagonal(s);
+        d.iter().map(|x| (e * x).norm_squared()).sum()
+    }
+
+    #[test]
+    fn rotation_times_diagonal_scale_is_recovered() {
+        let r0 = rot([0.3, -1.0, 0.5], 2.1);
+        let s0 = Vector3::new(1.5, 0.7, 2.0);
+        let m = r0 * Matrix3::from_diagonal(&s0);
+        let cov = Matrix3::from_diagonal(&Vector3::new(2.0, 1.0, 0.5));
+        let (r, s) = closest_rotation_scale(&m, &cov);
+        assert!((r.matrix() - r0).amax() < 1e-9, "{r:?}");
+        assert!((s - s0).amax() < 1e-9, "{s:?}");
+    }
+
+    #[test]
+    fn sheared_matrix_gets_a_better_fit_than_the_polar_rotation_alone() {
+        let m =
+            rot([1.0, 0.2, 0.0], 0.8) * Matrix3::new(1.2, 0.3, 0.0, 0.0, 0.9, 0.1, 0.0, 0.0, 1.1);
+        let d: Vec<Vector3<f64>> = (0..20)
+            .map(|k| {
+                let t = k as f64;
+                Vector3::new(t.sin() * 2.0, (t * 0.7).cos(), (t * 1.3).sin() * 0.5)
+            })
+            .collect();
+        let cov = d
+            .iter()
+            .fold(Matrix3::zeros(), |a, x| a + x * x.transpose());
+        let (r, s) = closest_rotation_scale(&m, &cov);
+        let polar = closest_rotation(&m);
+        let polar_s =
+            Vector3::from_iterator((0..3).map(|j| (polar.matrix().transpose() * m)[(j, j)]));
+        let best = trs_error(&m, &r, &s, &d);
+        assert!(best < trs_error(&m, &polar, &polar_s, &d), "{best}");
+        // A local optimum: nudging the scale does not help.
+        for j in 0..3 {
+            for delta in [-1e-4, 1e-4] {
+                let mut s2 = s;
+                s2[j] += delta;
+                assert!(trs_error(&m, &r, &s2, &d) >= best - 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn rigid_pose_reproduces_the_transforms_and_keeps_quaternions_continuous() {
+        let rest: Vec<Vector3<f64>> = (0..6)
+            .map(|i| Vector3::new(i as f64, (i % 2) as f64, 0.5 * i as f64))
+            .collect();
+        let mut weights = Weights::zeros(6, 2);
+        for i in 0..6 {
+            let w = i as f64 / 5.0;
+            weights.set_vertex(i, &[(0, 1.0 - w), (1, w)]);
+        }
+        // Bone 1 turns through more than a half turn, where a naive quaternion flips sign.
+        let transforms: Vec<BoneTransform> = (0..12)
+            .flat_map(|p| {
+                let a = p as f64 * 0.4;
+                [
+                    BoneTransform::new(rot([0.0, 0.0, 1.0], 0.1 * a), Vector3::new(a, 0.0, 0.0)),
+                    BoneTransform::new(rot([0.0, 1.0, 0.0], a), Vector3::new(0.0, 1.0, -a)),
+                ]
+            })
+            .collect();
+        let fit = Skinning {
+            num_bones: 2,
+            transforms,
+            weights,
+        };
+        let pose = SkeletonPose::new(&rest, &fit);
+        for (b, track) in pose.tracks.iter().enumerate() {
+            assert!(track.scales.is_none());
+            let c = Vector3::from_iterator(pose.centers[b].iter().map(|&x| x as f64));
+            for p in 0..12 {
+                let q = track.rotations[p].map(|x| x as f64);
+                let uq = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                    q[3], q[0], q[1], q[2],
+                ));
+                let t = Vector3::from_iterator(track.translations[p].iter().map(|&x| x as f64));
+                // L·IBM applied to a rest point x: R (x − c) + t must equal T(x).
+                let x = Vector3::new(0.3, -2.0, 1.0);
+                let want = fit.transform(p, b).apply(&x);
+                let got = uq * (x - c) + t;
+                assert!(
+                    (want - got).norm() < 1e-5,
+                    "bone {b} frame {p}: {got} vs {want}"
+                );
+                if p > 0 {
+                    let prev = track.rotations[p - 1];
+                    let dot: f32 = (0..4).map(|k| prev[k] * track.rotations[p][k]).sum();
+                    assert!(dot > 0.0, "bone {b} frame {p}: sign flip");
+                }
+            }
+        }
+        // Centroid of bone 1 = Σ w v / Σ w.
+        let (mut num, mut den) = (Vector3::zeros(), 0.0);
+        for (i, v) in rest.iter().enumerate() {
+            num += (i as f64 / 5.0) * v;
+            den += i as f64 / 5.0;
+        }
+        let c1 = num / den;
+        assert!(
+            (Vector3::from_iterator(pose.centers[1].iter().map(|&x| x as f64)) - c1).norm() < 1e-6
+        );
+    }
+}
