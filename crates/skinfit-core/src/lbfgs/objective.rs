@@ -1,0 +1,448 @@
+//! The L-BFGS objective f(x) and its analytic gradient over one flat parameter vector x.
+//!
+//! ```text
+//! f = Σ_p Σ_i ‖v'ᵢᵖ − vᵢᵖ‖² + λ Σ_i (Σ_k w_ik − 1)²,   v'ᵢᵖ = Σ_k w_ik T_{b_ik}ᵖ vᵢᴿ
+//! ```
+//!
+//! Layout of x: first N·K weight parameters, vertex-major (`u[i*K + k]` for slot k of vertex i,
+//! whose bone `b_ik` is fixed for the whole run), then one block of D numbers per bone per frame
+//! (`x[N·K + (p·B + b)·D ..]`).
+//!
+//! - Weights: w = u², so w ≥ 0 for every x and the line search never meets a constraint. A
+//!   slot at u = 0 has zero gradient, so slots that start empty are seeded at u = 10⁻² (w = 10⁻⁴)
+//!   to let them grow when that helps.
+//! - Bones work on the centred rest pose x̃ᵢ = vᵢᴿ − c (c = rest centroid): T(vᴿ) = M x̃ + a with
+//!   a = c + s·τ (s = rest bounding-box diagonal). This is the same map as M vᴿ + t with
+//!   t = a − M c; it only makes rotations and translations decouple and τ dimensionless.
+//!   - rigid (D = 6): x = (ω, τ), M = exp([ω]×)·R₀, so M is exactly a rotation; R₀ is the start
+//!     rotation, and [`Objective::recentre`] folds ω into it.
+//!   - affine (D = 12): x = (M row-major, τ).
+
+use crate::animation::Animation;
+use crate::error::{Error, Result};
+use crate::options::{BoneModel, FitOptions};
+use crate::skinning::{Skinning, Weights};
+use crate::transform::BoneTransform;
+use crate::CHUNK;
+use nalgebra::{Matrix3, Rotation3, Vector3};
+use rayon::prelude::*;
+
+/// u of a slot that starts at zero weight (w = u² = 10⁻⁴).
+const EMPTY_SLOT_SEED: f64 = 1e-2;
+/// Most slots per vertex (the fixed size of the per-vertex scratch arrays).
+const MAX_SLOTS: usize = 8;
+
+/// One bone in one frame, evaluated from x: T(vᴿ) = m·x̃ + a.
+#[derive(Clone, Copy)]
+struct Bone {
+    m: Matrix3<f64>,
+    a: Vector3<f64>,
+    /// Rigid only: the left Jacobian J(ω) of the exponential map (identity for affine).
+    jac: Matrix3<f64>,
+}
+
+/// f and ∇f for one animation, one fixed sparsity pattern and one bone model.
+pub struct Objective<'a> {
+    anim: &'a Animation,
+    n: usize,
+    frames: usize,
+    bones: usize,
+    k: usize,
+    model: BoneModel,
+    lambda: f64,
+    /// N·K slot bones, distinct within a vertex.
+    slots: Vec<u32>,
+    /// x̃ᵢ = vᵢᴿ − c.
+    rest: Vec<Vector3<f64>>,
+    centre: Vector3<f64>,
+    scale: f64,
+    /// Rigid only: R₀ of each (frame, bone), P·B.
+    base: Vec<Matrix3<f64>>,
+    x0: Vec<f64>,
+}
+
+impl<'a> Objective<'a> {
+    /// The objective around `start` (its bones, weights and K), with the bone model and λ of
+    /// `opts`.
+    ///
+    /// Each vertex keeps its K slots for the whole run. Slots of `start` with zero weight get
+    /// new bones: the bones not yet on the vertex that best move it on their own, i.e. with the
+    /// smallest Σ_p ‖T_bᵖ vᵢᴿ − vᵢᵖ‖² (ties: lower index). For rigid bones a non-rotation
+    /// start matrix is replaced by its nearest rotation.
+    pub fn new(anim: &'a Animation, start: &Skinning, opts: &FitOptions) -> Result<Self> {
+        let (n, frames) = (anim.num_vertices(), anim.num_frames());
+        let (bones, k) = (start.num_bones, start.weights.max_influences);
+        if start.weights.num_vertices() != n
+            || start.transforms.len() != frames * bones
+            || start.weights.values.len() != n * k
+        {
+            return Err(Error::Solver(format!(
+                "L-BFGS start has {} vertices and {} frames of {bones} bones, the animation {n} \
+                 vertices and {frames} frames",
+                start.weights.num_vertices(),
+                start.num_frames()
+            )));
+        }
+        if k == 0 || k > MAX_SLOTS || k > bones {
+            return Err(Error::Solver(format!(
+                "L-BFGS needs 1 ≤ K ≤ min(8, B); got K = {k}, B = {bones}"
+            )));
+        }
+        let centre = anim.rest.iter().sum::<Vector3<f64>>() / n as f64;
+        let diag = anim.rest_diagonal();
+        let scale = if diag > 0.0 { diag } else { 1.0 };
+        let rest: Vec<Vector3<f64>> = anim.rest.iter().map(|v| v - centre).collect();
+
+        // weight slots: the start's non-zero bones, then the best single-bone fits
+        let patterns: Vec<(Vec<u32>, Vec<f64>)> = (0..n)
+            .into_par_iter()
+            .map(|i| vertex_pattern(anim, start, i, k))
+            .collect();
+        let mut slots = Vec::with_capacity(n * k);
+        let mut x0 = Vec::with_capacity(n * k + frames * bones * 12);
+        for (b, u) in patterns {
+            slots.extend(b);
+            x0.extend(u);
+        }
+
+        let mut base = Vec::new();
+        for tr in &start.transforms {
+            let m = match opts.bone_model {
+                BoneModel::Rigid => nearest_rotation(&tr.m),
+                BoneModel::Affine => tr.m,
+            };
+            // a = M c + t, τ = (a − c)/s
+            let tau = (m * centre + tr.t - centre) / scale;
+            match opts.bone_model {
+                BoneModel::Rigid => {
+                    base.push(m);
+                    x0.extend([0.0, 0.0, 0.0]);
+                }
+                BoneModel::Affine => x0.extend(m.transpose().iter()),
+            }
+            x0.extend(tau.iter());
+        }
+        Ok(Self {
+            anim,
+            n,
+            frames,
+            bones,
+            k,
+            model: opts.bone_model,
+            lambda: opts.lbfgs.lambda,
+            slots,
+            rest,
+            centre,
+            scale,
+            base,
+            x0,
+        })
+    }
+
+    /// Length of x.
+    pub fn num_params(&self) -> usize {
+        self.x0.len()
+    }
+
+    /// Number of weight parameters (they come first in x).
+    pub fn num_weight_params(&self) -> usize {
+        self.n * self.k
+    }
+
+    /// x at the start (ω = 0 for rigid bones).
+    pub fn start_params(&self) -> Vec<f64> {
+        self.x0.clone()
+    }
+
+    fn dof(&self) -> usize {
+        match self.model {
+            BoneModel::Rigid => 6,
+            BoneModel::Affine => 12,
+        }
+    }
+
+    /// The P·B bones encoded in x.
+    fn eval_bones(&self, x: &[f64]) -> Vec<Bone> {
+        let d = self.dof();
+        let xb = &x[self.n * self.k..];
+        (0..self.frames * self.bones)
+            .map(|j| {
+                let q = &xb[j * d..(j + 1) * d];
+                match self.model {
+                    BoneModel::Rigid => {
+                        let w = Vector3::new(q[0], q[1], q[2]);
+                        Bone {
+                            m: Rotation3::new(w).into_inner() * self.base[j],
+                            a: self.centre + self.scale * Vector3::new(q[3], q[4], q[5]),
+                            jac: left_jacobian(&w),
+                        }
+                    }
+                    BoneModel::Affine => Bone {
+                        m: Matrix3::from_row_slice(&q[..9]),
+                        a: self.centre + self.scale * Vector3::new(q[9], q[10], q[11]),
+                        jac: Matrix3::identity(),
+                    },
+                }
+            })
+            .collect()
+    }
+
+    /// Blends vertex i in one frame: v' = Σ_k w_k (M_{b_k} x̃ᵢ + a_{b_k}); fills `y[k]` with
+    /// the per-slot positions M x̃ + a.
+    #[inline]
+    fn blend(
+        &self,
+        frame: &[Bone],
+        w: &[f64],
+        i: usize,
+        y: &mut [Vector3<f64>; MAX_SLOTS],
+    ) -> Vector3<f64> {
+        let k = self.k;
+        let x = &self.rest[i];
+        let mut v = Vector3::zeros();
+        for s in 0..k {
+            let bone = &frame[self.slots[i * k + s] as usize];
+            y[s] = bone.m * x + bone.a;
+            v += w[i * k + s] * y[s];
+        }
+        v
+    }
+
+    /// λ Σ_i (Σ_k w_ik − 1)² over vertices `range`.
+    fn penalty(&self, w: &[f64], range: std::ops::Range<usize>) -> f64 {
+        range
+            .map(|i| {
+                let d = w[i * self.k..(i + 1) * self.k].iter().sum::<f64>() - 1.0;
+                self.lambda * d * d
+            })
+            .sum()
+    }
+
+    /// f(x).
+    pub fn cost(&self, x: &[f64]) -> f64 {
+        let bones = self.eval_bones(x);
+        let w: Vec<f64> = x[..self.n * self.k].iter().map(|u| u * u).collect();
+        let per_frame: Vec<f64> = (0..self.frames)
+            .into_par_iter()
+            .map(|p| {
+                let frame = &bones[p * self.bones..(p + 1) * self.bones];
+                let mut y = [Vector3::zeros(); MAX_SLOTS];
+                (0..self.n)
+                    .map(|i| {
+                        (self.blend(frame, &w, i, &mut y) - self.anim.position(p, i)).norm_squared()
+                    })
+                    .sum::<f64>()
+            })
+            .collect();
+        per_frame.iter().sum::<f64>() + self.penalty(&w, 0..self.n)
+    }
+
+    /// f(x) and ∇f(x). Bone derivatives are computed in parallel over frames, weight
+    /// derivatives over fixed chunks of [`CHUNK`] vertices; every sum runs in a fixed order.
+    pub fn cost_and_gradient(&self, x: &[f64]) -> (f64, Vec<f64>) {
+        let (n, k, nb, d) = (self.n, self.k, self.bones, self.dof());
+        let bones = self.eval_bones(x);
+        let u = &x[..n * k];
+        let w: Vec<f64> = u.iter().map(|u| u * u).collect();
+        let mut grad = vec![0.0; x.len()];
+        let (gu, gbones) = grad.split_at_mut(n * k);
+
+        // Bones, frame p. With rᵢ = v'ᵢᵖ − vᵢᵖ:
+        //   ∂f/∂M_b = Σ_i Σ_{k: b_ik = b} 2 w_ik rᵢ x̃ᵢᵀ,   ∂f/∂a_b = Σ_i Σ_{k: b_ik = b} 2 w_ik rᵢ
+        // then, per parametrisation (a = c + s τ):
+        //   ∂f/∂τ = s ∂f/∂a
+        //   affine: ∂f/∂M as is
+        //   rigid:  M(ω + δ) ≈ (I + [J(ω) δ]×) M(ω), so ∂f/∂ω = J(ω)ᵀ h with h the axial vector
+        //           of H = (∂f/∂M) Mᵀ: h = (H₃₂ − H₂₃, H₁₃ − H₃₁, H₂₁ − H₁₂).
+        let per_frame: Vec<f64> = gbones
+            .par_chunks_mut(nb * d)
+            .enumerate()
+            .map(|(p, g)| {
+                let frame = &bones[p * nb..(p + 1) * nb];
+                let mut gm = vec![Matrix3::<f64>::zeros(); nb];
+                let mut ga = vec![Vector3::<f64>::zeros(); nb];
+                let mut y = [Vector3::zeros(); MAX_SLOTS];
+                let mut cost = 0.0;
+                for i in 0..n {
+                    let r = self.blend(frame, &w, i, &mut y) - self.anim.position(p, i);
+                    cost += r.norm_squared();
+                    for s in 0..k {
+                        let b = self.slots[i * k + s] as usize;
+                        let c = 2.0 * w[i * k + s] * r;
+                        gm[b] += c * self.rest[i].transpose();
+                        ga[b] += c;
+                    }
+                }
+                for b in 0..nb {
+                    let out = &mut g[b * d..(b + 1) * d];
+                    let gt = self.scale * ga[b];
+                    match self.model {
+                        BoneModel::Rigid => {
+                            let h = gm[b] * frame[b].m.transpose();
+                            let axial = Vector3::new(
+                                h[(2, 1)] - h[(1, 2)],
+                                h[(0, 2)] - h[(2, 0)],
+                                h[(1, 0)] - h[(0, 1)],
+                            );
+                            let gw = frame[b].jac.transpose() * axial;
+                            out[..3].copy_from_slice(gw.as_slice());
+                            out[3..].copy_from_slice(gt.as_slice());
+                        }
+                        BoneModel::Affine => {
+                            out[..9].copy_from_slice(gm[b].transpose().as_slice());
+                            out[9..].copy_from_slice(gt.as_slice());
+                        }
+                    }
+                }
+                cost
+            })
+            .collect();
+
+        // Weights, vertex i, slot k (bone b = b_ik, yᵢₖᵖ = T_bᵖ vᵢᴿ):
+        //   ∂f/∂w_ik = Σ_p 2 rᵢᵖ·yᵢₖᵖ + 2λ (Σ_k' w_ik' − 1),   ∂f/∂u_ik = 2 u_ik ∂f/∂w_ik
+        let per_chunk: Vec<f64> = gu
+            .par_chunks_mut(CHUNK * k)
+            .enumerate()
+            .map(|(c, g)| {
+                let range = c * CHUNK..(c * CHUNK + g.len() / k);
+                let mut y = [Vector3::zeros(); MAX_SLOTS];
+                for p in 0..self.frames {
+                    let frame = &bones[p * nb..(p + 1) * nb];
+                    for (j, i) in range.clone().enumerate() {
+                        let r = self.blend(frame, &w, i, &mut y) - self.anim.position(p, i);
+                        for s in 0..k {
+                            g[j * k + s] += 2.0 * r.dot(&y[s]);
+                        }
+                    }
+                }
+                for (j, i) in range.clone().enumerate() {
+                    let excess = w[i * k..(i + 1) * k].iter().sum::<f64>() - 1.0;
+                    for s in 0..k {
+                        g[j * k + s] =
+                            2.0 * u[i * k + s] * (g[j * k + s] + 2.0 * self.lambda * excess);
+                    }
+                }
+                self.penalty(&w, range)
+            })
+            .collect();
+        let cost = per_frame.iter().sum::<f64>() + per_chunk.iter().sum::<f64>();
+        (cost, grad)
+    }
+
+    /// ∇f(x).
+    pub fn gradient(&self, x: &[f64]) -> Vec<f64> {
+        self.cost_and_gradient(x).1
+    }
+
+    /// Rigid bones: folds the rotation increments into the base rotations, R₀ ← exp([ω]×)·R₀,
+    /// and sets ω = 0 in x (the model x encodes is unchanged). Affine bones: nothing to do.
+    pub fn recentre(&mut self, x: &mut [f64]) {
+        if self.model != BoneModel::Rigid {
+            return;
+        }
+        let off = self.n * self.k;
+        for (j, r0) in self.base.iter_mut().enumerate() {
+            let q = &mut x[off + j * 6..off + j * 6 + 3];
+            *r0 = Rotation3::new(Vector3::new(q[0], q[1], q[2])).into_inner() * *r0;
+            q.fill(0.0);
+        }
+    }
+
+    /// The model x encodes, with each vertex's weights renormalised to Σ = 1 (w = u² ≥ 0;
+    /// zero weights dropped). A vertex whose weights are all zero keeps `fallback`'s.
+    pub fn skinning(&self, x: &[f64], fallback: &Weights) -> Skinning {
+        let k = self.k;
+        let mut weights = Weights::zeros(self.n, k);
+        let mut pairs = Vec::with_capacity(k);
+        for i in 0..self.n {
+            pairs.clear();
+            let u = &x[i * k..(i + 1) * k];
+            let total: f64 = u.iter().map(|u| u * u).sum();
+            if total > 0.0 && total.is_finite() {
+                pairs.extend((0..k).map(|s| (self.slots[i * k + s] as usize, u[s] * u[s] / total)));
+                let sum: f64 = pairs.iter().map(|p| p.1).sum();
+                // put the rounding residue on the largest weight so Σ = 1 as exactly as f64 allows
+                let top = (0..k)
+                    .max_by(|&a, &b| pairs[a].1.total_cmp(&pairs[b].1))
+                    .unwrap_or(0);
+                pairs[top].1 += 1.0 - sum;
+            } else {
+                pairs.extend(fallback.vertex(i));
+            }
+            weights.set_vertex(i, &pairs);
+        }
+        let transforms = self
+            .eval_bones(x)
+            .iter()
+            .map(|b| BoneTransform::new(b.m, b.a - b.m * self.centre))
+            .collect();
+        Skinning {
+            num_bones: self.bones,
+            transforms,
+            weights,
+        }
+    }
+}
+
+/// The K slots (bones, u) of vertex i: the start's non-zero slots, then the bones that best
+/// move the vertex alone (smallest Σ_p ‖T_bᵖ vᵢᴿ − vᵢᵖ‖², ties by index), seeded small.
+fn vertex_pattern(anim: &Animation, start: &Skinning, i: usize, k: usize) -> (Vec<u32>, Vec<f64>) {
+    let mut bones = Vec::with_capacity(k);
+    let mut u = Vec::with_capacity(k);
+    for (b, w) in start.weights.vertex(i) {
+        if w > 0.0 && b < start.num_bones && !bones.contains(&(b as u32)) {
+            bones.push(b as u32);
+            u.push(w.sqrt());
+        }
+    }
+    if bones.len() < k {
+        let rest = &anim.rest[i];
+        let mut candidates: Vec<(f64, u32)> = (0..start.num_bones as u32)
+            .filter(|b| !bones.contains(b))
+            .map(|b| {
+                let e = (0..anim.num_frames())
+                    .map(|p| {
+                        (start.transform(p, b as usize).apply(rest) - anim.position(p, i))
+                            .norm_squared()
+                    })
+                    .sum::<f64>();
+                (e, b)
+            })
+            .collect();
+        candidates.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for &(_, b) in candidates.iter().take(k - bones.len()) {
+            bones.push(b);
+            u.push(EMPTY_SLOT_SEED);
+        }
+    }
+    bones.truncate(k);
+    u.truncate(k);
+    (bones, u)
+}
+
+/// Left Jacobian of the rotation exponential:
+/// J(ω) = I + ((1 − cos θ)/θ²)[ω]× + ((θ − sin θ)/θ³)[ω]×², θ = ‖ω‖ (Taylor series near 0).
+fn left_jacobian(w: &Vector3<f64>) -> Matrix3<f64> {
+    let t2 = w.norm_squared();
+    let (a, b) = if t2 < 1e-8 {
+        (0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0)
+    } else {
+        let t = t2.sqrt();
+        ((1.0 - t.cos()) / t2, (t - t.sin()) / (t2 * t))
+    };
+    let s = w.cross_matrix();
+    Matrix3::identity() + a * s + b * s * s
+}
+
+/// The rotation nearest to `m` in the Frobenius norm (U·diag(1, 1, ±1)·Vᵀ from the SVD).
+fn nearest_rotation(m: &Matrix3<f64>) -> Matrix3<f64> {
+    let svd = m.svd(true, true);
+    let (Some(mut u), Some(vt)) = (svd.u, svd.v_t) else {
+        return Matrix3::identity();
+    };
+    if (u * vt).determinant() < 0.0 {
+        let c = -u.column(2);
+        u.set_column(2, &c);
+    }
+    u * vt
+}
