@@ -8,8 +8,9 @@ use crate::error::{Error, Result};
 use crate::gltf_doc::GltfFile;
 use crate::gltf_json::{Accessor, Root};
 
-/// Largest element count accepted for one accessor (checked before allocating).
-pub const MAX_ELEMENTS: u64 = 1 << 26;
+/// Most values (count × components) accepted for one accessor, checked before allocating
+/// (2²⁶ f64 are 512 MiB).
+pub const MAX_VALUES: u64 = 1 << 26;
 
 /// A decoded accessor: `count` elements of `components` values, element-major, as f64
 /// (normalized integers already mapped to [0, 1] or [−1, 1]).
@@ -160,11 +161,14 @@ impl<'a> Accessors<'a> {
         if acc.count == 0 {
             return Err(self.err(index, what, "count is 0"));
         }
-        if acc.count > MAX_ELEMENTS {
+        if acc.count.saturating_mul(ncomp as u64) > MAX_VALUES {
             return Err(self.err(
                 index,
                 what,
-                format!("count {} exceeds the limit of {MAX_ELEMENTS}", acc.count),
+                format!(
+                    "count {} × {ncomp} components exceeds the limit of {MAX_VALUES} values",
+                    acc.count
+                ),
             ));
         }
         let count = acc.count as usize;
@@ -181,39 +185,43 @@ impl<'a> Accessors<'a> {
             }
         };
 
-        let mut values = vec![0.0; count * ncomp];
-        if let Some(view) = acc.buffer_view {
-            let (bytes, stride) = self.view_bytes(index, what, view)?;
-            let stride = match stride {
-                Some(s) if (s as usize) < elem_size => {
+        let mut values = match acc.buffer_view {
+            None => vec![0.0; count * ncomp],
+            Some(view) => {
+                let (bytes, stride) = self.view_bytes(index, what, view)?;
+                let stride = match stride {
+                    Some(s) if (s as usize) < elem_size => {
+                        return Err(self.err(
+                            index,
+                            what,
+                            format!("byteStride {s} is smaller than the {elem_size}-byte element"),
+                        ))
+                    }
+                    Some(s) => s as usize,
+                    None => elem_size,
+                };
+                let need = (stride as u128) * (count as u128 - 1) + elem_size as u128;
+                if acc.byte_offset as u128 + need > bytes.len() as u128 {
                     return Err(self.err(
                         index,
                         what,
-                        format!("byteStride {s} is smaller than the {elem_size}-byte element"),
-                    ))
-                }
-                Some(s) => s as usize,
-                None => elem_size,
-            };
-            let need = (stride as u128) * (count as u128 - 1) + elem_size as u128;
-            if acc.byte_offset as u128 + need > bytes.len() as u128 {
-                return Err(self.err(
-                    index,
-                    what,
-                    format!(
-                        "{count} elements of {elem_size} bytes (stride {stride}) from byte {} \
+                        format!(
+                            "{count} elements of {elem_size} bytes (stride {stride}) from byte {} \
                          exceed bufferView {view} of {} bytes",
-                        acc.byte_offset,
-                        bytes.len()
-                    ),
-                ));
+                            acc.byte_offset,
+                            bytes.len()
+                        ),
+                    ));
+                }
+                let base = acc.byte_offset as usize;
+                let mut values = vec![0.0; count * ncomp];
+                for (e, out) in values.chunks_exact_mut(ncomp).enumerate() {
+                    let at = base + e * stride;
+                    decode_elem(&bytes[at..at + elem_size], out);
+                }
+                values
             }
-            let base = acc.byte_offset as usize;
-            for (e, out) in values.chunks_exact_mut(ncomp).enumerate() {
-                let at = base + e * stride;
-                decode_elem(&bytes[at..at + elem_size], out);
-            }
-        }
+        };
         if let Some(sparse) = &acc.sparse {
             if sparse.count == 0 || sparse.count > acc.count {
                 return Err(self.err(

@@ -67,8 +67,8 @@ pub fn read_pc2(path: &Path) -> Result<Pc2> {
             "{points} points × {samples} samples: nothing to read"
         )));
     }
-    let expected = 32 + points as u64 * samples as u64 * 12;
-    if (bytes.len() as u64) < expected {
+    let expected = 32 + points as u128 * samples as u128 * 12;
+    if (bytes.len() as u128) < expected {
         return Err(bad(format!(
             "{points} points × {samples} samples need {expected} bytes, the file has {}",
             bytes.len()

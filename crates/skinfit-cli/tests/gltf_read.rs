@@ -1,0 +1,614 @@
+//! The glTF reader on small documents built here: interpolation modes, hierarchy, skins,
+//! sparse and quantized accessors, buffer sources, and malformed input (errors, no panics).
+
+use serde_json::{json, Value};
+use skinfit_cli::gltf_accessor::Accessors;
+use skinfit_cli::gltf_doc::GltfFile;
+use skinfit_cli::gltf_read::{read_gltf, ReadOptions};
+use skinfit_cli::source::SkeletonParent;
+use std::path::{Path, PathBuf};
+
+/// A glTF document under construction: JSON plus one binary buffer.
+struct Doc {
+    json: Value,
+    bin: Vec<u8>,
+}
+
+impl Doc {
+    fn new() -> Self {
+        Doc {
+            json: json!({"asset": {"version": "2.0"}, "accessors": [], "bufferViews": [], "scene": 0}),
+            bin: Vec::new(),
+        }
+    }
+
+    fn push(&mut self, key: &str, v: Value) -> usize {
+        let a = self.json[key].as_array_mut().unwrap();
+        a.push(v);
+        a.len() - 1
+    }
+
+    /// A buffer view over `bytes` (4-byte aligned).
+    fn view(&mut self, bytes: &[u8], stride: Option<usize>) -> usize {
+        while !self.bin.len().is_multiple_of(4) {
+            self.bin.push(0);
+        }
+        let off = self.bin.len();
+        self.bin.extend_from_slice(bytes);
+        let mut v = json!({"buffer": 0, "byteOffset": off, "byteLength": bytes.len()});
+        if let Some(s) = stride {
+            v["byteStride"] = json!(s);
+        }
+        self.push("bufferViews", v)
+    }
+
+    fn accessor(
+        &mut self,
+        bytes: &[u8],
+        ctype: u32,
+        kind: &str,
+        count: usize,
+        normalized: bool,
+    ) -> usize {
+        let view = self.view(bytes, None);
+        self.push(
+            "accessors",
+            json!({"bufferView": view, "componentType": ctype, "type": kind, "count": count, "normalized": normalized}),
+        )
+    }
+
+    fn floats(&mut self, data: &[f32], kind: &str) -> usize {
+        let comps = match kind {
+            "SCALAR" => 1,
+            "VEC2" => 2,
+            "VEC3" => 3,
+            "VEC4" => 4,
+            _ => 16,
+        };
+        let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.accessor(&bytes, 5126, kind, data.len() / comps, false)
+    }
+
+    fn indices(&mut self, data: &[u16]) -> usize {
+        let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.accessor(&bytes, 5123, "SCALAR", data.len(), false)
+    }
+
+    fn finish_json(&self) -> Value {
+        let mut j = self.json.clone();
+        j["buffers"] = json!([{"byteLength": self.bin.len()}]);
+        j
+    }
+
+    fn glb(&self) -> Vec<u8> {
+        let mut js = serde_json::to_vec(&self.finish_json()).unwrap();
+        while !js.len().is_multiple_of(4) {
+            js.push(b' ');
+        }
+        let mut bin = self.bin.clone();
+        while !bin.len().is_multiple_of(4) {
+            bin.push(0);
+        }
+        let total = 12 + 8 + js.len() + 8 + bin.len();
+        let mut out = Vec::new();
+        out.extend_from_slice(b"glTF");
+        out.extend_from_slice(&2u32.to_le_bytes());
+        out.extend_from_slice(&(total as u32).to_le_bytes());
+        out.extend_from_slice(&(js.len() as u32).to_le_bytes());
+        out.extend_from_slice(b"JSON");
+        out.extend_from_slice(&js);
+        out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+        out.extend_from_slice(b"BIN\0");
+        out.extend_from_slice(&bin);
+        out
+    }
+
+    fn write_glb(&self, dir: &Path, name: &str) -> PathBuf {
+        let p = dir.join(name);
+        std::fs::write(&p, self.glb()).unwrap();
+        p
+    }
+
+    /// A .gltf whose buffer is a base64 data URI.
+    fn write_data_uri(&self, dir: &Path, name: &str) -> PathBuf {
+        use base64::Engine;
+        let mut j = self.finish_json();
+        let b64 = base64::engine::general_purpose::STANDARD.encode(&self.bin);
+        j["buffers"][0]["uri"] = json!(format!("data:application/octet-stream;base64,{b64}"));
+        let p = dir.join(name);
+        std::fs::write(&p, serde_json::to_vec(&j).unwrap()).unwrap();
+        p
+    }
+
+    /// A .gltf with its buffer in an external file `bin_name` (URI percent-encoded).
+    fn write_external(&self, dir: &Path, name: &str, bin_name: &str) -> PathBuf {
+        let mut j = self.finish_json();
+        j["buffers"][0]["uri"] = json!(bin_name.replace(' ', "%20"));
+        std::fs::write(dir.join(bin_name), &self.bin).unwrap();
+        let p = dir.join(name);
+        std::fs::write(&p, serde_json::to_vec(&j).unwrap()).unwrap();
+        p
+    }
+}
+
+const TRI: [f32; 9] = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+
+/// A triangle with two POSITION morph targets (+x and +y·2 on every vertex) on node 1, a
+/// child of node 0 (translated by (0, 0, 5)), weights animated by `interp` with keys at
+/// 0, 1, 2 s: (0,0), (1,0.5), (0,1) (CUBICSPLINE: those values with tangents `tangent`).
+fn morph_doc(interp: &str, tangent: f32) -> Doc {
+    let mut d = Doc::new();
+    let pos = d.floats(&TRI, "VEC3");
+    let t0 = d.floats(&[1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0], "VEC3");
+    let t1 = d.floats(&[0.0, 2.0, 0.0, 0.0, 2.0, 0.0, 0.0, 2.0, 0.0], "VEC3");
+    let idx = d.indices(&[0, 1, 2]);
+    let keys = d.floats(&[0.0, 1.0, 2.0], "SCALAR");
+    let vals: Vec<f32> = [[0.0, 0.0], [1.0, 0.5], [0.0, 1.0]]
+        .iter()
+        .flat_map(|v| {
+            if interp == "CUBICSPLINE" {
+                vec![tangent, tangent, v[0], v[1], tangent, tangent]
+            } else {
+                v.to_vec()
+            }
+        })
+        .collect();
+    let out = d.floats(&vals, "SCALAR");
+    d.json["meshes"] = json!([{"primitives": [{"attributes": {"POSITION": pos}, "indices": idx,
+        "targets": [{"POSITION": t0}, {"POSITION": t1}]}], "weights": [0.0, 0.0]}]);
+    d.json["nodes"] =
+        json!([{"children": [1], "translation": [0.0, 0.0, 5.0]}, {"mesh": 0, "name": "tri"}]);
+    d.json["scenes"] = json!([{"nodes": [0]}]);
+    d.json["animations"] = json!([{"name": "w", "samplers": [{"input": keys, "output": out, "interpolation": interp}],
+        "channels": [{"sampler": 0, "target": {"node": 1, "path": "weights"}}]}]);
+    d
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() < 1e-6
+}
+
+/// Vertex 0 of every frame, world space.
+fn vertex0(path: &Path, opts: &ReadOptions) -> Vec<[f32; 3]> {
+    let s = read_gltf(path, opts).unwrap();
+    let n = s.num_vertices();
+    s.world_frames().chunks(n).map(|f| f[0]).collect()
+}
+
+#[test]
+fn morph_weights_linear_step_cubic() {
+    let dir = tempfile::tempdir().unwrap();
+    let fps = ReadOptions {
+        fps: Some(2.0),
+        ..Default::default()
+    };
+    // world = (w0, 2·w1, 5) for vertex 0.
+    let lin = vertex0(
+        &morph_doc("LINEAR", 0.0).write_glb(dir.path(), "lin.glb"),
+        &fps,
+    );
+    let expect_lin = [(0.0, 0.0), (0.5, 0.25), (1.0, 0.5), (0.5, 0.75), (0.0, 1.0)];
+    assert_eq!(lin.len(), 5);
+    for (v, (w0, w1)) in lin.iter().zip(expect_lin) {
+        assert!(
+            close(v[0] as f64, w0) && close(v[1] as f64, 2.0 * w1) && close(v[2] as f64, 5.0),
+            "{v:?}"
+        );
+    }
+    let step = vertex0(
+        &morph_doc("STEP", 0.0).write_glb(dir.path(), "step.glb"),
+        &fps,
+    );
+    let expect_step = [(0.0, 0.0), (0.0, 0.0), (1.0, 0.5), (1.0, 0.5), (0.0, 1.0)];
+    for (v, (w0, w1)) in step.iter().zip(expect_step) {
+        assert!(
+            close(v[0] as f64, w0) && close(v[1] as f64, 2.0 * w1),
+            "{v:?}"
+        );
+    }
+    // Hermite with all tangents 1: at u = 0.5 between keys 0 and 1 (Δt = 1),
+    // w = 0.5·(v0 + v1) + 0.125·(b0 − a1)·Δt = 0.5·v0 + 0.5·v1 (b0 = a1).
+    let cubic = vertex0(
+        &morph_doc("CUBICSPLINE", 1.0).write_glb(dir.path(), "cubic.glb"),
+        &fps,
+    );
+    assert!(
+        close(cubic[1][0] as f64, 0.5) && close(cubic[1][1] as f64, 0.5),
+        "{:?}",
+        cubic[1]
+    );
+    assert!(close(cubic[2][0] as f64, 1.0) && close(cubic[4][1] as f64, 2.0));
+    // Zero tangents at u = 0.25: s = 3u² − 2u³ = 0.15625 of the way.
+    let cubic0 = vertex0(
+        &morph_doc("CUBICSPLINE", 0.0).write_glb(dir.path(), "cubic0.glb"),
+        &ReadOptions {
+            fps: Some(4.0),
+            ..Default::default()
+        },
+    );
+    assert!(close(cubic0[1][0] as f64, 0.15625), "{:?}", cubic0[1]);
+}
+
+#[test]
+fn morph_group_is_local_with_node_parent() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = read_gltf(
+        &morph_doc("LINEAR", 0.0).write_glb(dir.path(), "m.glb"),
+        &ReadOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(s.groups.len(), 1);
+    let g = &s.groups[0];
+    assert_eq!(g.parent, SkeletonParent::Node(1));
+    assert_eq!(s.clips[0].times, vec![0.0, 1.0, 2.0]);
+    // Local frames exclude the parent's translation; to_world adds it.
+    assert_eq!(g.animation.frame(1)[0], [1.0, 1.0, 0.0]);
+    assert!(close(g.to_world[1][(2, 3)], 5.0));
+    assert_eq!(g.animation.rest[1].x, 1.0);
+    assert_eq!(g.animation.triangles, vec![[0, 1, 2]]);
+    // merge: world space.
+    let m = read_gltf(
+        &morph_doc("LINEAR", 0.0).write_glb(dir.path(), "m2.glb"),
+        &ReadOptions {
+            merge: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(m.groups[0].parent, SkeletonParent::World);
+    assert_eq!(m.groups[0].animation.frame(1)[0], [1.0, 1.0, 5.0]);
+    assert_eq!(m.world_frames(), s.world_frames());
+}
+
+/// Two joints: node 1 (root joint at the origin, translation animated) and node 2 (child at
+/// x = 1, rotation about z animated by `interp` from identity to 90°, keys at 0 and 1 s).
+/// The mesh node 0 has a translation, which skinning ignores. Vertex 0 at (2,0,0) is fully
+/// on joint 1, vertex 1 at (0,0,0) on joint 0, vertex 2 at (1,1,0) half and half.
+fn skin_doc(interp: &str) -> Doc {
+    let mut d = Doc::new();
+    let pos = d.floats(&[2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0], "VEC3");
+    let joints = d.accessor(
+        &[1, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0],
+        5121,
+        "VEC4",
+        3,
+        false,
+    );
+    // Weights as normalized u8 (KHR_mesh_quantization style): 255 = 1, 128+127.
+    let weights = d.accessor(
+        &[255, 0, 0, 0, 255, 0, 0, 0, 128, 127, 0, 0],
+        5121,
+        "VEC4",
+        3,
+        true,
+    );
+    let mut ibm = vec![0f32; 32];
+    for j in 0..2 {
+        for k in 0..4 {
+            ibm[16 * j + 5 * k] = 1.0;
+        }
+    }
+    ibm[16 + 12] = -1.0; // joint 1 bind global = T(1,0,0)
+    let ibm = d.floats(&ibm, "MAT4");
+    let keys = d.floats(&[0.0, 1.0], "SCALAR");
+    let h = std::f32::consts::FRAC_1_SQRT_2;
+    let rot = if interp == "CUBICSPLINE" {
+        let z = [0.0f32; 4];
+        [z, [0.0, 0.0, 0.0, 1.0], z, z, [0.0, 0.0, h, h], z].concat()
+    } else {
+        vec![0.0, 0.0, 0.0, 1.0, 0.0, 0.0, h, h]
+    };
+    let rot = d.floats(&rot, "VEC4");
+    let tr = d.floats(&[0.0, 0.0, 0.0, 0.0, 0.0, 3.0], "VEC3");
+    d.json["meshes"] = json!([{"primitives": [{"attributes": {"POSITION": pos, "JOINTS_0": joints, "WEIGHTS_0": weights}}]}]);
+    d.json["skins"] = json!([{"joints": [1, 2], "inverseBindMatrices": ibm}]);
+    d.json["nodes"] = json!([{"mesh": 0, "skin": 0, "translation": [10.0, 0.0, 0.0]}, {"children": [2]}, {"translation": [1.0, 0.0, 0.0]}]);
+    d.json["scenes"] = json!([{"nodes": [0, 1]}]);
+    d.json["animations"] = json!([{"samplers": [{"input": keys, "output": rot, "interpolation": interp}, {"input": keys, "output": tr}],
+        "channels": [{"sampler": 0, "target": {"node": 2, "path": "rotation"}}, {"sampler": 1, "target": {"node": 1, "path": "translation"}}]}]);
+    d
+}
+
+#[test]
+fn skinned_rotation_linear_step_cubic() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = ReadOptions {
+        fps: Some(4.0),
+        ..Default::default()
+    };
+    for interp in ["LINEAR", "STEP", "CUBICSPLINE"] {
+        let s = read_gltf(&skin_doc(interp).write_glb(dir.path(), "s.glb"), &opts).unwrap();
+        assert_eq!(s.clips[0].name, "animation_0");
+        let g = &s.groups[0];
+        assert_eq!(g.parent, SkeletonParent::World);
+        assert_eq!(g.animation.num_frames(), 5);
+        for p in 0..5 {
+            let u = p as f64 / 4.0;
+            let theta = match interp {
+                "LINEAR" => u * std::f64::consts::FRAC_PI_2,
+                "STEP" if p < 4 => 0.0,
+                "STEP" => std::f64::consts::FRAC_PI_2,
+                _ => {
+                    // normalize((1 − s)·q0 + s·q1), s = 3u² − 2u³ (zero tangents).
+                    let s = 3.0 * u * u - 2.0 * u * u * u;
+                    let h = std::f64::consts::FRAC_1_SQRT_2;
+                    let (z, w) = (s * h, 1.0 - s + s * h);
+                    2.0 * z.atan2(w)
+                }
+            };
+            let tz = 3.0 * u;
+            let v = g.animation.frame(p);
+            let want0 = [1.0 + theta.cos(), theta.sin(), tz];
+            for c in 0..3 {
+                assert!(
+                    close(v[0][c] as f64, want0[c]),
+                    "{interp} frame {p}: {:?} vs {want0:?}",
+                    v[0]
+                );
+            }
+            assert!(close(v[1][2] as f64, tz) && close(v[1][0] as f64, 0.0));
+            // vertex 2: 128/255 on joint 0, giving (1, 1); 127/255 on joint 1, giving
+            // T(1,0,0)·R(θ)·(0, 1, 0) = (1 − sin θ, cos θ).
+            let (w0, w1) = (128.0 / 255.0, 127.0 / 255.0);
+            let x = w0 + w1 * (1.0 - theta.sin());
+            let y = w0 + w1 * theta.cos();
+            assert!(
+                close(v[2][0] as f64, x) && close(v[2][1] as f64, y),
+                "{interp} {p}: {:?}",
+                v[2]
+            );
+        }
+        // The rig reproduces the frames: Σ w S_j rest.
+        let rig = g.rig.as_ref().unwrap();
+        assert_eq!(rig.joints, vec![1, 2]);
+        let again = rig.skinning.deform_all(&g.animation.rest);
+        for (a, b) in again.iter().zip(&g.animation.frames) {
+            assert!((0..3).all(|c| (a[c] - b[c]).abs() < 1e-6));
+        }
+    }
+}
+
+#[test]
+fn sparse_and_quantized_accessors() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut d = Doc::new();
+    // i8 normalized VEC3 with byteStride 4: (−128 → −1, 127 → 1, 0).
+    let v = d.view(&[0x80, 0x7f, 0x00, 0xee, 0x40, 0xc0, 0x00, 0xee], Some(4));
+    let a_i8 = d.push("accessors", json!({"bufferView": v, "componentType": 5120, "normalized": true, "type": "VEC3", "count": 2}));
+    let a_u16n = d.accessor(&[0xff, 0xff, 0x00, 0x00], 5123, "VEC2", 1, true);
+    let a_i16n = d.accessor(&[0x00, 0x80, 0xff, 0x7f], 5122, "VEC2", 1, true);
+    let a_u32 = d.accessor(&70000u32.to_le_bytes(), 5125, "SCALAR", 1, false);
+    // MAT2 of i8: each column padded to 4 bytes.
+    let a_mat2 = d.accessor(&[1, 2, 0, 0, 3, 4, 0, 0], 5120, "MAT2", 1, false);
+    // Sparse without bufferView: zeros with element 2 = (7, 8, 9).
+    let si = d.view(&2u16.to_le_bytes(), None);
+    let sv = d.view(
+        &[7f32, 8.0, 9.0]
+            .iter()
+            .flat_map(|x| x.to_le_bytes())
+            .collect::<Vec<_>>(),
+        None,
+    );
+    let a_sparse = d.push("accessors", json!({"componentType": 5126, "type": "VEC3", "count": 3,
+        "sparse": {"count": 1, "indices": {"bufferView": si, "componentType": 5123}, "values": {"bufferView": sv}}}));
+    let base = d.floats(&[1.0; 9], "VEC3");
+    let a_sparse_on_base = d.push("accessors", json!({"bufferView": d.json["accessors"][base]["bufferView"], "componentType": 5126, "type": "VEC3", "count": 3,
+        "sparse": {"count": 1, "indices": {"bufferView": si, "componentType": 5123}, "values": {"bufferView": sv}}}));
+    let path = d.write_glb(dir.path(), "acc.glb");
+    let file = GltfFile::load(&path).unwrap();
+    let root = file.root().unwrap();
+    let acc = Accessors::new(&file, &root);
+    let r = |i: usize| acc.read(i, "test").unwrap().values;
+    assert_eq!(
+        r(a_i8),
+        vec![-1.0, 1.0, 0.0, 64.0 / 127.0, -64.0 / 127.0, 0.0]
+    );
+    assert_eq!(r(a_u16n), vec![1.0, 0.0]);
+    assert_eq!(r(a_i16n), vec![-1.0, 1.0]);
+    assert_eq!(r(a_u32), vec![70000.0]);
+    assert_eq!(r(a_mat2), vec![1.0, 2.0, 3.0, 4.0]);
+    assert_eq!(
+        r(a_sparse),
+        vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 7.0, 8.0, 9.0]
+    );
+    assert_eq!(
+        r(a_sparse_on_base),
+        vec![1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 7.0, 8.0, 9.0]
+    );
+}
+
+#[test]
+fn sparse_morph_target_and_quantized_weights() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut d = Doc::new();
+    let pos = d.floats(&TRI, "VEC3");
+    let si = d.view(&[1u8], None);
+    let sv = d.view(
+        &[0f32, 0.0, 4.0]
+            .iter()
+            .flat_map(|x| x.to_le_bytes())
+            .collect::<Vec<_>>(),
+        None,
+    );
+    let target = d.push("accessors", json!({"componentType": 5126, "type": "VEC3", "count": 3,
+        "sparse": {"count": 1, "indices": {"bufferView": si, "componentType": 5121}, "values": {"bufferView": sv}}}));
+    let keys = d.floats(&[0.0, 1.0], "SCALAR");
+    let out = d.accessor(&[0, 255], 5121, "SCALAR", 2, true);
+    d.json["meshes"] = json!([{"primitives": [{"attributes": {"POSITION": pos}, "targets": [{"POSITION": target}]}]}]);
+    d.json["nodes"] = json!([{"mesh": 0}]);
+    d.json["scenes"] = json!([{"nodes": [0]}]);
+    d.json["animations"] = json!([{"samplers": [{"input": keys, "output": out}], "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}]}]);
+    let s = read_gltf(&d.write_glb(dir.path(), "sp.glb"), &ReadOptions::default()).unwrap();
+    let f = s.world_frames();
+    assert_eq!(
+        &f[3..6],
+        &[[0.0, 0.0, 0.0], [1.0, 0.0, 4.0], [0.0, 1.0, 0.0]]
+    );
+    // implicit indices
+    assert_eq!(s.groups[0].animation.triangles, vec![[0, 1, 2]]);
+}
+
+#[test]
+fn buffers_from_data_uri_and_external_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = morph_doc("LINEAR", 0.0);
+    let glb = read_gltf(&d.write_glb(dir.path(), "a.glb"), &ReadOptions::default())
+        .unwrap()
+        .world_frames();
+    let uri = read_gltf(
+        &d.write_data_uri(dir.path(), "b.gltf"),
+        &ReadOptions::default(),
+    )
+    .unwrap()
+    .world_frames();
+    let ext = read_gltf(
+        &d.write_external(dir.path(), "c.gltf", "my data.bin"),
+        &ReadOptions::default(),
+    )
+    .unwrap()
+    .world_frames();
+    assert_eq!(glb, uri);
+    assert_eq!(glb, ext);
+}
+
+#[test]
+fn clips_concatenate_and_select() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut d = morph_doc("LINEAR", 0.0);
+    let keys = d.floats(&[0.0, 0.5], "SCALAR");
+    let out = d.floats(&[0.0, 1.0, 1.0, 1.0], "SCALAR");
+    let anims = d.json["animations"].as_array_mut().unwrap();
+    anims.push(json!({"name": "second", "samplers": [{"input": keys, "output": out}], "channels": [{"sampler": 0, "target": {"node": 1, "path": "weights"}}]}));
+    let path = d.write_glb(dir.path(), "two.glb");
+    let s = read_gltf(&path, &ReadOptions::default()).unwrap();
+    let names: Vec<&str> = s.clips.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(names, ["w", "second"]);
+    let a = &s.groups[0].animation;
+    assert_eq!(a.num_frames(), 5);
+    assert_eq!((a.clips[1].name.as_str(), a.clips[1].start), ("second", 3));
+    assert_eq!(a.frame(4)[0], [1.0, 2.0, 0.0]);
+    let one = read_gltf(
+        &path,
+        &ReadOptions {
+            clip: Some("second".into()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(one.clips.len(), 1);
+    assert_eq!(one.clips[0].animation, Some(1));
+    // frame 0 of the second clip is the rest
+    assert_eq!(one.groups[0].animation.rest[0].y, 2.0);
+    let err = read_gltf(
+        &path,
+        &ReadOptions {
+            clip: Some("nope".into()),
+            ..Default::default()
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("w, second"), "{err}");
+}
+
+/// The error message of reading `d` (as .glb), which must fail.
+fn fails(d: &Doc, dir: &Path) -> String {
+    read_gltf(&d.write_glb(dir, "bad.glb"), &ReadOptions::default())
+        .unwrap_err()
+        .to_string()
+}
+
+#[test]
+fn malformed_documents_are_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let good = morph_doc("LINEAR", 0.0);
+    let bytes = good.glb();
+    let write = |name: &str, b: &[u8]| {
+        let p = dir.join(name);
+        std::fs::write(&p, b).unwrap();
+        read_gltf(&p, &ReadOptions::default())
+            .unwrap_err()
+            .to_string()
+    };
+    assert!(write("t.glb", &bytes[..bytes.len() - 7]).contains("truncated"));
+    assert!(write("t2.glb", &bytes[..5]).contains("truncated"));
+    let mut magic = bytes.clone();
+    magic[0] = b'x';
+    assert!(write("m.glb", &magic).contains("magic"));
+    let mut lying = bytes.clone();
+    lying[12..16].copy_from_slice(&100000u32.to_le_bytes());
+    assert!(write("l.glb", &lying).contains("runs past"));
+    assert!(write("j.gltf", b"{\"asset\": ").contains("invalid JSON"));
+
+    let mut d = morph_doc("LINEAR", 0.0);
+    d.json["accessors"][0]["byteOffset"] = json!(4096);
+    let e = fails(&d, dir);
+    assert!(
+        e.contains("accessor 0 (POSITION of mesh 0 primitive 0)") && e.contains("exceed"),
+        "{e}"
+    );
+
+    let mut d = morph_doc("LINEAR", 0.0);
+    d.json["bufferViews"][0]["byteLength"] = json!(1 << 20);
+    assert!(fails(&d, dir).contains("exceeds buffer 0"));
+
+    let mut d = morph_doc("LINEAR", 0.0);
+    let idx = d.indices(&[0, 1, 3]);
+    d.json["meshes"][0]["primitives"][0]["indices"] = json!(idx);
+    assert!(fails(&d, dir).contains("not below 3"));
+
+    let mut d = morph_doc("LINEAR", 0.0);
+    let out = d.floats(&[0.0, 1.0, 2.0], "SCALAR");
+    d.json["animations"][0]["samplers"][0]["output"] = json!(out);
+    assert!(fails(&d, dir).contains("input/output length mismatch"));
+
+    let mut d = morph_doc("LINEAR", 0.0);
+    let keys = d.floats(&[0.0, 1.0, 1.0], "SCALAR");
+    d.json["animations"][0]["samplers"][0]["input"] = json!(keys);
+    assert!(fails(&d, dir).contains("not increasing"));
+
+    let mut d = morph_doc("LINEAR", 0.0);
+    let pos = d.floats(&[f32::NAN, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0], "VEC3");
+    d.json["meshes"][0]["primitives"][0]["attributes"]["POSITION"] = json!(pos);
+    assert!(fails(&d, dir).contains("not finite"));
+
+    let mut d = morph_doc("LINEAR", 0.0);
+    d.json["accessors"][0]["count"] = json!(0);
+    assert!(fails(&d, dir).contains("count is 0"));
+
+    let mut d = morph_doc("LINEAR", 0.0);
+    d.json["accessors"][0]["count"] = json!(1u64 << 40);
+    d.json["accessors"][0]
+        .as_object_mut()
+        .unwrap()
+        .remove("bufferView");
+    assert!(fails(&d, dir).contains("exceeds the limit"));
+
+    let mut d = morph_doc("LINEAR", 0.0);
+    d.json.as_object_mut().unwrap().remove("animations");
+    assert!(fails(&d, dir).contains("no animation"));
+
+    let mut d = morph_doc("LINEAR", 0.0);
+    d.json["nodes"][0]["children"] = json!([0]);
+    assert!(!fails(&d, dir).is_empty());
+
+    let mut d = morph_doc("LINEAR", 0.0);
+    d.json["meshes"][0]["primitives"][0]["mode"] = json!(1);
+    assert!(fails(&d, dir).contains("only TRIANGLES"));
+
+    let mut d = skin_doc("LINEAR");
+    d.json["skins"][0]["joints"] = json!([1]);
+    assert!(fails(&d, dir).contains("not below 1"));
+
+    // buffers: missing external file, bad base64
+    let p = good.write_external(dir, "ext.gltf", "gone.bin");
+    std::fs::remove_file(dir.join("gone.bin")).unwrap();
+    let e = read_gltf(&p, &ReadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("gone.bin"), "{e}");
+    let mut j = good.finish_json();
+    j["buffers"][0]["uri"] = json!("data:application/octet-stream;base64,@@@@");
+    assert!(write("b64.gltf", &serde_json::to_vec(&j).unwrap()).contains("base64"));
+}
