@@ -1,0 +1,98 @@
+//! criterion benchmarks of the linear method: whole fits on the real data sets, and the inner
+//! kernels (initial clustering, one weight update, one bone update) on horse-gallop.
+//!
+//! The data sets are read from `../shared/data` beside the checkout (or `$SKINFIT_DATA`); a
+//! missing one is skipped with a message. Sample sizes are kept small: 2 cores.
+//! Run with `cargo bench --bench fit` (one group: `cargo bench --bench fit -- kernels`).
+
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use skinfit_cli::meshseq::read_point_cache;
+use skinfit_core::{bones, init, linear, weights, Animation, BoneModel, FitOptions};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// (name, point cache under the data folder (its rest mesh beside it), bones)
+const CASES: [(&str, &str, usize); 3] = [
+    ("horse-gallop", "meshseq/horse-gallop.pc2", 20),
+    ("dembones-bone", "meshseq/dembones-bone.pc2", 10),
+    ("tree5k", "synthetic/tree5k.pc2", 20),
+];
+
+fn data_dir() -> PathBuf {
+    std::env::var_os("SKINFIT_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"))
+}
+
+/// The animation `skinfit compress NAME.pc2 --mesh NAME.obj` fits (read by the CLI's own
+/// reader). None, with a message, when the files are absent.
+fn load(rel: &str) -> Option<Animation> {
+    let pc2 = data_dir().join(rel);
+    let obj = pc2.with_extension("obj");
+    if !pc2.is_file() || !obj.is_file() {
+        eprintln!("skip: {} or its .obj is absent", pc2.display());
+        return None;
+    }
+    let source = read_point_cache(&pc2, &obj, None).unwrap();
+    source.groups.into_iter().next().map(|g| g.animation)
+}
+
+fn options(bones: usize) -> FitOptions {
+    FitOptions {
+        bones,
+        max_influences: 4,
+        ..FitOptions::default()
+    }
+}
+
+/// The whole linear method with the default options (clustering, then ALS to convergence).
+fn fits(c: &mut Criterion) {
+    let mut group = c.benchmark_group("linear-fit");
+    group.sample_size(10).warm_up_time(Duration::from_secs(1));
+    group.measurement_time(Duration::from_secs(10));
+    for (name, rel, b) in CASES {
+        let Some(anim) = load(rel) else { continue };
+        let opts = options(b);
+        group.bench_function(name, |bench| {
+            bench.iter(|| skinfit_core::fit(&anim, &opts, None, &|_| {}).unwrap())
+        });
+    }
+    group.finish();
+}
+
+/// One step of each kernel on horse-gallop (B = 20, K = 4), from the clustering's start.
+fn kernels(c: &mut Criterion) {
+    let Some(anim) = load(CASES[0].1) else { return };
+    let opts = options(CASES[0].2);
+    let start = init::initialise(&anim, &opts, None).unwrap();
+    let mut group = c.benchmark_group("kernels");
+    group.sample_size(10).warm_up_time(Duration::from_secs(1));
+    group.measurement_time(Duration::from_secs(5));
+    group.bench_function("init-cluster", |bench| {
+        bench.iter(|| init::initialise(&anim, &opts, None).unwrap())
+    });
+    group.bench_function("weight-update", |bench| {
+        bench.iter_batched(
+            || start.clone(),
+            |mut s| {
+                weights::update(&anim, &mut s, opts.max_influences, None);
+                s
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    group.bench_function("bone-update-rigid", |bench| {
+        bench.iter_batched(
+            || start.clone(),
+            |mut s| {
+                bones::update(&anim, &mut s, BoneModel::Rigid, linear::RIGID_SWEEPS).unwrap();
+                s
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    group.finish();
+}
+
+criterion_group!(benches, fits, kernels);
+criterion_main!(benches);
