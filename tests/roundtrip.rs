@@ -9,7 +9,9 @@ use skinfit_core::{fit, FitOptions};
 use std::path::Path;
 
 fn sample(name: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("samples").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("samples")
+        .join(name)
 }
 
 fn round_trip(name: &str, opts: &FitOptions, format: Format, ext: &str) {
@@ -17,7 +19,16 @@ fn round_trip(name: &str, opts: &FitOptions, format: Format, ext: &str) {
     let fits: Vec<_> = src
         .groups
         .iter()
-        .map(|g| fit(&g.animation, opts, g.rig.as_ref().map(|r| &r.skinning), &|_| {}).unwrap().skinning)
+        .map(|g| {
+            fit(
+                &g.animation,
+                opts,
+                g.rig.as_ref().map(|r| &r.skinning),
+                &|_| {},
+            )
+            .unwrap()
+            .skinning
+        })
         .collect();
     let bytes = write_skinned(&src, &fits, format).unwrap();
     let dir = tempfile::tempdir().unwrap();
@@ -33,24 +44,45 @@ fn round_trip(name: &str, opts: &FitOptions, format: Format, ext: &str) {
     }
     let vs_model = compare_sources(&model, &written).unwrap().metrics;
     let vs_input = compare_sources(&src, &written).unwrap().metrics;
-    assert!(vs_model.erms_diag < 1e-3, "{name}: written file differs from the model by {vs_model:?}");
-    assert!(vs_input.erms_diag < 10.0, "{name}: fit is poor: {vs_input:?}");
+    assert!(
+        vs_model.erms_diag < 1e-3,
+        "{name}: written file differs from the model by {vs_model:?}"
+    );
+    assert!(
+        vs_input.erms_diag < 10.0,
+        "{name}: fit is poor: {vs_input:?}"
+    );
 }
 
 #[test]
 fn morph_sample_round_trips_as_glb() {
-    let opts = FitOptions { bones: 8, ..FitOptions::default() };
+    let opts = FitOptions {
+        bones: 8,
+        ..FitOptions::default()
+    };
     round_trip("dembones-bone.glb", &opts, Format::Glb, "glb");
 }
 
 #[test]
 fn gltf_with_external_buffer_round_trips_as_gltf() {
-    let opts = FitOptions { bones: 4, ..FitOptions::default() };
-    round_trip("AnimatedMorphCube/AnimatedMorphCube.gltf", &opts, Format::Gltf, "gltf");
+    let opts = FitOptions {
+        bones: 4,
+        ..FitOptions::default()
+    };
+    round_trip(
+        "AnimatedMorphCube/AnimatedMorphCube.gltf",
+        &opts,
+        Format::Gltf,
+        "gltf",
+    );
 }
 
 #[test]
 fn skinned_sample_round_trips_with_eight_influences() {
-    let opts = FitOptions { bones: 8, max_influences: 8, ..FitOptions::default() };
+    let opts = FitOptions {
+        bones: 8,
+        max_influences: 8,
+        ..FitOptions::default()
+    };
     round_trip("RiggedSimple/RiggedSimple.glb", &opts, Format::Glb, "glb");
 }
