@@ -41,7 +41,10 @@ pub enum Method {
 pub struct LbfgsOptions {
     /// Stop when (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ ftol.
     pub ftol: f64,
-    /// λ, the weight of the affinity penalty λ Σᵢ (Σ_b w_ib − 1)².
+    /// λ, the weight of the affinity penalty λ Σᵢ (Σ_b w_ib − 1)² (default 100). In squared
+    /// model units: the data term of a vertex scales like P·‖v‖², so a weaker λ lets Σw drift
+    /// (the renormalised result then gets worse: λ = 10 on horse-gallop), a much stronger one
+    /// slows L-BFGS down. 100 suits models of unit size (horse-gallop, dembones-bone).
     pub lambda: f64,
     /// Iteration cap.
     pub max_iterations: u64,
@@ -53,7 +56,7 @@ impl Default for LbfgsOptions {
     fn default() -> Self {
         Self {
             ftol: 1e-9,
-            lambda: 10.0,
+            lambda: 100.0,
             max_iterations: 200,
             memory: 10,
         }

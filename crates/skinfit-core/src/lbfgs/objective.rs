@@ -11,12 +11,18 @@
 //! - Weights: w = u², so w ≥ 0 for every x and the line search never meets a constraint. A
 //!   slot at u = 0 has zero gradient, so slots that start empty are seeded at u = 10⁻² (w = 10⁻⁴)
 //!   to let them grow when that helps.
-//! - Bones work on the centred rest pose x̃ᵢ = vᵢᴿ − c (c = rest centroid): T(vᴿ) = M x̃ + a with
-//!   a = c + s·τ (s = rest bounding-box diagonal). This is the same map as M vᴿ + t with
-//!   t = a − M c; it only makes rotations and translations decouple and τ dimensionless.
-//!   - rigid (D = 6): x = (ω, τ), M = exp([ω]×)·R₀, so M is exactly a rotation; R₀ is the start
-//!     rotation, and [`Objective::recentre`] folds ω into it.
-//!   - affine (D = 12): x = (M row-major, τ).
+//! - Bone b turns about its own centre c_b (the w²-weighted centroid of its vertices at the
+//!   start): T(vᴿ) = M (vᴿ − c_b) + a, i.e. t = a − M c_b. Turning about c_b instead of the origin
+//!   makes rotation and translation nearly independent (their Gauss–Newton cross terms vanish).
+//!   - rigid (D = 6): (ω, a − c_b), M = exp([ω]×)·R₀, so M is exactly a rotation; R₀ is the
+//!     start rotation, and [`Objective::recentre`] folds ω into it.
+//!   - affine (D = 12): (M row-major, a − c_b).
+//! - Preconditioning: x holds the parameters scaled by 1/√h, h their Gauss–Newton curvature at
+//!   the start (see [`Objective::new`]), so that L-BFGS sees about unit curvature instead of
+//!   weights, rotations and translations that differ by orders of magnitude. For the weights of
+//!   a vertex the scaling is not diagonal: the direction that changes Σw (stiff: λ and the
+//!   distance from the origin) and the directions that trade weight between bones (soft) get
+//!   their own scales. All public methods take and return this scaled x.
 
 use crate::animation::Animation;
 use crate::error::{Error, Result};
@@ -32,11 +38,12 @@ const EMPTY_SLOT_SEED: f64 = 1e-2;
 /// Most slots per vertex (the fixed size of the per-vertex scratch arrays).
 const MAX_SLOTS: usize = 8;
 
-/// One bone in one frame, evaluated from x: T(vᴿ) = m·x̃ + a.
+/// One bone in one frame, evaluated from x: T(vᴿ) = m (vᴿ − c_b) + a = m vᴿ + t.
 #[derive(Clone, Copy)]
 struct Bone {
     m: Matrix3<f64>,
-    a: Vector3<f64>,
+    /// t = a − m c_b.
+    t: Vector3<f64>,
     /// Rigid only: the left Jacobian J(ω) of the exponential map (identity for affine).
     jac: Matrix3<f64>,
 }
@@ -52,13 +59,19 @@ pub struct Objective<'a> {
     lambda: f64,
     /// N·K slot bones, distinct within a vertex.
     slots: Vec<u32>,
-    /// x̃ᵢ = vᵢᴿ − c.
-    rest: Vec<Vector3<f64>>,
-    centre: Vector3<f64>,
-    scale: f64,
+    /// c_b, the centre bone b turns about.
+    centres: Vec<Vector3<f64>>,
     /// Rigid only: R₀ of each (frame, bone), P·B.
     base: Vec<Matrix3<f64>>,
-    x0: Vec<f64>,
+    /// Bone parameters = σ ⊙ x (the first N·K entries are unused).
+    sigma: Vec<f64>,
+    /// Weight preconditioner of vertex i: u = σ_soft x + (σ_stiff − σ_soft)(ûᵀx) û, with
+    /// û = `wdir[i*K..]` (unit), σ_soft = `wsoft[i]`, σ_stiff = `wstiff[i]`.
+    wdir: Vec<f64>,
+    wsoft: Vec<f64>,
+    wstiff: Vec<f64>,
+    /// The start, unscaled.
+    start: Vec<f64>,
 }
 
 impl<'a> Objective<'a> {
@@ -69,6 +82,14 @@ impl<'a> Objective<'a> {
     /// new bones: the bones not yet on the vertex that best move it on their own, i.e. with the
     /// smallest Σ_p ‖T_bᵖ vᵢᴿ − vᵢᵖ‖² (ties: lower index). For rigid bones a non-rotation
     /// start matrix is replaced by its nearest rotation.
+    ///
+    /// Scales σ = 1/√h from the Gauss–Newton diagonal h at the start (w = u², eᵢ = vᵢᴿ − c_b):
+    /// - u of vertex i along û = u/‖u‖ (changes Σw): h = 8‖u‖² (Σ_p ‖ȳᵖ‖² + λ), ȳ = Σ_k w_k yₖ/Σw,
+    ///   yₖ = T_{b_k}ᵖ vᵢᴿ; across û (moves weight between bones):
+    ///   h = 8 max(‖u‖²/K, 0.01) Σ_p (1/K) Σ_k ‖yₖᵖ − mean_k yᵖ‖²
+    /// - ω_j:   h = 2 Σ_{i,k: b_ik = b} w² (‖eᵢ‖² − e_ij²)   (rotation about axis j)
+    /// - M_rc:  h = 2 Σ w² e_ic²
+    /// - a_j:   h = 2 Σ w²
     pub fn new(anim: &'a Animation, start: &Skinning, opts: &FitOptions) -> Result<Self> {
         let (n, frames) = (anim.num_vertices(), anim.num_frames());
         let (bones, k) = (start.num_bones, start.weights.max_influences);
@@ -88,10 +109,7 @@ impl<'a> Objective<'a> {
                 "L-BFGS needs 1 ≤ K ≤ min(8, B); got K = {k}, B = {bones}"
             )));
         }
-        let centre = anim.rest.iter().sum::<Vector3<f64>>() / n as f64;
-        let diag = anim.rest_diagonal();
-        let scale = if diag > 0.0 { diag } else { 1.0 };
-        let rest: Vec<Vector3<f64>> = anim.rest.iter().map(|v| v - centre).collect();
+        let lambda = opts.lbfgs.lambda;
 
         // weight slots: the start's non-zero bones, then the best single-bone fits
         let patterns: Vec<(Vec<u32>, Vec<f64>)> = (0..n)
@@ -99,28 +117,111 @@ impl<'a> Objective<'a> {
             .map(|i| vertex_pattern(anim, start, i, k))
             .collect();
         let mut slots = Vec::with_capacity(n * k);
-        let mut x0 = Vec::with_capacity(n * k + frames * bones * 12);
+        let mut x = Vec::with_capacity(n * k + frames * bones * 12);
         for (b, u) in patterns {
             slots.extend(b);
-            x0.extend(u);
+            x.extend(u);
+        }
+
+        // c_b = Σ w² vᴿ / Σ w², and the per-bone sums the bone scales need
+        let rest_centre = anim.rest.iter().sum::<Vector3<f64>>() / n as f64;
+        let mut mass = vec![0.0; bones];
+        let mut moment = vec![Vector3::zeros(); bones];
+        for i in 0..n {
+            for s in 0..k {
+                let (b, w2) = (slots[i * k + s] as usize, x[i * k + s].powi(4));
+                mass[b] += w2;
+                moment[b] += w2 * anim.rest[i];
+            }
+        }
+        let centres: Vec<Vector3<f64>> = (0..bones)
+            .map(|b| {
+                if mass[b] > 0.0 {
+                    moment[b] / mass[b]
+                } else {
+                    rest_centre
+                }
+            })
+            .collect();
+        let mut spread = vec![Vector3::<f64>::zeros(); bones]; // Σ w² e_j²
+        for i in 0..n {
+            for s in 0..k {
+                let (b, w2) = (slots[i * k + s] as usize, x[i * k + s].powi(4));
+                spread[b] += w2 * (anim.rest[i] - centres[b]).map(|e| e * e);
+            }
         }
 
         let mut base = Vec::new();
-        for tr in &start.transforms {
+        for (j, tr) in start.transforms.iter().enumerate() {
+            let c = centres[j % bones];
             let m = match opts.bone_model {
                 BoneModel::Rigid => nearest_rotation(&tr.m),
                 BoneModel::Affine => tr.m,
             };
-            // a = M c + t, τ = (a − c)/s
-            let tau = (m * centre + tr.t - centre) / scale;
             match opts.bone_model {
                 BoneModel::Rigid => {
                     base.push(m);
-                    x0.extend([0.0, 0.0, 0.0]);
+                    x.extend([0.0, 0.0, 0.0]);
                 }
-                BoneModel::Affine => x0.extend(m.transpose().iter()),
+                BoneModel::Affine => x.extend(m.transpose().iter()),
             }
-            x0.extend(tau.iter());
+            // a − c_b = M c_b + t − c_b
+            x.extend((m * c + tr.t - c).iter());
+        }
+
+        let scale = |h: f64| {
+            if h > 0.0 && h.is_finite() {
+                1.0 / h.sqrt()
+            } else {
+                1.0
+            }
+        };
+        // weights: per vertex, a stiff direction û = u/‖u‖ (it changes Σw) and the soft
+        // directions orthogonal to it (they move weight between bones)
+        let stiffness: Vec<(f64, f64)> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let u = &x[i * k..(i + 1) * k];
+                let uu: f64 = u.iter().map(|u| u * u).sum();
+                let (mut mean_sq, mut spread_sq) = (0.0, 0.0);
+                let mut y = [Vector3::zeros(); MAX_SLOTS];
+                for p in 0..frames {
+                    for s in 0..k {
+                        y[s] = start
+                            .transform(p, slots[i * k + s] as usize)
+                            .apply(&anim.rest[i]);
+                    }
+                    let weighted = (0..k).map(|s| u[s] * u[s] * y[s]).sum::<Vector3<f64>>() / uu;
+                    let mean = y[..k].iter().sum::<Vector3<f64>>() / k as f64;
+                    mean_sq += weighted.norm_squared();
+                    spread_sq += y[..k]
+                        .iter()
+                        .map(|y| (y - mean).norm_squared())
+                        .sum::<f64>()
+                        / k as f64;
+                }
+                let stiff = 8.0 * uu * (mean_sq + lambda);
+                let soft = 8.0 * (uu / k as f64).max(0.01) * spread_sq;
+                (scale(soft.max(stiff * 1e-12)), scale(stiff))
+            })
+            .collect();
+        let (wsoft, wstiff): (Vec<f64>, Vec<f64>) = stiffness.into_iter().unzip();
+        let mut wdir = x[..n * k].to_vec();
+        for u in wdir.chunks_mut(k) {
+            let norm = u.iter().map(|u| u * u).sum::<f64>().sqrt();
+            u.iter_mut().for_each(|u| *u /= norm);
+        }
+        let mut sigma = vec![1.0; n * k];
+        for j in 0..frames * bones {
+            let b = j % bones;
+            let (sp, total) = (spread[b], spread[b].sum());
+            match opts.bone_model {
+                BoneModel::Rigid => sigma.extend((0..3).map(|a| scale(2.0 * (total - sp[a])))),
+                BoneModel::Affine => {
+                    sigma.extend((0..9).map(|rc| scale(2.0 * sp[rc % 3])));
+                }
+            }
+            sigma.extend([scale(2.0 * mass[b]); 3]);
         }
         Ok(Self {
             anim,
@@ -129,19 +230,21 @@ impl<'a> Objective<'a> {
             bones,
             k,
             model: opts.bone_model,
-            lambda: opts.lbfgs.lambda,
+            lambda,
             slots,
-            rest,
-            centre,
-            scale,
+            centres,
             base,
-            x0,
+            sigma,
+            wdir,
+            wsoft,
+            wstiff,
+            start: x,
         })
     }
 
     /// Length of x.
     pub fn num_params(&self) -> usize {
-        self.x0.len()
+        self.start.len()
     }
 
     /// Number of weight parameters (they come first in x).
@@ -151,7 +254,32 @@ impl<'a> Objective<'a> {
 
     /// x at the start (ω = 0 for rigid bones).
     pub fn start_params(&self) -> Vec<f64> {
-        self.x0.clone()
+        let mut x: Vec<f64> = self
+            .start
+            .iter()
+            .zip(&self.sigma)
+            .map(|(v, s)| v / s)
+            .collect();
+        self.precondition_weights(&mut x, true);
+        x
+    }
+
+    /// Applies the weight preconditioner A (or A⁻¹) to the first N·K entries, vertex by
+    /// vertex: A = σ_soft (I − ûûᵀ) + σ_stiff ûûᵀ, symmetric, so it also maps ∂f/∂u to ∂f/∂x.
+    fn precondition_weights(&self, x: &mut [f64], inverse: bool) {
+        let k = self.k;
+        for (i, xi) in x[..self.n * k].chunks_mut(k).enumerate() {
+            let d = &self.wdir[i * k..(i + 1) * k];
+            let (soft, stiff) = if inverse {
+                (1.0 / self.wsoft[i], 1.0 / self.wstiff[i])
+            } else {
+                (self.wsoft[i], self.wstiff[i])
+            };
+            let along: f64 = xi.iter().zip(d).map(|(a, b)| a * b).sum();
+            xi.iter_mut()
+                .zip(d)
+                .for_each(|(v, d)| *v = soft * *v + (stiff - soft) * along * d);
+        }
     }
 
     fn dof(&self) -> usize {
@@ -161,34 +289,49 @@ impl<'a> Objective<'a> {
         }
     }
 
-    /// The P·B bones encoded in x.
-    fn eval_bones(&self, x: &[f64]) -> Vec<Bone> {
+    /// The unscaled parameters σ ⊙ x.
+    fn unscale(&self, x: &[f64]) -> Vec<f64> {
+        assert_eq!(
+            x.len(),
+            self.sigma.len(),
+            "parameter vector of the wrong length"
+        );
+        let mut q: Vec<f64> = x.iter().zip(&self.sigma).map(|(v, s)| v * s).collect();
+        self.precondition_weights(&mut q, false);
+        q
+    }
+
+    /// The P·B bones encoded in the unscaled parameters q.
+    fn eval_bones(&self, q: &[f64]) -> Vec<Bone> {
         let d = self.dof();
-        let xb = &x[self.n * self.k..];
+        let qb = &q[self.n * self.k..];
         (0..self.frames * self.bones)
             .map(|j| {
-                let q = &xb[j * d..(j + 1) * d];
-                match self.model {
+                let q = &qb[j * d..(j + 1) * d];
+                let c = self.centres[j % self.bones];
+                let (m, da, jac) = match self.model {
                     BoneModel::Rigid => {
                         let w = Vector3::new(q[0], q[1], q[2]);
-                        Bone {
-                            m: Rotation3::new(w).into_inner() * self.base[j],
-                            a: self.centre + self.scale * Vector3::new(q[3], q[4], q[5]),
-                            jac: left_jacobian(&w),
-                        }
+                        let m = Rotation3::new(w).into_inner() * self.base[j];
+                        (m, Vector3::new(q[3], q[4], q[5]), left_jacobian(&w))
                     }
-                    BoneModel::Affine => Bone {
-                        m: Matrix3::from_row_slice(&q[..9]),
-                        a: self.centre + self.scale * Vector3::new(q[9], q[10], q[11]),
-                        jac: Matrix3::identity(),
-                    },
+                    BoneModel::Affine => (
+                        Matrix3::from_row_slice(&q[..9]),
+                        Vector3::new(q[9], q[10], q[11]),
+                        Matrix3::identity(),
+                    ),
+                };
+                // a = c + da, t = a − m c
+                Bone {
+                    m,
+                    t: c + da - m * c,
+                    jac,
                 }
             })
             .collect()
     }
 
-    /// Blends vertex i in one frame: v' = Σ_k w_k (M_{b_k} x̃ᵢ + a_{b_k}); fills `y[k]` with
-    /// the per-slot positions M x̃ + a.
+    /// Blends vertex i in one frame: v' = Σ_k w_k T_{b_k}(vᵢᴿ); fills `y[k]` with T_{b_k}(vᵢᴿ).
     #[inline]
     fn blend(
         &self,
@@ -198,11 +341,11 @@ impl<'a> Objective<'a> {
         y: &mut [Vector3<f64>; MAX_SLOTS],
     ) -> Vector3<f64> {
         let k = self.k;
-        let x = &self.rest[i];
+        let x = &self.anim.rest[i];
         let mut v = Vector3::zeros();
         for s in 0..k {
             let bone = &frame[self.slots[i * k + s] as usize];
-            y[s] = bone.m * x + bone.a;
+            y[s] = bone.m * x + bone.t;
             v += w[i * k + s] * y[s];
         }
         v
@@ -220,8 +363,9 @@ impl<'a> Objective<'a> {
 
     /// f(x).
     pub fn cost(&self, x: &[f64]) -> f64 {
-        let bones = self.eval_bones(x);
-        let w: Vec<f64> = x[..self.n * self.k].iter().map(|u| u * u).collect();
+        let q = self.unscale(x);
+        let bones = self.eval_bones(&q);
+        let w: Vec<f64> = q[..self.n * self.k].iter().map(|u| u * u).collect();
         let per_frame: Vec<f64> = (0..self.frames)
             .into_par_iter()
             .map(|p| {
@@ -241,16 +385,16 @@ impl<'a> Objective<'a> {
     /// derivatives over fixed chunks of [`CHUNK`] vertices; every sum runs in a fixed order.
     pub fn cost_and_gradient(&self, x: &[f64]) -> (f64, Vec<f64>) {
         let (n, k, nb, d) = (self.n, self.k, self.bones, self.dof());
-        let bones = self.eval_bones(x);
-        let u = &x[..n * k];
+        let q = self.unscale(x);
+        let bones = self.eval_bones(&q);
+        let u = &q[..n * k];
         let w: Vec<f64> = u.iter().map(|u| u * u).collect();
         let mut grad = vec![0.0; x.len()];
         let (gu, gbones) = grad.split_at_mut(n * k);
 
-        // Bones, frame p. With rᵢ = v'ᵢᵖ − vᵢᵖ:
-        //   ∂f/∂M_b = Σ_i Σ_{k: b_ik = b} 2 w_ik rᵢ x̃ᵢᵀ,   ∂f/∂a_b = Σ_i Σ_{k: b_ik = b} 2 w_ik rᵢ
-        // then, per parametrisation (a = c + s τ):
-        //   ∂f/∂τ = s ∂f/∂a
+        // Bones, frame p. With rᵢ = v'ᵢᵖ − vᵢᵖ and eᵢ = vᵢᴿ − c_b:
+        //   ∂f/∂M_b = Σ_i Σ_{k: b_ik = b} 2 w_ik rᵢ eᵢᵀ,   ∂f/∂a_b = Σ_i Σ_{k: b_ik = b} 2 w_ik rᵢ
+        // (accumulated as Σ 2w r vᴿᵀ − (∂f/∂a) c_bᵀ), then per parametrisation:
         //   affine: ∂f/∂M as is
         //   rigid:  M(ω + δ) ≈ (I + [J(ω) δ]×) M(ω), so ∂f/∂ω = J(ω)ᵀ h with h the axial vector
         //           of H = (∂f/∂M) Mᵀ: h = (H₃₂ − H₂₃, H₁₃ − H₃₁, H₂₁ − H₁₂).
@@ -269,16 +413,16 @@ impl<'a> Objective<'a> {
                     for s in 0..k {
                         let b = self.slots[i * k + s] as usize;
                         let c = 2.0 * w[i * k + s] * r;
-                        gm[b] += c * self.rest[i].transpose();
+                        gm[b] += c * self.anim.rest[i].transpose();
                         ga[b] += c;
                     }
                 }
                 for b in 0..nb {
+                    let gm = gm[b] - ga[b] * self.centres[b].transpose();
                     let out = &mut g[b * d..(b + 1) * d];
-                    let gt = self.scale * ga[b];
                     match self.model {
                         BoneModel::Rigid => {
-                            let h = gm[b] * frame[b].m.transpose();
+                            let h = gm * frame[b].m.transpose();
                             let axial = Vector3::new(
                                 h[(2, 1)] - h[(1, 2)],
                                 h[(0, 2)] - h[(2, 0)],
@@ -286,11 +430,11 @@ impl<'a> Objective<'a> {
                             );
                             let gw = frame[b].jac.transpose() * axial;
                             out[..3].copy_from_slice(gw.as_slice());
-                            out[3..].copy_from_slice(gt.as_slice());
+                            out[3..].copy_from_slice(ga[b].as_slice());
                         }
                         BoneModel::Affine => {
-                            out[..9].copy_from_slice(gm[b].transpose().as_slice());
-                            out[9..].copy_from_slice(gt.as_slice());
+                            out[..9].copy_from_slice(gm.transpose().as_slice());
+                            out[9..].copy_from_slice(ga[b].as_slice());
                         }
                     }
                 }
@@ -325,6 +469,10 @@ impl<'a> Objective<'a> {
                 self.penalty(&w, range)
             })
             .collect();
+        // chain rule for the scaling: ∂f/∂x = Aᵀ ∂f/∂q with q = A x (A: σ ⊙ for bones, the
+        // symmetric per-vertex preconditioner for weights)
+        grad.iter_mut().zip(&self.sigma).for_each(|(g, s)| *g *= s);
+        self.precondition_weights(&mut grad, false);
         let cost = per_frame.iter().sum::<f64>() + per_chunk.iter().sum::<f64>();
         (cost, grad)
     }
@@ -342,9 +490,11 @@ impl<'a> Objective<'a> {
         }
         let off = self.n * self.k;
         for (j, r0) in self.base.iter_mut().enumerate() {
-            let q = &mut x[off + j * 6..off + j * 6 + 3];
-            *r0 = Rotation3::new(Vector3::new(q[0], q[1], q[2])).into_inner() * *r0;
-            q.fill(0.0);
+            let o = off + j * 6;
+            let s = &self.sigma[o..o + 3];
+            let w = Vector3::new(x[o] * s[0], x[o + 1] * s[1], x[o + 2] * s[2]);
+            *r0 = Rotation3::new(w).into_inner() * *r0;
+            x[o..o + 3].fill(0.0);
         }
     }
 
@@ -352,11 +502,12 @@ impl<'a> Objective<'a> {
     /// zero weights dropped). A vertex whose weights are all zero keeps `fallback`'s.
     pub fn skinning(&self, x: &[f64], fallback: &Weights) -> Skinning {
         let k = self.k;
+        let q = self.unscale(x);
         let mut weights = Weights::zeros(self.n, k);
         let mut pairs = Vec::with_capacity(k);
         for i in 0..self.n {
             pairs.clear();
-            let u = &x[i * k..(i + 1) * k];
+            let u = &q[i * k..(i + 1) * k];
             let total: f64 = u.iter().map(|u| u * u).sum();
             if total > 0.0 && total.is_finite() {
                 pairs.extend((0..k).map(|s| (self.slots[i * k + s] as usize, u[s] * u[s] / total)));
@@ -372,9 +523,9 @@ impl<'a> Objective<'a> {
             weights.set_vertex(i, &pairs);
         }
         let transforms = self
-            .eval_bones(x)
+            .eval_bones(&q)
             .iter()
-            .map(|b| BoneTransform::new(b.m, b.a - b.m * self.centre))
+            .map(|b| BoneTransform::new(b.m, b.t))
             .collect();
         Skinning {
             num_bones: self.bones,
