@@ -467,7 +467,7 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
     let rest_pose = Pose::rest(&root, path, node_targets)?;
 
     // frames[p][g]: every group's output at frame p.
-    let frames: Vec<Vec<GroupFrame>> = frame_list
+    let mut frames: Vec<Vec<GroupFrame>> = frame_list
         .par_iter()
         .map(|&(c, t)| {
             let mut pose = rest_pose.clone();
@@ -542,10 +542,11 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
             triangles.extend(p.triangles.iter().map(|t| t.map(|i| i + offset as u32)));
             offset += p.base.len();
         }
-        let positions: Vec<[f32; 3]> = frames
-            .iter()
-            .flat_map(|f| f[g].positions.iter().copied())
-            .collect();
+        // Each frame's positions are freed as they are copied (peak memory ≈ one copy).
+        let mut positions: Vec<[f32; 3]> = Vec::with_capacity(frames.len() * offset);
+        for f in frames.iter_mut() {
+            positions.extend(std::mem::take(&mut f[g].positions));
+        }
         let animation = Animation::new(rest, positions, core_clips.clone(), triangles)
             .map_err(|e| Error::input(path, format!("{}: {e}", inst.name)))?;
         let rig = inst.skin.as_ref().map(|s| {

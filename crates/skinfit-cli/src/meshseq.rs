@@ -97,6 +97,19 @@ pub fn write_pc2(
     start_frame: f32,
     sample_rate: f32,
 ) -> Result<()> {
+    let out = pc2_bytes(frames, points, start_frame, sample_rate)?;
+    std::fs::File::create(path)
+        .and_then(|mut f| f.write_all(&out))
+        .map_err(|e| Error::io(path, e))
+}
+
+/// The bytes of a PC2 version 1 file holding `frames` (samples × points, frame-major).
+pub fn pc2_bytes(
+    frames: &[[f32; 3]],
+    points: usize,
+    start_frame: f32,
+    sample_rate: f32,
+) -> Result<Vec<u8>> {
     if points == 0 || !frames.len().is_multiple_of(points) {
         return Err(Error::Internal(format!(
             "write_pc2: {} positions are not whole frames of {points} points",
@@ -121,9 +134,7 @@ pub fn write_pc2(
             out.extend_from_slice(&c.to_le_bytes());
         }
     }
-    std::fs::File::create(path)
-        .and_then(|mut f| f.write_all(&out))
-        .map_err(|e| Error::io(path, e))
+    Ok(out)
 }
 
 /// The one-group source of a vertex animation of `mesh` (positions per original OBJ vertex,

@@ -612,3 +612,48 @@ fn malformed_documents_are_errors() {
     j["buffers"][0]["uri"] = json!("data:application/octet-stream;base64,@@@@");
     assert!(write("b64.gltf", &serde_json::to_vec(&j).unwrap()).contains("base64"));
 }
+
+#[test]
+fn instances_are_groups_in_scene_order_and_merge() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut d = morph_doc("LINEAR", 0.0);
+    // node 2: a second, animated instance at y = 10 (before node 0 in the scene);
+    // node 3: a static instance, which passes through.
+    d.json["nodes"].as_array_mut().unwrap().extend([
+        json!({"mesh": 0, "translation": [0.0, 10.0, 0.0]}),
+        json!({"mesh": 0}),
+    ]);
+    d.json["scenes"] = json!([{"nodes": [2, 0, 3]}]);
+    d.json["animations"][0]["channels"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({"sampler": 0, "target": {"node": 2, "path": "weights"}}));
+    let path = d.write_glb(dir.path(), "inst.glb");
+    let s = read_gltf(&path, &ReadOptions::default()).unwrap();
+    let nodes: Vec<SkeletonParent> = s.groups.iter().map(|g| g.parent).collect();
+    assert_eq!(nodes, [SkeletonParent::Node(2), SkeletonParent::Node(1)]);
+    let f = s.world_frames();
+    assert_eq!(f.len(), 3 * 6);
+    assert_eq!(f[6], [1.0, 11.0, 0.0]); // frame 1, instance at node 2, vertex 0
+    assert_eq!(f[9], [1.0, 1.0, 5.0]); // frame 1, instance at node 1, vertex 0
+    let m = read_gltf(
+        &path,
+        &ReadOptions {
+            merge: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(m.groups.len(), 1);
+    let g = &m.groups[0];
+    assert_eq!(g.parent, SkeletonParent::World);
+    assert_eq!(
+        g.parts
+            .iter()
+            .map(|p| (p.node, p.offset))
+            .collect::<Vec<_>>(),
+        [(2, 0), (1, 3)]
+    );
+    assert_eq!(g.animation.triangles, vec![[0, 1, 2], [3, 4, 5]]);
+    assert_eq!(m.world_frames(), f);
+}
