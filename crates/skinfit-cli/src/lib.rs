@@ -4,7 +4,9 @@
 pub mod error;
 pub mod gltf_accessor;
 pub mod gltf_anim;
+pub mod gltf_compact;
 pub mod gltf_doc;
+pub mod gltf_joints;
 pub mod gltf_json;
 pub mod gltf_read;
 pub mod gltf_scene;
