@@ -657,3 +657,63 @@ fn instances_are_groups_in_scene_order_and_merge() {
     assert_eq!(g.animation.triangles, vec![[0, 1, 2], [3, 4, 5]]);
     assert_eq!(m.world_frames(), f);
 }
+
+/// Paths (object keys / array indices) of every number in `v`.
+fn number_paths(v: &Value, at: &mut Vec<Value>, out: &mut Vec<Vec<Value>>) {
+    match v {
+        Value::Number(_) => out.push(at.clone()),
+        Value::Array(a) => a.iter().enumerate().for_each(|(i, x)| {
+            at.push(json!(i));
+            number_paths(x, at, out);
+            at.pop();
+        }),
+        Value::Object(o) => o.iter().for_each(|(k, x)| {
+            at.push(json!(k));
+            number_paths(x, at, out);
+            at.pop();
+        }),
+        _ => {}
+    }
+}
+
+/// Every number of two small documents replaced in turn by odd values: each read returns
+/// (Ok or Err) and never panics.
+#[test]
+fn corrupted_numbers_never_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let replacements = [
+        json!(0),
+        json!(3),
+        json!(-1),
+        json!(4294967296u64),
+        json!(1e300),
+    ];
+    let mut reads = 0;
+    for base in [morph_doc("CUBICSPLINE", 1.0), skin_doc("LINEAR")] {
+        let mut paths = Vec::new();
+        number_paths(&base.json, &mut Vec::new(), &mut paths);
+        for p in &paths {
+            for r in &replacements {
+                let mut d = Doc {
+                    json: base.json.clone(),
+                    bin: base.bin.clone(),
+                };
+                let mut slot = &mut d.json;
+                for k in p {
+                    slot = match k {
+                        Value::String(s) => &mut slot[s.as_str()],
+                        _ => &mut slot[k.as_u64().unwrap() as usize],
+                    };
+                }
+                *slot = r.clone();
+                let file = d.write_glb(dir.path(), "c.glb");
+                let outcome = std::panic::catch_unwind(|| {
+                    read_gltf(&file, &ReadOptions::default()).map(|s| s.world_frames().len())
+                });
+                assert!(outcome.is_ok(), "panic with {p:?} = {r}");
+                reads += 1;
+            }
+        }
+    }
+    assert!(reads > 500);
+}
