@@ -612,3 +612,108 @@ fn malformed_documents_are_errors() {
     j["buffers"][0]["uri"] = json!("data:application/octet-stream;base64,@@@@");
     assert!(write("b64.gltf", &serde_json::to_vec(&j).unwrap()).contains("base64"));
 }
+
+#[test]
+fn instances_are_groups_in_scene_order_and_merge() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut d = morph_doc("LINEAR", 0.0);
+    // node 2: a second, animated instance at y = 10 (before node 0 in the scene);
+    // node 3: a static instance, which passes through.
+    d.json["nodes"].as_array_mut().unwrap().extend([
+        json!({"mesh": 0, "translation": [0.0, 10.0, 0.0]}),
+        json!({"mesh": 0}),
+    ]);
+    d.json["scenes"] = json!([{"nodes": [2, 0, 3]}]);
+    d.json["animations"][0]["channels"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({"sampler": 0, "target": {"node": 2, "path": "weights"}}));
+    let path = d.write_glb(dir.path(), "inst.glb");
+    let s = read_gltf(&path, &ReadOptions::default()).unwrap();
+    let nodes: Vec<SkeletonParent> = s.groups.iter().map(|g| g.parent).collect();
+    assert_eq!(nodes, [SkeletonParent::Node(2), SkeletonParent::Node(1)]);
+    let f = s.world_frames();
+    assert_eq!(f.len(), 3 * 6);
+    assert_eq!(f[6], [1.0, 11.0, 0.0]); // frame 1, instance at node 2, vertex 0
+    assert_eq!(f[9], [1.0, 1.0, 5.0]); // frame 1, instance at node 1, vertex 0
+    let m = read_gltf(
+        &path,
+        &ReadOptions {
+            merge: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(m.groups.len(), 1);
+    let g = &m.groups[0];
+    assert_eq!(g.parent, SkeletonParent::World);
+    assert_eq!(
+        g.parts
+            .iter()
+            .map(|p| (p.node, p.offset))
+            .collect::<Vec<_>>(),
+        [(2, 0), (1, 3)]
+    );
+    assert_eq!(g.animation.triangles, vec![[0, 1, 2], [3, 4, 5]]);
+    assert_eq!(m.world_frames(), f);
+}
+
+/// Paths (object keys / array indices) of every number in `v`.
+fn number_paths(v: &Value, at: &mut Vec<Value>, out: &mut Vec<Vec<Value>>) {
+    match v {
+        Value::Number(_) => out.push(at.clone()),
+        Value::Array(a) => a.iter().enumerate().for_each(|(i, x)| {
+            at.push(json!(i));
+            number_paths(x, at, out);
+            at.pop();
+        }),
+        Value::Object(o) => o.iter().for_each(|(k, x)| {
+            at.push(json!(k));
+            number_paths(x, at, out);
+            at.pop();
+        }),
+        _ => {}
+    }
+}
+
+/// Every number of two small documents replaced in turn by odd values: each read returns
+/// (Ok or Err) and never panics.
+#[test]
+fn corrupted_numbers_never_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let replacements = [
+        json!(0),
+        json!(3),
+        json!(-1),
+        json!(4294967296u64),
+        json!(1e300),
+    ];
+    let mut reads = 0;
+    for base in [morph_doc("CUBICSPLINE", 1.0), skin_doc("LINEAR")] {
+        let mut paths = Vec::new();
+        number_paths(&base.json, &mut Vec::new(), &mut paths);
+        for p in &paths {
+            for r in &replacements {
+                let mut d = Doc {
+                    json: base.json.clone(),
+                    bin: base.bin.clone(),
+                };
+                let mut slot = &mut d.json;
+                for k in p {
+                    slot = match k {
+                        Value::String(s) => &mut slot[s.as_str()],
+                        _ => &mut slot[k.as_u64().unwrap() as usize],
+                    };
+                }
+                *slot = r.clone();
+                let file = d.write_glb(dir.path(), "c.glb");
+                let outcome = std::panic::catch_unwind(|| {
+                    read_gltf(&file, &ReadOptions::default()).map(|s| s.world_frames().len())
+                });
+                assert!(outcome.is_ok(), "panic with {p:?} = {r}");
+                reads += 1;
+            }
+        }
+    }
+    assert!(reads > 500);
+}
