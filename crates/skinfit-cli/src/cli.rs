@@ -40,7 +40,7 @@ pub struct ReadArgs {
     #[arg(long, value_name = "NAME")]
     pub clip: Option<String>,
     /// Sample at k/F seconds instead of at the clip's keyframe times.
-    #[arg(long, value_name = "F")]
+    #[arg(long, allow_negative_numbers = true, value_name = "F")]
     pub fps: Option<f64>,
     /// Put all animated meshes on one skeleton (default: one skeleton each).
     #[arg(long)]
@@ -99,22 +99,22 @@ pub struct CompressArgs {
     #[arg(long, default_value_t = FitOptions::default().iterations)]
     pub iterations: usize,
     /// Stop the linear method when the error's relative decrease stays below this.
-    #[arg(long, default_value_t = FitOptions::default().tolerance)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().tolerance)]
     pub tolerance: f64,
     /// Iterations in a row below --tolerance before stopping.
     #[arg(long, default_value_t = FitOptions::default().patience)]
     pub patience: usize,
     /// L-BFGS stops when (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ FTOL.
-    #[arg(long, default_value_t = LbfgsOptions::default().ftol)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().ftol)]
     pub ftol: f64,
     /// λ of the L-BFGS affinity penalty λ Σᵢ (Σ_b w_ib − 1)².
-    #[arg(long, default_value_t = LbfgsOptions::default().lambda)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().lambda)]
     pub lambda: f64,
     /// Most L-BFGS iterations.
     #[arg(long, default_value_t = LbfgsOptions::default().max_iterations)]
     pub lbfgs_iterations: u64,
     /// Weight smoothness over mesh neighbours (0 = off).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
     pub smooth: f64,
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]

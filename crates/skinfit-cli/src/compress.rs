@@ -12,7 +12,7 @@ use crate::progress::Progress;
 use crate::report::{Bandwidth, Bytes, GroupReport, HistoryEntry, Report};
 use crate::source::Source;
 use skinfit_core::metrics::{measure_fit, ErrorAccumulator, ErrorReport};
-use skinfit_core::{FitOptions, Skinning};
+use skinfit_core::{FitOptions, Init, Skinning};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -70,6 +70,7 @@ pub fn compress(
             g.animation.num_vertices()
         ));
         let given = g.rig.as_ref().map(|r| &r.skinning);
+        let opts = clamp_to_rig(&opts, given, &g.name, &mut warnings);
         let fitted = skinfit_core::fit(&g.animation, &opts, given, &|r| progress.iteration(r))
             .map_err(|e| contextualise(first, e))?;
         let fit_error = measure_fit(&g.animation, &fitted.skinning);
@@ -107,7 +108,11 @@ pub fn compress(
         vertices: src.num_vertices(),
         frames,
         bones,
-        max_influences: opts.max_influences,
+        max_influences: fits
+            .iter()
+            .map(|s| s.weights.max_influences)
+            .max()
+            .unwrap_or(opts.max_influences),
         method: format!("{:?}", opts.method).to_lowercase(),
         init: init_name(&opts),
         bone_model: format!("{:?}", opts.bone_model).to_lowercase(),
@@ -203,4 +208,25 @@ fn contextualise(file: &Path, e: skinfit_core::Error) -> Error {
         skinfit_core::Error::InvalidOption { .. } => Error::Fit(e),
         other => Error::input(file, other.to_string()),
     }
+}
+
+/// With `--init given-*` the rig fixes B; a rig with fewer joints than `--max-influences`
+/// gets K = B (with a warning) rather than an error, since the user did not choose B.
+fn clamp_to_rig(
+    opts: &FitOptions,
+    rig: Option<&Skinning>,
+    name: &str,
+    warnings: &mut Vec<String>,
+) -> FitOptions {
+    let mut o = opts.clone();
+    if let (Init::GivenBones | Init::GivenWeights, Some(r)) = (o.init, rig) {
+        if o.max_influences > r.num_bones {
+            warnings.push(format!(
+                "{name}: its skin has {} joints, so at most {} influences per vertex",
+                r.num_bones, r.num_bones
+            ));
+            o.max_influences = r.num_bones;
+        }
+    }
+    o
 }
