@@ -93,7 +93,7 @@ pub struct CompressArgs {
     #[arg(long, value_enum, default_value_t = BoneModelArg::Rigid)]
     pub bone_model: BoneModelArg,
     /// Solver: linear (alternating least squares), lbfgs, or both (linear, then L-BFGS).
-    #[arg(long, value_enum, default_value_t = MethodArg::Linear)]
+    #[arg(long, value_enum, default_value_t = MethodArg::Both)]
     pub method: MethodArg,
     /// Most iterations of the linear method.
     #[arg(long, default_value_t = FitOptions::default().iterations)]
@@ -202,4 +202,21 @@ pub struct InspectArgs {
     pub bones: usize,
     #[command(flatten)]
     pub read: ReadArgs,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `compress` without options asks for exactly the library's defaults (the method, the
+    /// L-BFGS options and all the rest), so the two cannot drift apart.
+    #[test]
+    fn compress_defaults_are_the_library_defaults() {
+        let cli = Cli::try_parse_from(["skinfit", "compress", "in.glb", "out.glb"]).unwrap();
+        let Command::Compress(args) = cli.command else {
+            panic!("not the compress command");
+        };
+        assert_eq!(args.fit_options(), FitOptions::default());
+        assert_eq!(FitOptions::default().method, Method::Both);
+    }
 }

@@ -28,11 +28,12 @@ pub enum BoneModel {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Method {
     /// Alternating least squares: bones for fixed weights, then weights for fixed bones.
-    #[default]
     Linear,
     /// L-BFGS on weights and bones together, from the initialisation.
     Lbfgs,
-    /// Linear to convergence, then L-BFGS to refine.
+    /// Linear to convergence, then L-BFGS to refine (the default: lower error on
+    /// horse-gallop and dembones-bone, see docs/methods.md).
+    #[default]
     Both,
 }
 
@@ -41,10 +42,10 @@ pub enum Method {
 pub struct LbfgsOptions {
     /// Stop when (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ ftol.
     pub ftol: f64,
-    /// λ, the weight of the affinity penalty λ Σᵢ (Σ_b w_ib − 1)² (default 100). In squared
-    /// model units: the data term of a vertex scales like P·‖v‖², so a weaker λ lets Σw drift
-    /// (the renormalised result then gets worse: λ = 10 on horse-gallop), a much stronger one
-    /// slows L-BFGS down. 100 suits models of unit size (horse-gallop, dembones-bone).
+    /// λ, the weight of the affinity penalty λ Σᵢ (Σ_b ŵ_ib − 1)² on the raw weights ŵ = u²
+    /// (default 100). The blend uses ŵ/Σŵ, so Σw = 1 whatever λ; the penalty only fixes the
+    /// free scale of ŵ and does not move the optimum (any λ > 0 gives the same fit; λ = 0
+    /// leaves that direction flat, which the preconditioner bounds).
     pub lambda: f64,
     /// Iteration cap.
     pub max_iterations: u64,
@@ -74,7 +75,7 @@ pub struct FitOptions {
     pub init: Init,
     /// Rigid or affine bones (default rigid).
     pub bone_model: BoneModel,
-    /// Solver (default linear).
+    /// Solver (default both).
     pub method: Method,
     /// Most linear (ALS) iterations (default 30).
     pub iterations: usize,
@@ -98,7 +99,7 @@ impl Default for FitOptions {
             max_influences: 4,
             init: Init::Auto,
             bone_model: BoneModel::Rigid,
-            method: Method::Linear,
+            method: Method::Both,
             iterations: 30,
             tolerance: 1e-4,
             patience: 1,

@@ -1,16 +1,18 @@
 //! The non-linear method: L-BFGS over weights and bones together.
 //!
-//! Minimises the [`Objective`] f = Σ_p Σ_i ‖v'ᵢᵖ − vᵢᵖ‖² + λ Σ_i (Σ_b w_ib − 1)² with argmin's
+//! Minimises the [`Objective`] f = Σ_p Σ_i ‖v'ᵢᵖ − vᵢᵖ‖² + λ Σ_i (Σ_b ŵ_ib − 1)² with argmin's
 //! L-BFGS and a More–Thuente line search, stepping the solver here so that the stopping test is
 //! exactly (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ ftol (argmin's own test is absolute), plus the
 //! iteration cap. When a line search fails after progress, L-BFGS restarts with an empty
-//! memory (rigid rotations re-centred first); a failure right after a restart ends the run.
+//! memory (rigid rotations re-centred first); a failure right after a restart ends the round.
 //!
-//! w ≥ 0 holds by construction (w = u², see [`objective`]); every iterate is evaluated after
-//! renormalising each vertex's weights to Σ = 1, and the best such model (the start included)
-//! is returned.
+//! w ≥ 0 and Σ w = 1 hold by construction: the blend uses w = ŵ/Σŵ with ŵ = u² (see
+//! [`objective`]); the penalty only keeps Σŵ near 1. L-BFGS cannot change which bones a vertex
+//! uses, so the run alternates rounds of L-BFGS with [`pattern::swap_slots`]. The best model
+//! seen (the start included) is returned.
 
 pub mod objective;
+pub mod pattern;
 
 pub use objective::Objective;
 
@@ -24,11 +26,19 @@ use argmin::solver::linesearch::MoreThuenteLineSearch;
 use argmin::solver::quasinewton::LBFGS;
 use std::sync::Mutex;
 
-/// Restarts after a failed line search, at most.
+/// Restarts after a failed line search, at most (per round).
 const MAX_RESTARTS: usize = 5;
+/// Most L-BFGS iterations of one round before its slots are reconsidered.
+const ROUND: u64 = 25;
 
 /// Refines `start` with L-BFGS (see `LbfgsOptions`). Records iteration 0 (the start) and one
 /// [`Phase::Lbfgs`] record per iteration, measured on the renormalised model; returns the best.
+///
+/// The run is a sequence of rounds, each at most [`ROUND`] iterations on a fixed slot pattern
+/// and ended early by the ftol test; after each, [`pattern::swap_slots`] moves vertices to
+/// better bones and the next round starts from the best model so far (new pattern, new
+/// preconditioner, empty L-BFGS memory). It stops after a round that met ftol with no swap to
+/// make, or at the iteration cap.
 pub fn solve(
     anim: &Animation,
     start: Skinning,
@@ -37,46 +47,86 @@ pub fn solve(
 ) -> Result<Skinning> {
     let first = fit::record(anim, &start, Phase::Lbfgs, 0);
     record(first);
-    let mut best = (first.sq_error, start.clone());
-    let mut objective = Objective::new(anim, &start, opts)?;
-    let mut x = objective.start_params();
+    let mut best = (first.sq_error, start);
     let lb = &opts.lbfgs;
-    let mut iteration = 0usize;
-    let mut restarts = 0;
-    loop {
-        let budget = lb.max_iterations.saturating_sub(iteration as u64);
-        let mut on_iterate = |obj: &Objective, xk: &[f64]| {
+    let mut iteration = 0u64;
+    let mut idle = 0;
+    while iteration < lb.max_iterations && idle <= MAX_RESTARTS {
+        let round_start = best.1.clone();
+        let budget = ROUND.min(lb.max_iterations - iteration);
+        let before = iteration;
+        let converged = round(anim, &round_start, opts, budget, &mut |s, r| {
             iteration += 1;
-            let s = obj.skinning(xk, &start.weights);
-            let r = fit::record(anim, &s, Phase::Lbfgs, iteration);
+            let r = IterationRecord {
+                iteration: iteration as usize,
+                ..r
+            };
             record(r);
             if r.sq_error < best.0 {
                 best = (r.sq_error, s);
             }
+        })?;
+        idle = if iteration == before { idle + 1 } else { 0 };
+        // the swap counts (and is recorded) as one iteration
+        if iteration < lb.max_iterations && pattern::swap_slots(anim, &mut best.1) > 0 {
+            iteration += 1;
+            let r = fit::record(anim, &best.1, Phase::Lbfgs, iteration as usize);
+            record(r);
+            best.0 = r.sq_error;
+        } else if converged {
+            break;
+        }
+    }
+    Ok(best.1)
+}
+
+/// One round of at most `budget` iterations from `start` on its slot pattern, calling
+/// `on_iterate` with each iterate's (renormalised) model and record; returns whether it ended
+/// by the ftol test (or a failed line search) rather than the budget.
+fn round(
+    anim: &Animation,
+    start: &Skinning,
+    opts: &FitOptions,
+    budget: u64,
+    on_iterate: &mut dyn FnMut(Skinning, IterationRecord),
+) -> Result<bool> {
+    let mut objective = Objective::new(anim, start, opts)?;
+    let mut x = objective.start_params();
+    let mut done = 0u64;
+    let mut restarts = 0;
+    loop {
+        let left = budget.saturating_sub(done);
+        let mut each = |obj: &Objective, xk: &[f64]| {
+            done += 1;
+            let s = obj.skinning(xk, &start.weights);
+            let r = fit::record(anim, &s, Phase::Lbfgs, 0);
+            on_iterate(s, r);
         };
         let end = run_segment(
             &objective,
             &mut x,
-            lb.ftol,
-            lb.memory,
-            budget,
-            &mut on_iterate,
+            opts.lbfgs.ftol,
+            opts.lbfgs.memory,
+            left,
+            &mut each,
         )?;
         match end {
             SegmentEnd::LineSearchFailed { progressed: true } if restarts < MAX_RESTARTS => {
                 restarts += 1;
                 objective.recentre(&mut x);
             }
-            _ => break,
+            SegmentEnd::Budget => return Ok(false),
+            _ => return Ok(true),
         }
     }
-    Ok(best.1)
 }
 
 /// Why one L-BFGS run (between restarts) stopped.
 enum SegmentEnd {
-    /// The relative decrease fell to ftol, the gradient vanished or the budget ran out.
+    /// The relative decrease fell to ftol or the gradient vanished.
     Done,
+    /// The budget ran out.
+    Budget,
     /// The line search found no acceptable step; `progressed` says whether any iteration of
     /// this segment succeeded before.
     LineSearchFailed { progressed: bool },
@@ -94,7 +144,7 @@ fn run_segment(
 ) -> Result<SegmentEnd> {
     let fail = |e: argmin::core::Error| Error::Solver(format!("L-BFGS: {e}"));
     if budget == 0 {
-        return Ok(SegmentEnd::Done);
+        return Ok(SegmentEnd::Budget);
     }
     let line_search = MoreThuenteLineSearch::new()
         .with_bounds(1e-20, 1e20)
@@ -131,7 +181,7 @@ fn run_segment(
         }
         f = f_next;
     }
-    Ok(SegmentEnd::Done)
+    Ok(SegmentEnd::Budget)
 }
 
 /// The objective as argmin sees it. The line search asks for f and then ∇f at the same point,

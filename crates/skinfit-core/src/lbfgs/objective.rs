@@ -1,16 +1,19 @@
 //! The L-BFGS objective f(x) and its analytic gradient over one flat parameter vector x.
 //!
 //! ```text
-//! f = Σ_p Σ_i ‖v'ᵢᵖ − vᵢᵖ‖² + λ Σ_i (Σ_k w_ik − 1)²,   v'ᵢᵖ = Σ_k w_ik T_{b_ik}ᵖ vᵢᴿ
+//! f = Σ_p Σ_i ‖v'ᵢᵖ − vᵢᵖ‖² + λ Σ_i (Uᵢ − 1)²,   v'ᵢᵖ = Σ_k w_ik T_{b_ik}ᵖ vᵢᴿ,
+//! w_ik = u_ik² / Uᵢ,   Uᵢ = Σ_k u_ik²
 //! ```
 //!
 //! Layout of x: first N·K weight parameters, vertex-major (`u[i*K + k]` for slot k of vertex i,
 //! whose bone `b_ik` is fixed for the whole run), then one block of D numbers per bone per frame
 //! (`x[N·K + (p·B + b)·D ..]`).
 //!
-//! - Weights: w = u², so w ≥ 0 for every x and the line search never meets a constraint. A
-//!   slot at u = 0 has zero gradient, so slots that start empty are seeded at u = 10⁻² (w = 10⁻⁴)
-//!   to let them grow when that helps.
+//! - Weights: w = u²/U, so w ≥ 0 and Σ_k w_ik = 1 for every x and the line search never meets
+//!   a constraint; f's data term is exactly the error of the model that gets written. The raw
+//!   weights ŵ = u² are free in scale (u → cu leaves w alone): the penalty, the brief's
+//!   λ (Σŵ − 1)², fixes that scale without moving the optimum. A slot at u = 0 has zero
+//!   gradient, so slots that start empty are seeded at u = 10⁻² (w ≈ 10⁻⁴) to let them grow.
 //! - Bone b turns about its own centre c_b (the w²-weighted centroid of its vertices at the
 //!   start): T(vᴿ) = M (vᴿ − c_b) + a, i.e. t = a − M c_b. Turning about c_b instead of the origin
 //!   makes rotation and translation nearly independent (their Gauss–Newton cross terms vanish).
@@ -20,9 +23,9 @@
 //! - Preconditioning: x holds the parameters scaled by 1/√h, h their Gauss–Newton curvature at
 //!   the start (see [`Objective::new`]), so that L-BFGS sees about unit curvature instead of
 //!   weights, rotations and translations that differ by orders of magnitude. For the weights of
-//!   a vertex the scaling is not diagonal: the direction that changes Σw (stiff: λ and the
-//!   distance from the origin) and the directions that trade weight between bones (soft) get
-//!   their own scales. All public methods take and return this scaled x.
+//!   a vertex it is the full K×K block (u = Aᵢ x, Aᵢ = Hᵢ^(−1/2), see `weight_block`), so
+//!   small and large weights, and the scale direction, all get their own curvature. All
+//!   public methods take and return this scaled x.
 
 use crate::animation::Animation;
 use crate::error::{Error, Result};
@@ -65,11 +68,10 @@ pub struct Objective<'a> {
     base: Vec<Matrix3<f64>>,
     /// Bone parameters = σ ⊙ x (the first N·K entries are unused).
     sigma: Vec<f64>,
-    /// Weight preconditioner of vertex i: u = σ_soft x + (σ_stiff − σ_soft)(ûᵀx) û, with
-    /// û = `wdir[i*K..]` (unit), σ_soft = `wsoft[i]`, σ_stiff = `wstiff[i]`.
-    wdir: Vec<f64>,
-    wsoft: Vec<f64>,
-    wstiff: Vec<f64>,
+    /// Weight preconditioner of vertex i: u = Aᵢ x, Aᵢ the symmetric K×K block at
+    /// `wpre[i*K*K..]` (row-major), Aᵢ⁻¹ at `wpre_inv[i*K*K..]`.
+    wpre: Vec<f64>,
+    wpre_inv: Vec<f64>,
     /// The start, unscaled.
     start: Vec<f64>,
 }
@@ -83,10 +85,8 @@ impl<'a> Objective<'a> {
     /// smallest Σ_p ‖T_bᵖ vᵢᴿ − vᵢᵖ‖² (ties: lower index). For rigid bones a non-rotation
     /// start matrix is replaced by its nearest rotation.
     ///
-    /// Scales σ = 1/√h from the Gauss–Newton diagonal h at the start (w = u², eᵢ = vᵢᴿ − c_b):
-    /// - u of vertex i along û = u/‖u‖ (changes Σw): h = 8‖u‖² (Σ_p ‖ȳᵖ‖² + λ), ȳ = Σ_k w_k yₖ/Σw,
-    ///   yₖ = T_{b_k}ᵖ vᵢᴿ; across û (moves weight between bones):
-    ///   h = 8 max(‖u‖²/K, 0.01) Σ_p (1/K) Σ_k ‖yₖᵖ − mean_k yᵖ‖²
+    /// Weights are scaled by [`weight_block`]; bones by σ = 1/√h from the Gauss–Newton
+    /// diagonal h at the start (w = u², eᵢ = vᵢᴿ − c_b):
     /// - ω_j:   h = 2 Σ_{i,k: b_ik = b} w² (‖eᵢ‖² − e_ij²)   (rotation about axis j)
     /// - M_rc:  h = 2 Σ w² e_ic²
     /// - a_j:   h = 2 Σ w²
@@ -176,40 +176,25 @@ impl<'a> Objective<'a> {
                 1.0
             }
         };
-        // weights: per vertex, a stiff direction û = u/‖u‖ (it changes Σw) and the soft
-        // directions orthogonal to it (they move weight between bones)
-        let stiffness: Vec<(f64, f64)> = (0..n)
+        // weights: per vertex, the inverse square root of the Gauss–Newton block
+        let blocks: Vec<(Vec<f64>, Vec<f64>)> = (0..n)
             .into_par_iter()
             .map(|i| {
-                let u = &x[i * k..(i + 1) * k];
-                let uu: f64 = u.iter().map(|u| u * u).sum();
-                let (mut mean_sq, mut spread_sq) = (0.0, 0.0);
-                let mut y = [Vector3::zeros(); MAX_SLOTS];
-                for p in 0..frames {
-                    for s in 0..k {
-                        y[s] = start
-                            .transform(p, slots[i * k + s] as usize)
-                            .apply(&anim.rest[i]);
-                    }
-                    let weighted = (0..k).map(|s| u[s] * u[s] * y[s]).sum::<Vector3<f64>>() / uu;
-                    let mean = y[..k].iter().sum::<Vector3<f64>>() / k as f64;
-                    mean_sq += weighted.norm_squared();
-                    spread_sq += y[..k]
-                        .iter()
-                        .map(|y| (y - mean).norm_squared())
-                        .sum::<f64>()
-                        / k as f64;
-                }
-                let stiff = 8.0 * uu * (mean_sq + lambda);
-                let soft = 8.0 * (uu / k as f64).max(0.01) * spread_sq;
-                (scale(soft.max(stiff * 1e-12)), scale(stiff))
+                weight_block(
+                    anim,
+                    start,
+                    &slots[i * k..(i + 1) * k],
+                    &x[i * k..(i + 1) * k],
+                    i,
+                    lambda,
+                )
             })
             .collect();
-        let (wsoft, wstiff): (Vec<f64>, Vec<f64>) = stiffness.into_iter().unzip();
-        let mut wdir = x[..n * k].to_vec();
-        for u in wdir.chunks_mut(k) {
-            let norm = u.iter().map(|u| u * u).sum::<f64>().sqrt();
-            u.iter_mut().for_each(|u| *u /= norm);
+        let mut wpre = Vec::with_capacity(n * k * k);
+        let mut wpre_inv = Vec::with_capacity(n * k * k);
+        for (a, a_inv) in blocks {
+            wpre.extend(a);
+            wpre_inv.extend(a_inv);
         }
         let mut sigma = vec![1.0; n * k];
         for j in 0..frames * bones {
@@ -235,9 +220,8 @@ impl<'a> Objective<'a> {
             centres,
             base,
             sigma,
-            wdir,
-            wsoft,
-            wstiff,
+            wpre,
+            wpre_inv,
             start: x,
         })
     }
@@ -265,20 +249,16 @@ impl<'a> Objective<'a> {
     }
 
     /// Applies the weight preconditioner A (or A⁻¹) to the first N·K entries, vertex by
-    /// vertex: A = σ_soft (I − ûûᵀ) + σ_stiff ûûᵀ, symmetric, so it also maps ∂f/∂u to ∂f/∂x.
+    /// vertex; A is symmetric, so it also maps ∂f/∂u to ∂f/∂x.
     fn precondition_weights(&self, x: &mut [f64], inverse: bool) {
         let k = self.k;
-        for (i, xi) in x[..self.n * k].chunks_mut(k).enumerate() {
-            let d = &self.wdir[i * k..(i + 1) * k];
-            let (soft, stiff) = if inverse {
-                (1.0 / self.wsoft[i], 1.0 / self.wstiff[i])
-            } else {
-                (self.wsoft[i], self.wstiff[i])
-            };
-            let along: f64 = xi.iter().zip(d).map(|(a, b)| a * b).sum();
-            xi.iter_mut()
-                .zip(d)
-                .for_each(|(v, d)| *v = soft * *v + (stiff - soft) * along * d);
+        let blocks = if inverse { &self.wpre_inv } else { &self.wpre };
+        let mut tmp = [0.0; MAX_SLOTS];
+        for (xi, a) in x[..self.n * k].chunks_mut(k).zip(blocks.chunks(k * k)) {
+            for (r, t) in tmp[..k].iter_mut().enumerate() {
+                *t = (0..k).map(|c| a[r * k + c] * xi[c]).sum();
+            }
+            xi.copy_from_slice(&tmp[..k]);
         }
     }
 
@@ -351,21 +331,37 @@ impl<'a> Objective<'a> {
         v
     }
 
-    /// λ Σ_i (Σ_k w_ik − 1)² over vertices `range`.
-    fn penalty(&self, w: &[f64], range: std::ops::Range<usize>) -> f64 {
+    /// λ Σ_i (Σ_k u_ik² − 1)² over vertices `range`.
+    fn penalty(&self, u: &[f64], range: std::ops::Range<usize>) -> f64 {
         range
             .map(|i| {
-                let d = w[i * self.k..(i + 1) * self.k].iter().sum::<f64>() - 1.0;
+                let d = u[i * self.k..(i + 1) * self.k]
+                    .iter()
+                    .map(|u| u * u)
+                    .sum::<f64>()
+                    - 1.0;
                 self.lambda * d * d
             })
             .sum()
+    }
+
+    /// The blend weights w = u²/Σu² of every vertex (0 where all of a vertex's u are 0).
+    fn blend_weights(&self, u: &[f64]) -> Vec<f64> {
+        let mut w: Vec<f64> = u.iter().map(|u| u * u).collect();
+        for wi in w.chunks_mut(self.k) {
+            let total: f64 = wi.iter().sum();
+            if total > 0.0 {
+                wi.iter_mut().for_each(|w| *w /= total);
+            }
+        }
+        w
     }
 
     /// f(x).
     pub fn cost(&self, x: &[f64]) -> f64 {
         let q = self.unscale(x);
         let bones = self.eval_bones(&q);
-        let w: Vec<f64> = q[..self.n * self.k].iter().map(|u| u * u).collect();
+        let w = self.blend_weights(&q[..self.n * self.k]);
         let per_frame: Vec<f64> = (0..self.frames)
             .into_par_iter()
             .map(|p| {
@@ -378,7 +374,7 @@ impl<'a> Objective<'a> {
                     .sum::<f64>()
             })
             .collect();
-        per_frame.iter().sum::<f64>() + self.penalty(&w, 0..self.n)
+        per_frame.iter().sum::<f64>() + self.penalty(&q, 0..self.n)
     }
 
     /// f(x) and ∇f(x). Bone derivatives are computed in parallel over frames, weight
@@ -388,7 +384,7 @@ impl<'a> Objective<'a> {
         let q = self.unscale(x);
         let bones = self.eval_bones(&q);
         let u = &q[..n * k];
-        let w: Vec<f64> = u.iter().map(|u| u * u).collect();
+        let w = self.blend_weights(u);
         let mut grad = vec![0.0; x.len()];
         let (gu, gbones) = grad.split_at_mut(n * k);
 
@@ -442,8 +438,9 @@ impl<'a> Objective<'a> {
             })
             .collect();
 
-        // Weights, vertex i, slot k (bone b = b_ik, yᵢₖᵖ = T_bᵖ vᵢᴿ):
-        //   ∂f/∂w_ik = Σ_p 2 rᵢᵖ·yᵢₖᵖ + 2λ (Σ_k' w_ik' − 1),   ∂f/∂u_ik = 2 u_ik ∂f/∂w_ik
+        // Weights, vertex i, slot k (bone b = b_ik, yᵢₖᵖ = T_bᵖ vᵢᴿ), U = Σ_k u_ik²:
+        //   g_k = ∂E/∂w_ik = Σ_p 2 rᵢᵖ·yᵢₖᵖ,   ∂w_ij/∂u_ik = (2u_ik/U)(δ_jk − w_ij), so
+        //   ∂f/∂u_ik = (2u_ik/U)(g_k − Σ_j w_ij g_j) + 4λ (U − 1) u_ik
         let per_chunk: Vec<f64> = gu
             .par_chunks_mut(CHUNK * k)
             .enumerate()
@@ -460,13 +457,23 @@ impl<'a> Objective<'a> {
                     }
                 }
                 for (j, i) in range.clone().enumerate() {
-                    let excess = w[i * k..(i + 1) * k].iter().sum::<f64>() - 1.0;
+                    let (ui, wi, gi) = (
+                        &u[i * k..(i + 1) * k],
+                        &w[i * k..(i + 1) * k],
+                        &mut g[j * k..(j + 1) * k],
+                    );
+                    let total: f64 = ui.iter().map(|u| u * u).sum();
+                    let mean: f64 = wi.iter().zip(gi.iter()).map(|(w, g)| w * g).sum();
                     for s in 0..k {
-                        g[j * k + s] =
-                            2.0 * u[i * k + s] * (g[j * k + s] + 2.0 * self.lambda * excess);
+                        let data = if total > 0.0 {
+                            2.0 * ui[s] / total * (gi[s] - mean)
+                        } else {
+                            0.0
+                        };
+                        gi[s] = data + 4.0 * self.lambda * (total - 1.0) * ui[s];
                     }
                 }
-                self.penalty(&w, range)
+                self.penalty(u, range)
             })
             .collect();
         // chain rule for the scaling: ∂f/∂x = Aᵀ ∂f/∂q with q = A x (A: σ ⊙ for bones, the
@@ -498,8 +505,8 @@ impl<'a> Objective<'a> {
         }
     }
 
-    /// The model x encodes, with each vertex's weights renormalised to Σ = 1 (w = u² ≥ 0;
-    /// zero weights dropped). A vertex whose weights are all zero keeps `fallback`'s.
+    /// The model x encodes: the blend weights w = u²/U (Σ = 1 to the last bit: the rounding
+    /// residue goes to the largest; zero weights dropped). A vertex whose weights are all zero keeps `fallback`'s.
     pub fn skinning(&self, x: &[f64], fallback: &Weights) -> Skinning {
         let k = self.k;
         let q = self.unscale(x);
@@ -533,6 +540,73 @@ impl<'a> Objective<'a> {
             weights,
         }
     }
+}
+
+/// The weight preconditioner of vertex i and its inverse, (A, A⁻¹) row-major, from the
+/// Gauss–Newton Hessian of f in u at the start (y_s = T_{b_s}ᵖ vᵢᴿ, r the residual,
+/// g = ∂E/∂w, ḡ = Σ w_s g_s, J = ∂w/∂u with J_ts = 2u_s(δ_ts − w_t)/U):
+///
+/// ```text
+/// H = Jᵀ (2 Σ_p YᵖᵀYᵖ) J + 8λ u uᵀ + diag(2|g_s − ḡ|/U)
+/// ```
+///
+/// A = H^(−1/2), its eigenvalues floored at 10⁻⁶ of the largest (flat directions get a bounded
+/// scale). The diagonal term is the leading curvature of w = u²/U where the data pull is
+/// g_s − ḡ: it keeps small slots' scale finite; 8λ u uᵀ is the only curvature along u.
+fn weight_block(
+    anim: &Animation,
+    start: &Skinning,
+    slots: &[u32],
+    u: &[f64],
+    i: usize,
+    lambda: f64,
+) -> (Vec<f64>, Vec<f64>) {
+    let k = slots.len();
+    let total: f64 = u.iter().map(|u| u * u).sum();
+    let w: Vec<f64> = u.iter().map(|u| u * u / total).collect();
+    let mut hw = nalgebra::DMatrix::<f64>::zeros(k, k);
+    let mut g = vec![0.0; k];
+    let mut y = [Vector3::zeros(); MAX_SLOTS];
+    for p in 0..anim.num_frames() {
+        let mut r = -anim.position(p, i);
+        for s in 0..k {
+            y[s] = start.transform(p, slots[s] as usize).apply(&anim.rest[i]);
+            r += w[s] * y[s];
+        }
+        for s in 0..k {
+            g[s] += 2.0 * r.dot(&y[s]);
+            for t in 0..k {
+                hw[(s, t)] += 2.0 * y[s].dot(&y[t]);
+            }
+        }
+    }
+    let mean: f64 = w.iter().zip(&g).map(|(w, g)| w * g).sum();
+    let jac = nalgebra::DMatrix::<f64>::from_fn(k, k, |t, s| {
+        2.0 * u[s] * (f64::from(u8::from(t == s)) - w[t]) / total
+    });
+    let mut h = jac.transpose() * hw * &jac;
+    for s in 0..k {
+        for t in 0..k {
+            h[(s, t)] += 8.0 * lambda * u[s] * u[t];
+        }
+        h[(s, s)] += 2.0 * (g[s] - mean).abs() / total;
+    }
+    let eig = h.symmetric_eigen();
+    let top = eig.eigenvalues.max();
+    if !(top > 0.0 && top.is_finite()) {
+        let id: Vec<f64> = (0..k * k)
+            .map(|j| if j % (k + 1) == 0 { 1.0 } else { 0.0 })
+            .collect();
+        return (id.clone(), id);
+    }
+    let q = &eig.eigenvectors;
+    let floor = top * 1e-6;
+    let build = |power: f64| {
+        let d = eig.eigenvalues.map(|l| l.max(floor).powf(power));
+        let m = q * nalgebra::DMatrix::from_diagonal(&d) * q.transpose();
+        (0..k * k).map(|j| m[(j / k, j % k)]).collect::<Vec<f64>>()
+    };
+    (build(-0.5), build(0.5))
 }
 
 /// The K slots (bones, u) of vertex i: the start's non-zero slots, then the bones that best

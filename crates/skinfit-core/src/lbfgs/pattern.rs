@@ -1,0 +1,161 @@
+//! Between L-BFGS rounds: the greedy slot swap that lets a vertex change which bones it uses.
+//!
+//! L-BFGS moves only the weights of each vertex's K slots, never which bones they hold. For
+//! fixed bones the error is a sum of independent vertex terms Eᵢ = Σ_p ‖vᵢ'ᵖ − vᵢᵖ‖², so each
+//! vertex is tried on its own: one of its slots is dropped (each in turn, when all K are in use)
+//! and the rest renormalised to a blend aᵖ; each bone b not on the vertex comes in with weight t,
+//! v'ᵖ(t) = (1 − t) aᵖ + t yᵖ with yᵖ = T_bᵖ vᵢᴿ. With dᵖ = yᵖ − aᵖ and eᵖ = vᵢᵖ − aᵖ,
+//!
+//! ```text
+//! Eᵢ(t) = Σ‖eᵖ‖² − 2t Σ eᵖ·dᵖ + t² Σ‖dᵖ‖²,   t* = clamp(Σ eᵖ·dᵖ / Σ‖dᵖ‖², 0, 1)
+//! ```
+//!
+//! The best candidate replaces the vertex's weights when it lowers Eᵢ by more than a relative
+//! 10⁻⁹ (so rounding never swaps).
+
+use crate::animation::Animation;
+use crate::skinning::Skinning;
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+/// Swaps slots where that lowers the error (see the module doc); returns how many vertices
+/// changed. Deterministic, parallel over vertices.
+pub fn swap_slots(anim: &Animation, s: &mut Skinning) -> usize {
+    let k = s.weights.max_influences;
+    let changes: Vec<Option<Vec<(usize, f64)>>> = (0..anim.num_vertices())
+        .into_par_iter()
+        .with_min_len(crate::CHUNK)
+        .map(|i| best_swap(anim, s, i, k))
+        .collect();
+    let mut changed = 0;
+    for (i, c) in changes.into_iter().enumerate() {
+        if let Some(pairs) = c {
+            s.weights.set_vertex(i, &pairs);
+            changed += 1;
+        }
+    }
+    changed
+}
+
+/// Vertex i's improved (bone, weight) pairs, if a swap lowers its error.
+fn best_swap(anim: &Animation, s: &Skinning, i: usize, k: usize) -> Option<Vec<(usize, f64)>> {
+    let rest = &anim.rest[i];
+    let frames = anim.num_frames();
+    let pairs: Vec<(usize, f64)> = s.weights.vertex(i).filter(|p| p.1 > 0.0).collect();
+    let blend = |pairs: &[(usize, f64)], p: usize| -> Vector3<f64> {
+        pairs
+            .iter()
+            .map(|&(b, w)| w * s.transform(p, b).apply(rest))
+            .sum()
+    };
+    let now: f64 = (0..frames)
+        .map(|p| (blend(&pairs, p) - anim.position(p, i)).norm_squared())
+        .sum();
+    // which slot makes room: none while one is free, else each in turn
+    let drops: Vec<Option<usize>> = if pairs.len() < k {
+        vec![None]
+    } else {
+        (0..pairs.len()).map(Some).collect()
+    };
+    let mut best: Option<(f64, Vec<(usize, f64)>, usize, f64)> = None;
+    for drop in drops {
+        let mut kept = pairs.clone();
+        if let Some(d) = drop {
+            kept.remove(d);
+        }
+        let total: f64 = kept.iter().map(|p| p.1).sum();
+        kept.iter_mut().for_each(|p| p.1 /= total);
+        let a: Vec<Vector3<f64>> = (0..frames).map(|p| blend(&kept, p)).collect();
+        for b in (0..s.num_bones).filter(|b| pairs.iter().all(|p| p.0 != *b)) {
+            let (mut ee, mut ed, mut dd) = (0.0, 0.0, 0.0);
+            for (p, a) in a.iter().enumerate() {
+                let e = anim.position(p, i) - a;
+                let d = s.transform(p, b).apply(rest) - a;
+                ee += e.norm_squared();
+                ed += e.dot(&d);
+                dd += d.norm_squared();
+            }
+            // with nothing kept the new bone takes all the weight
+            let t = if kept.is_empty() {
+                1.0
+            } else if dd > 0.0 {
+                (ed / dd).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let err = ee - 2.0 * t * ed + t * t * dd;
+            if best.as_ref().map_or(true, |c| err < c.0) {
+                best = Some((err, kept.clone(), b, t));
+            }
+        }
+    }
+    let (err, kept, b, t) = best?;
+    if err >= now * (1.0 - 1e-9) {
+        return None;
+    }
+    let mut out: Vec<(usize, f64)> = kept.iter().map(|&(c, w)| (c, (1.0 - t) * w)).collect();
+    out.push((b, t));
+    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::skinning::Weights;
+    use crate::transform::BoneTransform;
+    use nalgebra::Matrix3;
+
+    /// Three bones translating apart; vertex 0 truly follows bone 2 alone but starts on
+    /// bones 0 and 1 (K = 2): the swap moves it onto bone 2.
+    #[test]
+    fn a_vertex_on_the_wrong_bones_moves_to_the_right_one() {
+        let frames = 4;
+        let offsets = |p: usize| {
+            [
+                Vector3::new(p as f64, 0.0, 0.0),
+                Vector3::new(0.0, p as f64, 0.0),
+                Vector3::new(0.0, 0.0, p as f64),
+            ]
+        };
+        let mut transforms = Vec::new();
+        for p in 0..frames {
+            for t in offsets(p) {
+                transforms.push(BoneTransform::new(Matrix3::identity(), t));
+            }
+        }
+        let rest = vec![Vector3::new(0.1, 0.2, 0.3), Vector3::new(-0.2, 0.0, 0.5)];
+        // vertex 0 on bone 2, vertex 1 on bones 0 and 1 half and half
+        let positions: Vec<[f32; 3]> = (0..frames)
+            .flat_map(|p| {
+                let o = offsets(p);
+                let v0 = rest[0] + o[2];
+                let v1 = rest[1] + 0.5 * (o[0] + o[1]);
+                [v0, v1].map(|v| [v.x as f32, v.y as f32, v.z as f32])
+            })
+            .collect();
+        let anim = Animation::new(
+            rest,
+            positions,
+            Animation::single_clip("all", frames, 30.0),
+            vec![],
+        )
+        .unwrap();
+        let mut weights = Weights::zeros(2, 2);
+        weights.set_vertex(0, &[(0, 0.7), (1, 0.3)]);
+        weights.set_vertex(1, &[(0, 0.5), (1, 0.5)]);
+        let mut s = Skinning {
+            num_bones: 3,
+            transforms,
+            weights,
+        };
+        let before = crate::fit::record(&anim, &s, crate::fit::Phase::Lbfgs, 0).sq_error;
+        assert_eq!(swap_slots(&anim, &mut s), 1, "only vertex 0 can improve");
+        let after = crate::fit::record(&anim, &s, crate::fit::Phase::Lbfgs, 0).sq_error;
+        assert!(after < before * 0.5, "error {before} → {after}");
+        assert!(s.weights.vertex(0).any(|(b, w)| b == 2 && w > 0.5));
+        assert_eq!(
+            s.weights.vertex(1).collect::<Vec<_>>(),
+            vec![(0, 0.5), (1, 0.5)]
+        );
+    }
+}
