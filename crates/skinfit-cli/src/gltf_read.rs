@@ -333,32 +333,17 @@ struct GroupFrame {
     joints: Vec<Matrix4<f64>>,
 }
 
-/// Reads `path` and samples its animated meshes (see the module doc for which).
-pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
-    let doc = GltfFile::load(path)?;
-    let root = doc.root()?;
-    let acc = Accessors::new(&doc, &root);
-    let hierarchy = Hierarchy::new(&root, path)?;
-    let targets = mesh_targets(&root, path)?;
-    let node_targets = |n: usize| -> Option<usize> {
-        let m = root.nodes.get(n)?.mesh?;
-        targets.get(m).copied().filter(|&k| k > 0)
-    };
-    for (i, node) in root.nodes.iter().enumerate() {
-        if node.mesh.is_some_and(|m| m >= root.meshes.len()) {
-            return Err(Error::input(path, format!("node {i}: mesh does not exist")));
-        }
-    }
-    let all_clips = load_clips(&acc, path, node_targets)?;
-    if all_clips.is_empty() {
+/// The clips to sample: the one named by `opts.clip`, else every animation with channels.
+fn select_clips<'c>(all: &'c [Clip], opts: &ReadOptions, path: &Path) -> Result<Vec<&'c Clip>> {
+    if all.is_empty() {
         return Err(Error::input(
             path,
             "the file has no animation (nothing to fit)",
         ));
     }
     let clips: Vec<&Clip> = match &opts.clip {
-        Some(name) => vec![all_clips.iter().find(|c| &c.name == name).ok_or_else(|| {
-            let names: Vec<&str> = all_clips.iter().map(|c| c.name.as_str()).collect();
+        Some(name) => vec![all.iter().find(|c| &c.name == name).ok_or_else(|| {
+            let names: Vec<&str> = all.iter().map(|c| c.name.as_str()).collect();
             Error::input(
                 path,
                 format!(
@@ -367,7 +352,7 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
                 ),
             )
         })?],
-        None => all_clips.iter().filter(|c| !c.tracks.is_empty()).collect(),
+        None => all.iter().filter(|c| !c.tracks.is_empty()).collect(),
     };
     if clips.iter().all(|c| c.tracks.is_empty()) {
         return Err(Error::input(
@@ -375,38 +360,57 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
             "the file's animations have no channels to play",
         ));
     }
-    if let Some(fps) = opts.fps {
-        if !(fps.is_finite() && fps > 0.0) {
-            return Err(Error::Usage(format!(
-                "--fps must be a positive number, got {fps}"
-            )));
-        }
-    }
-    let samplings: Vec<ClipSampling> = clips
-        .iter()
-        .map(|c| ClipSampling {
-            name: c.name.clone(),
-            animation: Some(c.index),
-            times: match opts.fps {
-                Some(fps) => c.fps_times(fps),
-                None => c.key_times(),
-            },
-        })
-        .collect();
+    Ok(clips)
+}
 
-    // Which instances are animated.
+/// Sample times of each clip: key times, or k/fps.
+fn sample_times(clips: &[&Clip], fps: Option<f64>, path: &Path) -> Result<Vec<ClipSampling>> {
+    clips
+        .iter()
+        .map(|c| {
+            let times = match fps {
+                None => c.key_times(),
+                Some(f) if !(f.is_finite() && f > 0.0) => {
+                    return Err(Error::Usage(format!(
+                        "--fps must be a positive number, got {f}"
+                    )))
+                }
+                Some(f) if c.duration() * f > MAX_VERTEX_FRAMES as f64 => {
+                    return Err(Error::input(
+                        path,
+                        format!(
+                            "animation {}: {} s at {f} fps is too many frames",
+                            c.name,
+                            c.duration()
+                        ),
+                    ))
+                }
+                Some(f) => c.fps_times(f),
+            };
+            Ok(ClipSampling {
+                name: c.name.clone(),
+                animation: Some(c.index),
+                times,
+            })
+        })
+        .collect()
+}
+
+/// The mesh instances of the default scene, in scene order, that `clips` animate (see the
+/// module doc).
+fn find_instances(
+    acc: &Accessors,
+    hierarchy: &Hierarchy,
+    clips: &[&Clip],
+    targets: &[usize],
+) -> Result<Vec<Instance>> {
+    let root = acc.root;
+    let tracks = || clips.iter().flat_map(|c| &c.tracks);
     let moved = |node: usize| {
-        clips
-            .iter()
-            .flat_map(|c| &c.tracks)
-            .any(|t| t.property != Property::Weights && hierarchy.is_under(node, t.node))
+        tracks().any(|t| t.property != Property::Weights && hierarchy.is_under(node, t.node))
     };
-    let weighted = |node: usize| {
-        clips
-            .iter()
-            .flat_map(|c| &c.tracks)
-            .any(|t| t.property == Property::Weights && t.node == node)
-    };
+    let weighted =
+        |node: usize| tracks().any(|t| t.property == Property::Weights && t.node == node);
     let mut instances = Vec::new();
     for &n in &hierarchy.scene_order {
         let node = &root.nodes[n];
@@ -417,33 +421,174 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
             .or_else(|| root.meshes[m].name.clone())
             .unwrap_or_else(|| format!("mesh{m}_node{n}"));
         let morphs = targets[m] > 0 && weighted(n);
-        match node.skin {
-            Some(si) => {
-                let skin = read_skin(&acc, si)?;
-                if morphs || skin.joints.iter().any(|&j| moved(j)) {
-                    instances.push(Instance {
-                        node: n,
-                        mesh: m,
-                        skin: Some(skin),
-                        name,
-                    });
-                }
-            }
-            None if morphs => instances.push(Instance {
+        let skin = match node.skin {
+            Some(si) => Some(read_skin(acc, si)?),
+            None => None,
+        };
+        let animated = match &skin {
+            Some(s) => morphs || s.joints.iter().any(|&j| moved(j)),
+            None => morphs,
+        };
+        if animated {
+            instances.push(Instance {
                 node: n,
                 mesh: m,
-                skin: None,
+                skin,
                 name,
-            }),
-            None => {}
+            });
         }
     }
     if instances.is_empty() {
         return Err(Error::input(
-            path,
+            acc.file.path.as_path(),
             "no mesh is animated by the chosen animation(s)",
         ));
     }
+    Ok(instances)
+}
+
+/// Every instance's output at time t of `clip`.
+fn sample_frame(
+    rest_pose: &Pose,
+    hierarchy: &Hierarchy,
+    clip: &Clip,
+    t: f64,
+    instances: &[Instance],
+    geometry: &[Vec<Prim>],
+) -> Vec<GroupFrame> {
+    let mut pose = rest_pose.clone();
+    pose.apply(clip, t);
+    let world = pose.world(hierarchy);
+    instances
+        .iter()
+        .zip(geometry)
+        .map(|(inst, prims)| {
+            let (joints, to_world) = match &inst.skin {
+                Some(s) => (
+                    s.joints
+                        .iter()
+                        .zip(&s.inverse_bind)
+                        .map(|(&j, ibm)| world[j] * ibm)
+                        .collect(),
+                    Matrix4::identity(),
+                ),
+                None => (Vec::new(), world[inst.node]),
+            };
+            let skinning = inst.skin.as_ref().map(|_| &joints[..]);
+            let pos = deform(prims, &pose.weights[inst.node], skinning);
+            GroupFrame {
+                positions: pos
+                    .iter()
+                    .map(|v| [v.x as f32, v.y as f32, v.z as f32])
+                    .collect(),
+                to_world,
+                joints,
+            }
+        })
+        .collect()
+}
+
+/// The model's own weights of a skinned instance, in vertex order.
+fn rig_weights(prims: &[Prim], n: usize) -> Weights {
+    let k = prims
+        .iter()
+        .flat_map(|p| p.influences.iter().map(|v| v.len()))
+        .max()
+        .unwrap_or(1);
+    let mut weights = Weights::zeros(n, k);
+    for (i, v) in prims.iter().flat_map(|p| &p.influences).enumerate() {
+        let pairs: Vec<(usize, f64)> = v.iter().map(|&(b, w)| (b as usize, w)).collect();
+        weights.set_vertex(i, &pairs);
+    }
+    weights
+}
+
+/// Group g from the sampled frames (its positions are moved out of `frames`).
+fn build_group(
+    path: &Path,
+    g: usize,
+    inst: &Instance,
+    prims: &[Prim],
+    rest_pose: &Pose,
+    frames: &mut [Vec<GroupFrame>],
+    clips: Vec<CoreClip>,
+) -> Result<AnimatedGroup> {
+    let rest = match &inst.skin {
+        Some(_) => deform(prims, &rest_pose.weights[inst.node], None),
+        None => frames[0][g]
+            .positions
+            .iter()
+            .map(|v| Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64))
+            .collect(),
+    };
+    let mut parts = Vec::with_capacity(prims.len());
+    let mut triangles = Vec::new();
+    let mut offset = 0;
+    for (pi, p) in prims.iter().enumerate() {
+        let count = p.base.len();
+        parts.push(MeshPart {
+            node: inst.node,
+            mesh: inst.mesh,
+            primitive: pi,
+            offset,
+            count,
+        });
+        triangles.extend(p.triangles.iter().map(|t| t.map(|i| i + offset as u32)));
+        offset += count;
+    }
+    // Each frame's positions are freed as they are copied (peak memory ≈ one copy).
+    let mut positions: Vec<[f32; 3]> = Vec::with_capacity(frames.len() * offset);
+    for f in frames.iter_mut() {
+        positions.extend(std::mem::take(&mut f[g].positions));
+    }
+    let animation = Animation::new(rest, positions, clips, triangles)
+        .map_err(|e| Error::input(path, format!("{}: {e}", inst.name)))?;
+    let rig = inst.skin.as_ref().map(|s| Rig {
+        skinning: Skinning {
+            num_bones: s.joints.len(),
+            transforms: frames
+                .iter()
+                .flat_map(|f| f[g].joints.iter().map(bone_transform))
+                .collect(),
+            weights: rig_weights(prims, animation.num_vertices()),
+        },
+        joints: s.joints.clone(),
+    });
+    Ok(AnimatedGroup {
+        name: inst.name.clone(),
+        animation,
+        parts,
+        parent: match inst.skin {
+            Some(_) => SkeletonParent::World,
+            None => SkeletonParent::Node(inst.node),
+        },
+        to_world: frames.iter().map(|f| f[g].to_world).collect(),
+        rig,
+    })
+}
+
+/// Reads `path` and samples its animated meshes (see the module doc for which).
+pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
+    let doc = GltfFile::load(path)?;
+    let root = doc.root()?;
+    let acc = Accessors::new(&doc, &root);
+    let hierarchy = Hierarchy::new(&root, path)?;
+    let targets = mesh_targets(&root, path)?;
+    if let Some(i) = root
+        .nodes
+        .iter()
+        .position(|n| n.mesh.is_some_and(|m| m >= root.meshes.len()))
+    {
+        return Err(Error::input(path, format!("node {i}: mesh does not exist")));
+    }
+    let node_targets = |n: usize| -> Option<usize> {
+        let m = root.nodes.get(n)?.mesh?;
+        targets.get(m).copied().filter(|&k| k > 0)
+    };
+    let all_clips = load_clips(&acc, path, node_targets)?;
+    let clips = select_clips(&all_clips, opts, path)?;
+    let samplings = sample_times(&clips, opts.fps, path)?;
+    let instances = find_instances(&acc, &hierarchy, &clips, &targets)?;
     let geometry: Vec<Vec<Prim>> = instances
         .iter()
         .map(|inst| read_mesh(&acc, inst.mesh, inst.skin.as_ref().map(|s| s.joints.len())))
@@ -465,135 +610,46 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
         ));
     }
     let rest_pose = Pose::rest(&root, path, node_targets)?;
-
-    // frames[p][g]: every group's output at frame p.
+    // frames[p][g]: group g at frame p (frames are independent: parallel, deterministic).
     let mut frames: Vec<Vec<GroupFrame>> = frame_list
         .par_iter()
-        .map(|&(c, t)| {
-            let mut pose = rest_pose.clone();
-            pose.apply(clips[c], t);
-            let world = pose.world(&hierarchy);
-            instances
-                .iter()
-                .zip(&geometry)
-                .map(|(inst, prims)| {
-                    let weights = &pose.weights[inst.node];
-                    let (joints, to_world) = match &inst.skin {
-                        Some(s) => (
-                            s.joints
-                                .iter()
-                                .zip(&s.inverse_bind)
-                                .map(|(&j, ibm)| world[j] * ibm)
-                                .collect(),
-                            Matrix4::identity(),
-                        ),
-                        None => (Vec::new(), world[inst.node]),
-                    };
-                    let pos = deform(prims, weights, inst.skin.as_ref().map(|_| &joints[..]));
-                    GroupFrame {
-                        positions: pos
-                            .iter()
-                            .map(|v| [v.x as f32, v.y as f32, v.z as f32])
-                            .collect(),
-                        to_world,
-                        joints,
-                    }
-                })
-                .collect()
-        })
+        .map(|&(c, t)| sample_frame(&rest_pose, &hierarchy, clips[c], t, &instances, &geometry))
         .collect();
 
-    let core_clips = {
-        let mut start = 0;
-        samplings
-            .iter()
-            .map(|s| {
-                let c = CoreClip {
-                    name: s.name.clone(),
-                    start,
-                    times: s.times.clone(),
-                };
-                start += s.times.len();
-                c
-            })
-            .collect::<Vec<_>>()
-    };
-    let mut groups = Vec::with_capacity(instances.len());
-    for (g, (inst, prims)) in instances.iter().zip(&geometry).enumerate() {
-        let rest = match &inst.skin {
-            Some(_) => deform(prims, &rest_pose.weights[inst.node], None),
-            None => frames[0][g]
-                .positions
-                .iter()
-                .map(|v| Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64))
-                .collect(),
-        };
-        let mut parts = Vec::with_capacity(prims.len());
-        let mut triangles = Vec::new();
-        let mut offset = 0;
-        for (pi, p) in prims.iter().enumerate() {
-            parts.push(MeshPart {
-                node: inst.node,
-                mesh: inst.mesh,
-                primitive: pi,
-                offset,
-                count: p.base.len(),
-            });
-            triangles.extend(p.triangles.iter().map(|t| t.map(|i| i + offset as u32)));
-            offset += p.base.len();
-        }
-        // Each frame's positions are freed as they are copied (peak memory ≈ one copy).
-        let mut positions: Vec<[f32; 3]> = Vec::with_capacity(frames.len() * offset);
-        for f in frames.iter_mut() {
-            positions.extend(std::mem::take(&mut f[g].positions));
-        }
-        let animation = Animation::new(rest, positions, core_clips.clone(), triangles)
-            .map_err(|e| Error::input(path, format!("{}: {e}", inst.name)))?;
-        let rig = inst.skin.as_ref().map(|s| {
-            let k = prims
-                .iter()
-                .flat_map(|p| p.influences.iter().map(|v| v.len()))
-                .max()
-                .unwrap_or(1);
-            let mut weights = Weights::zeros(animation.num_vertices(), k);
-            let mut i = 0;
-            for p in prims {
-                for v in &p.influences {
-                    let pairs: Vec<(usize, f64)> =
-                        v.iter().map(|&(b, w)| (b as usize, w)).collect();
-                    weights.set_vertex(i, &pairs);
-                    i += 1;
-                }
-            }
-            Rig {
-                skinning: Skinning {
-                    num_bones: s.joints.len(),
-                    transforms: frames
-                        .iter()
-                        .flat_map(|f| f[g].joints.iter().map(bone_transform))
-                        .collect(),
-                    weights,
-                },
-                joints: s.joints.clone(),
-            }
-        });
-        groups.push(AnimatedGroup {
-            name: inst.name.clone(),
-            animation,
-            parts,
-            parent: match inst.skin {
-                Some(_) => SkeletonParent::World,
-                None => SkeletonParent::Node(inst.node),
-            },
-            to_world: frames.iter().map(|f| f[g].to_world).collect(),
-            rig,
-        });
-    }
-    let skins: Vec<Option<usize>> = instances
+    let mut start = 0;
+    let core_clips: Vec<CoreClip> = samplings
         .iter()
-        .map(|i| i.skin.as_ref().map(|s| s.index))
+        .map(|s| {
+            let c = CoreClip {
+                name: s.name.clone(),
+                start,
+                times: s.times.clone(),
+            };
+            start += s.times.len();
+            c
+        })
         .collect();
+    let groups: Vec<AnimatedGroup> = instances
+        .iter()
+        .zip(&geometry)
+        .enumerate()
+        .map(|(g, (inst, prims))| {
+            build_group(
+                path,
+                g,
+                inst,
+                prims,
+                &rest_pose,
+                &mut frames,
+                core_clips.clone(),
+            )
+        })
+        .collect::<Result<_>>()?;
     let groups = if opts.merge && groups.len() > 1 {
+        let skins: Vec<Option<usize>> = instances
+            .iter()
+            .map(|i| i.skin.as_ref().map(|s| s.index))
+            .collect();
         vec![merge_groups(path, groups, &skins)?]
     } else if opts.merge {
         groups
