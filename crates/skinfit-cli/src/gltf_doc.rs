@@ -187,15 +187,26 @@ fn load_uri(gltf: &Path, index: usize, uri: &str) -> Result<Vec<u8>> {
             format!("buffer {index}: remote URI {uri} is not supported"),
         ));
     }
-    let name = percent_decode(uri)
+    let file = uri_file(gltf, uri)
         .ok_or_else(|| Error::input(gltf, format!("buffer {index}: bad URI {uri}")))?;
-    let file = gltf.parent().unwrap_or(Path::new("")).join(name);
     std::fs::read(&file).map_err(|e| {
         Error::input(
             gltf,
             format!("buffer {index}: cannot read {}: {e}", file.display()),
         )
     })
+}
+
+/// The file a relative URI of `gltf` names; None for data: and remote URIs and bad escapes.
+pub fn uri_file(gltf: &Path, uri: &str) -> Option<PathBuf> {
+    if uri.starts_with("data:") || uri.contains("://") {
+        return None;
+    }
+    Some(
+        gltf.parent()
+            .unwrap_or(Path::new(""))
+            .join(percent_decode(uri)?),
+    )
 }
 
 /// Decodes %XX escapes (RFC 3986) into UTF-8; None for a malformed escape or bad UTF-8.

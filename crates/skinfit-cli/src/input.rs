@@ -2,6 +2,7 @@
 
 use crate::cli::ReadArgs;
 use crate::error::{Error, Result};
+use crate::gltf_doc::uri_file;
 use crate::gltf_read::{self, ReadOptions};
 use crate::meshseq;
 use crate::source::Source;
@@ -74,28 +75,41 @@ pub fn read_source(paths: &[PathBuf], args: &ReadArgs) -> Result<Source> {
     }
 }
 
-/// Total bytes of the input files (0 for ones that cannot be read).
+/// Total bytes of the input files (0 for ones that cannot be read): OBJ frames, the rest
+/// mesh, and a .gltf with the buffers and images it names.
 pub fn input_bytes(paths: &[PathBuf], args: &ReadArgs) -> u64 {
-    let mut files: Vec<PathBuf> = Vec::new();
-    for p in paths {
-        if p.is_dir() {
-            if let Ok(dir) = std::fs::read_dir(p) {
-                files.extend(
-                    dir.flatten()
-                        .map(|e| e.path())
-                        .filter(|f| extension(f) == "obj"),
-                );
-            }
-        } else {
-            files.push(p.clone());
-        }
+    let mut files: Vec<PathBuf> = match paths.first().map(|p| input_kind(p)) {
+        Some(Ok(InputKind::ObjSequence)) => meshseq::sequence_files(paths).unwrap_or_default(),
+        _ => paths.to_vec(),
+    };
+    for p in paths.iter().filter(|p| extension(p) == "gltf") {
+        files.extend(gltf_resources(p));
     }
     files.extend(args.mesh.iter().cloned());
+    files.sort();
+    files.dedup();
     files
         .iter()
         .filter_map(|f| std::fs::metadata(f).ok())
         .map(|m| m.len())
         .sum()
+}
+
+/// The external files (buffers, images) a .gltf names.
+fn gltf_resources(gltf: &Path) -> Vec<PathBuf> {
+    let Some(json) = std::fs::read(gltf)
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+    else {
+        return Vec::new();
+    };
+    ["buffers", "images"]
+        .iter()
+        .filter_map(|k| json[k].as_array())
+        .flatten()
+        .filter_map(|v| v["uri"].as_str())
+        .filter_map(|uri| uri_file(gltf, uri))
+        .collect()
 }
 
 /// The lower-case extension of a path ("" for none).

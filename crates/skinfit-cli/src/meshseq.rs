@@ -229,27 +229,97 @@ pub fn read_point_cache(pc2: &Path, obj: &Path, fps: Option<f64>) -> Result<Sour
     source_from(pc2, &mesh, &cache.frames, cache.points, times)
 }
 
-/// The OBJ files of a sequence: `inputs` as given, or, for a single directory, its .obj
-/// files in name order.
+/// The OBJ files of a sequence: several `inputs` as given; for a single directory, its .obj
+/// files; for a single path whose file name has `*` or `?` (a glob the shell did not
+/// expand), the files it matches. Both in natural order (f2.obj before f10.obj).
 pub fn sequence_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
-    if let [dir] = inputs {
-        if dir.is_dir() {
-            let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-                .map_err(|e| Error::io(dir, e))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj")))
-                .collect();
-            files.sort();
-            if files.is_empty() {
-                return Err(Error::input(dir, "no .obj files in the directory"));
-            }
-            return Ok(files);
+    let single = match inputs {
+        [] => return Err(Error::Usage("no OBJ files given".into())),
+        [one] if one.is_dir() => Some((one.as_path(), None)),
+        [one] if !one.exists() && file_name(one).contains(['*', '?']) => {
+            let dir = match one.parent() {
+                Some(d) if d.as_os_str().is_empty() => Path::new("."),
+                Some(d) => d,
+                None => Path::new("."),
+            };
+            Some((dir, Some(file_name(one))))
         }
+        _ => None,
+    };
+    let Some((dir, pattern)) = single else {
+        return Ok(inputs.to_vec());
+    };
+    let given = inputs[0].as_path();
+    if dir.to_string_lossy().contains(['*', '?']) {
+        return Err(Error::input(given, "wildcards work only in the file name"));
     }
-    if inputs.is_empty() {
-        return Err(Error::Usage("no OBJ files given".into()));
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| Error::io(dir, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file())
+        .filter(|p| match &pattern {
+            Some(pat) => wildcard_match(pat.as_bytes(), file_name(p).as_bytes()),
+            None => p.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj")),
+        })
+        .collect();
+    files.sort_by(|a, b| natural_cmp(&file_name(a), &file_name(b)));
+    if files.is_empty() {
+        return Err(Error::input(
+            given,
+            match pattern {
+                Some(_) => "the pattern matches no file",
+                None => "no .obj files in the directory",
+            },
+        ));
     }
-    Ok(inputs.to_vec())
+    Ok(files)
+}
+
+fn file_name(p: &Path) -> String {
+    p.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// Shell-style match of a whole name: `*` any run of bytes, `?` any one byte.
+fn wildcard_match(pat: &[u8], name: &[u8]) -> bool {
+    match pat.split_first() {
+        None => name.is_empty(),
+        Some((b'*', rest)) => (0..=name.len()).any(|k| wildcard_match(rest, &name[k..])),
+        Some((&c, rest)) => name
+            .split_first()
+            .is_some_and(|(&n, tail)| (c == b'?' || c == n) && wildcard_match(rest, tail)),
+    }
+}
+
+/// Orders names with runs of digits compared as numbers ("f2" < "f10"), ties by plain order.
+fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
+    fn chunks(s: &str) -> Vec<(bool, &str)> {
+        let mut out = Vec::new();
+        let mut start = 0;
+        let bytes = s.as_bytes();
+        for i in 1..=bytes.len() {
+            if i == bytes.len() || bytes[i].is_ascii_digit() != bytes[start].is_ascii_digit() {
+                out.push((bytes[start].is_ascii_digit(), &s[start..i]));
+                start = i;
+            }
+        }
+        out
+    }
+    let key = |s| {
+        chunks(s)
+            .into_iter()
+            .map(|(digits, c): (bool, &str)| {
+                let trimmed = if digits { c.trim_start_matches('0') } else { c };
+                (
+                    digits,
+                    trimmed.len() * usize::from(digits),
+                    trimmed.to_string(),
+                )
+            })
+            .collect::<Vec<_>>()
+    };
+    key(a).cmp(&key(b)).then_with(|| a.cmp(b))
 }
 
 /// A sequence of OBJ meshes with equal topology (the first gives the faces), one frame each

@@ -717,3 +717,155 @@ fn corrupted_numbers_never_panic() {
     }
     assert!(reads > 500);
 }
+
+/// One joint (node 1, identity bind) carrying a triangle with vertex 0 at (1, 1, 0), keys at 0 and 2 s (Δt = 2):
+/// translation CUBICSPLINE (0,0,0) → (4,0,0), out-tangent of key 0 (3,0,0) and in-tangent of
+/// key 1 (−1,0,0); scale 1 → 3 by `scale_interp` (CUBICSPLINE: zero tangents); rotation
+/// LINEAR identity → 90° about z as normalized i16 (KHR_mesh_quantization animation output).
+fn trs_doc(scale_interp: &str) -> Doc {
+    let mut d = Doc::new();
+    let pos = d.floats(&[1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0], "VEC3");
+    let joints = d.accessor(&[0; 12], 5121, "VEC4", 3, false);
+    let weights = d.floats(&[[1.0, 0.0, 0.0, 0.0]; 3].concat(), "VEC4");
+    let keys = d.floats(&[0.0, 2.0], "SCALAR");
+    let z = [0.0f32; 3];
+    let tr = d.floats(
+        &[z, z, [3.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [4.0, 0.0, 0.0], z].concat(),
+        "VEC3",
+    );
+    let scale = if scale_interp == "CUBICSPLINE" {
+        [z, [1.0; 3], z, z, [3.0; 3], z].concat()
+    } else {
+        [[1.0; 3], [3.0; 3]].concat()
+    };
+    let scale = d.floats(&scale, "VEC3");
+    let rot: Vec<u8> = [0i16, 0, 0, 32767, 0, 0, 23170, 23170]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let rot = d.accessor(&rot, 5122, "VEC4", 2, true);
+    d.json["extensionsUsed"] = json!(["KHR_mesh_quantization"]);
+    d.json["meshes"] = json!([{"primitives": [{"attributes": {"POSITION": pos, "JOINTS_0": joints, "WEIGHTS_0": weights}}]}]);
+    d.json["skins"] = json!([{"joints": [1]}]);
+    d.json["nodes"] = json!([{"mesh": 0, "skin": 0}, {}]);
+    d.json["scenes"] = json!([{"nodes": [0, 1]}]);
+    d.json["animations"] = json!([{"samplers": [
+            {"input": keys, "output": tr, "interpolation": "CUBICSPLINE"},
+            {"input": keys, "output": scale, "interpolation": scale_interp},
+            {"input": keys, "output": rot}],
+        "channels": [{"sampler": 0, "target": {"node": 1, "path": "translation"}},
+            {"sampler": 1, "target": {"node": 1, "path": "scale"}},
+            {"sampler": 2, "target": {"node": 1, "path": "rotation"}}]}]);
+    d
+}
+
+#[test]
+fn translation_scale_rotation_in_every_mode() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = ReadOptions {
+        fps: Some(4.0),
+        ..Default::default()
+    };
+    for interp in ["LINEAR", "STEP", "CUBICSPLINE"] {
+        let path = trs_doc(interp).write_glb(dir.path(), "trs.glb");
+        let v = vertex0(&path, &opts);
+        assert_eq!(v.len(), 9, "{interp}");
+        for (p, got) in v.iter().enumerate() {
+            let u = p as f64 / 8.0;
+            let dt = 2.0;
+            // Hermite: (2u³−3u²+1)·0 + (u³−2u²+u)·Δt·3 + (−2u³+3u²)·4 + (u³−u²)·Δt·(−1).
+            let (h10, h01, h11) = (
+                u * u * u - 2.0 * u * u + u,
+                3.0 * u * u - 2.0 * u * u * u,
+                u * u * u - u * u,
+            );
+            let tx = h10 * dt * 3.0 + h01 * 4.0 - h11 * dt;
+            let s = match interp {
+                "LINEAR" => 1.0 + 2.0 * u,
+                "STEP" if p < 8 => 1.0,
+                "STEP" => 3.0,
+                _ => 1.0 + 2.0 * h01,
+            };
+            // Slerp at the same angular rate: θ = u·90°. The i16 key 23170/32767 is 7e-6
+            // off sin 45° (|q|² = 1 + 2e-5, not renormalised, as in three.js): with s = 3
+            // that leaves errors up to ~1.2e-4, well below what a wrong mode gives.
+            let theta = u * std::f64::consts::FRAC_PI_2;
+            // v' = t + R(θ)·s·(1, 1, 0).
+            let want = [
+                tx + s * (theta.cos() - theta.sin()),
+                s * (theta.sin() + theta.cos()),
+                0.0,
+            ];
+            for c in 0..3 {
+                assert!(
+                    (got[c] as f64 - want[c]).abs() < 3e-4,
+                    "{interp} frame {p}: {got:?} vs {want:?}"
+                );
+            }
+        }
+    }
+}
+
+/// KHR_mesh_quantization geometry: POSITION as u16 integers (stride 8), the morph target as
+/// normalized i8 (stride 4), and the node's scale and translation dequantizing both.
+#[test]
+fn quantized_mesh_positions_and_targets() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut d = Doc::new();
+    let mut pos = Vec::new();
+    for v in [[0u16, 0, 0], [100, 0, 0], [0, 200, 0]] {
+        pos.extend(v.iter().flat_map(|c| c.to_le_bytes()));
+        pos.extend([0, 0]);
+    }
+    let pv = d.view(&pos, Some(8));
+    let pos = d.push(
+        "accessors",
+        json!({"bufferView": pv, "componentType": 5123, "type": "VEC3", "count": 3,
+        "min": [0, 0, 0], "max": [100, 200, 0]}),
+    );
+    // Target: (127, 0, −127) → (1, 0, −1) on vertex 0 only.
+    let tv = d.view(&[127, 0, 0x81, 0, 0, 0, 0, 0, 0, 0, 0, 0], Some(4));
+    let target = d.push(
+        "accessors",
+        json!({"bufferView": tv, "componentType": 5120, "normalized": true,
+        "type": "VEC3", "count": 3}),
+    );
+    let keys = d.floats(&[0.0, 1.0], "SCALAR");
+    let out = d.floats(&[0.0, 1.0], "SCALAR");
+    d.json["extensionsUsed"] = json!(["KHR_mesh_quantization"]);
+    d.json["extensionsRequired"] = json!(["KHR_mesh_quantization"]);
+    d.json["meshes"] = json!([{"primitives": [{"attributes": {"POSITION": pos}, "targets": [{"POSITION": target}]}]}]);
+    d.json["nodes"] =
+        json!([{"mesh": 0, "scale": [0.01, 0.01, 0.01], "translation": [0.0, 0.0, 1.0]}]);
+    d.json["scenes"] = json!([{"nodes": [0]}]);
+    d.json["animations"] = json!([{"samplers": [{"input": keys, "output": out}],
+        "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}]}]);
+    let s = read_gltf(&d.write_glb(dir.path(), "q.glb"), &ReadOptions::default()).unwrap();
+    let f = s.world_frames();
+    // world = (0, 0, 1) + 0.01·(base + w·target).
+    let want = [
+        [0.0, 0.0, 1.0],
+        [1.0, 0.0, 1.0],
+        [0.0, 2.0, 1.0],
+        [0.01, 0.0, 0.99],
+        [1.0, 0.0, 1.0],
+        [0.0, 2.0, 1.0],
+    ];
+    assert_eq!(f.len(), want.len());
+    for (g, w) in f.iter().zip(want) {
+        assert!((0..3).all(|c| (g[c] as f64 - w[c]).abs() < 1e-6), "{f:?}");
+    }
+}
+
+/// The report's input size counts a .gltf's external buffer and images too.
+#[test]
+fn input_size_counts_external_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut d = morph_doc("LINEAR", 0.0);
+    d.json["images"] = json!([{"uri": "tex%201.png"}, {"uri": "tex%201.png"}]);
+    std::fs::write(dir.path().join("tex 1.png"), [0u8; 1000]).unwrap();
+    let gltf = d.write_external(dir.path(), "m.gltf", "m.bin");
+    let args = skinfit_cli::cli::ReadArgs::default();
+    let want = std::fs::metadata(&gltf).unwrap().len() + d.bin.len() as u64 + 1000;
+    assert_eq!(skinfit_cli::input::input_bytes(&[gltf], &args), want);
+}

@@ -162,3 +162,51 @@ fn obj_sequence() {
     let empty = tempfile::tempdir().unwrap();
     assert!(read_obj_sequence(&[empty.path().to_path_buf()], None).is_err());
 }
+
+/// Frames f1, f2, f10 (z = frame number) plus files a sequence must skip.
+fn write_numbered(dir: &Path) {
+    for k in [10, 2, 1] {
+        let p = dir.join(format!("f{k}.obj"));
+        std::fs::write(&p, format!("v 0 0 {k}\nv 1 0 0\nv 1 1 0\nf 1 2 3\n")).unwrap();
+    }
+    std::fs::write(dir.join("notes.txt"), "not a frame").unwrap();
+}
+
+fn first_z(s: &skinfit_cli::source::Source) -> Vec<f32> {
+    let a = &s.groups[0].animation;
+    (0..a.num_frames()).map(|p| a.frame(p)[0][2]).collect()
+}
+
+#[test]
+fn obj_sequence_from_directory_and_glob_in_natural_order() {
+    let dir = tempfile::tempdir().unwrap();
+    write_numbered(dir.path());
+    let from_dir = read_obj_sequence(&[dir.path().to_path_buf()], None).unwrap();
+    assert_eq!(first_z(&from_dir), vec![1.0, 2.0, 10.0]);
+
+    // A glob the shell left unexpanded; g1.obj has other topology and must not match.
+    std::fs::write(
+        dir.path().join("g1.obj"),
+        "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n",
+    )
+    .unwrap();
+    let glob = read_obj_sequence(&[dir.path().join("f*.obj")], None).unwrap();
+    assert_eq!(first_z(&glob), vec![1.0, 2.0, 10.0]);
+    let one = read_obj_sequence(&[dir.path().join("f?.obj")], None).unwrap();
+    assert_eq!(first_z(&one), vec![1.0, 2.0]);
+    // The directory now holds g1.obj too: its topology differs, which is an error.
+    assert!(read_obj_sequence(&[dir.path().to_path_buf()], None).is_err());
+    let e = read_obj_sequence(&[dir.path().join("h*.obj")], None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("h*.obj") && e.contains("matches no file"), "{e}");
+    // Files given one by one keep their order.
+    let listed: Vec<PathBuf> = [2, 1]
+        .iter()
+        .map(|k| dir.path().join(format!("f{k}.obj")))
+        .collect();
+    assert_eq!(
+        first_z(&read_obj_sequence(&listed, None).unwrap()),
+        vec![2.0, 1.0]
+    );
+}
