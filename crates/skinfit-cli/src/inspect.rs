@@ -1,27 +1,92 @@
 //! `skinfit inspect`: what an input holds and what `compress` would make of it.
 
 use crate::cli::InspectArgs;
-use crate::error::Result;
+use crate::error::{Error, Result};
+use crate::gltf_accessor::Accessors;
+use crate::gltf_scene::Hierarchy;
 use crate::input::{self, InputKind};
+use crate::meshseq;
+use crate::obj::ObjMesh;
 use crate::report::Bandwidth;
 use crate::source::{SkeletonParent, Source};
 use serde_json::Value;
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
+use std::path::Path;
 
 /// The inspection text for `args.input`.
 pub fn inspect(args: &InspectArgs) -> Result<String> {
-    let src = input::read_source(std::slice::from_ref(&args.input), &args.read)?;
+    if args.bones == 0 {
+        return Err(Error::Usage("--bones must be at least 1".into()));
+    }
+    let paths = std::slice::from_ref(&args.input);
+    let src = input::read_source(paths, &args.read)?;
     let mut s = String::new();
     let _ = writeln!(s, "{}", args.input.display());
-    if input::input_kind(&args.input)? == InputKind::Gltf {
-        document_summary(&src.doc.json, &mut s);
+    let kind = input::input_kind(&args.input)?;
+    match kind {
+        InputKind::Gltf => document_summary(&src, &mut s)?,
+        InputKind::PointCache => {
+            let cache = meshseq::read_pc2(&args.input)?;
+            let _ = writeln!(
+                s,
+                "point cache: {} × {}, start frame {}, sample rate {}",
+                count(cache.points, "point", "points"),
+                count(cache.samples(), "sample", "samples"),
+                cache.start_frame,
+                cache.sample_rate
+            );
+            if let Some(mesh) = &args.read.mesh {
+                let obj = ObjMesh::read(mesh)?;
+                let _ = writeln!(s, "rest mesh {}: {}", mesh.display(), obj_summary(&obj));
+            }
+        }
+        InputKind::ObjSequence => {
+            let files = meshseq::sequence_files(paths)?;
+            let obj = ObjMesh::read(&files[0])?;
+            let name = |p: &Path| p.file_name().map(|n| n.to_string_lossy().into_owned());
+            let _ = writeln!(
+                s,
+                "OBJ sequence: {} ({} .. {}), each {}",
+                count(files.len(), "file", "files"),
+                name(&files[0]).unwrap_or_default(),
+                files.last().and_then(|f| name(f)).unwrap_or_default(),
+                obj_summary(&obj)
+            );
+        }
     }
-    conversion_summary(&src, args.bones, &mut s);
+    conversion_summary(&src, kind, args.bones, &mut s);
     Ok(s)
 }
 
-/// Scenes, meshes, skins and animations of a glTF document.
-fn document_summary(json: &Value, s: &mut String) {
+/// "1 frame", "2 frames".
+fn count(n: usize, one: &str, many: &str) -> String {
+    format!("{n} {}", if n == 1 { one } else { many })
+}
+
+fn obj_summary(obj: &ObjMesh) -> String {
+    let has = |n: usize, what: &str| {
+        if n > 0 {
+            what.to_string()
+        } else {
+            format!("no {what}")
+        }
+    };
+    format!(
+        "{}, {} ({}), {}, {}",
+        count(obj.positions.len(), "vertex", "vertices"),
+        count(obj.faces.len(), "face", "faces"),
+        count(obj.triangles.len(), "triangle", "triangles"),
+        has(obj.texcoords.len(), "UVs"),
+        has(obj.normals.len(), "normals")
+    )
+}
+
+/// Scenes, meshes (and what becomes of each instance), skins and animations of a glTF.
+fn document_summary(src: &Source, s: &mut String) -> Result<()> {
+    let json = &src.doc.json;
+    let root = src.doc.root()?;
+    let hierarchy = Hierarchy::new(&root, &src.doc.path)?;
     let list = |key: &str| {
         json.get(key)
             .and_then(Value::as_array)
@@ -35,20 +100,49 @@ fn document_summary(json: &Value, s: &mut String) {
             .unwrap_or_default()
     };
     let accessors = list("accessors");
-    let count = |i: Option<u64>| {
+    let acc = Accessors::new(&src.doc, &root);
+    let acc_count = |i: Option<u64>| {
         i.and_then(|i| accessors.get(i as usize))
             .and_then(|a| a["count"].as_u64())
-            .unwrap_or(0)
+            .unwrap_or(0) as usize
     };
     let scenes = list("scenes");
-    let default_scene = json.get("scene").and_then(Value::as_u64).unwrap_or(0);
-    let _ = writeln!(s, "scenes: {} (default {default_scene})", scenes.len());
-    let _ = writeln!(s, "meshes: {}", list("meshes").len());
-    for (m, mesh) in list("meshes").iter().enumerate() {
+    let default_scene = root.scene.unwrap_or(0);
+    let _ = writeln!(
+        s,
+        "{}; the default, {default_scene}, is read{}",
+        count(scenes.len(), "scene", "scenes"),
+        if scenes.len() > 1 {
+            " (the others are not fitted)"
+        } else {
+            ""
+        }
+    );
+    for (i, scene) in scenes.iter().enumerate() {
+        let roots = scene["nodes"].as_array().map_or(0, Vec::len);
+        let _ = writeln!(
+            s,
+            "  scene {i}{}: {}",
+            name(scene),
+            count(roots, "root node", "root nodes")
+        );
+    }
+
+    // What becomes of each node with a mesh: fitted as a group, static, or outside the scene.
+    let fitted: BTreeMap<usize, &str> = src
+        .groups
+        .iter()
+        .flat_map(|g| g.parts.iter().map(move |p| (p.node, g.name.as_str())))
+        .collect();
+    let in_scene: std::collections::HashSet<usize> =
+        hierarchy.scene_order.iter().copied().collect();
+    let meshes = list("meshes");
+    let _ = writeln!(s, "{}", count(meshes.len(), "mesh", "meshes"));
+    for (m, mesh) in meshes.iter().enumerate() {
         let prims = mesh["primitives"].as_array().cloned().unwrap_or_default();
-        let vertices: u64 = prims
+        let vertices: usize = prims
             .iter()
-            .map(|p| count(p["attributes"]["POSITION"].as_u64()))
+            .map(|p| acc_count(p["attributes"]["POSITION"].as_u64()))
             .sum();
         let targets = prims
             .iter()
@@ -60,39 +154,77 @@ fn document_summary(json: &Value, s: &mut String) {
             .any(|p| p["attributes"].get("JOINTS_0").is_some());
         let _ = writeln!(
             s,
-            "  mesh {m}{}: {} primitives, {vertices} vertices, {targets} morph targets{}",
+            "  mesh {m}{}: {}, {}, {}{}",
             name(mesh),
-            prims.len(),
+            count(prims.len(), "primitive", "primitives"),
+            count(vertices, "vertex", "vertices"),
+            count(targets, "morph target", "morph targets"),
             if skinned { ", skinned" } else { "" }
         );
+        let mut by_fate: Vec<(String, Vec<usize>)> = Vec::new();
+        for (n, node) in root.nodes.iter().enumerate() {
+            if node.mesh != Some(m) {
+                continue;
+            }
+            let fate = match fitted.get(&n) {
+                Some(g) => format!("fitted as \"{g}\""),
+                None if in_scene.contains(&n) => "static, written as it is".into(),
+                None => "not in the default scene".into(),
+            };
+            match by_fate.iter_mut().find(|(f, _)| *f == fate) {
+                Some((_, nodes)) => nodes.push(n),
+                None => by_fate.push((fate, vec![n])),
+            }
+        }
+        if by_fate.is_empty() {
+            let _ = writeln!(s, "    on no node");
+        }
+        for (fate, nodes) in by_fate {
+            let ids: Vec<String> = nodes.iter().map(usize::to_string).collect();
+            let label = if nodes.len() == 1 { "node" } else { "nodes" };
+            let _ = writeln!(s, "    {label} {}: {fate}", ids.join(", "));
+        }
     }
-    for (k, skin) in list("skins").iter().enumerate() {
+    let skins = list("skins");
+    let _ = writeln!(s, "{}", count(skins.len(), "skin", "skins"));
+    for (k, skin) in skins.iter().enumerate() {
         let joints = skin["joints"].as_array().map_or(0, Vec::len);
-        let _ = writeln!(s, "  skin {k}{}: {joints} joints", name(skin));
+        let _ = writeln!(
+            s,
+            "  skin {k}{}: {}",
+            name(skin),
+            count(joints, "joint", "joints")
+        );
     }
-    let _ = writeln!(s, "animations: {}", list("animations").len());
-    for (a, anim) in list("animations").iter().enumerate() {
+    let animations = list("animations");
+    let _ = writeln!(s, "{}", count(animations.len(), "animation", "animations"));
+    for (a, anim) in animations.iter().enumerate() {
         let samplers = anim["samplers"].as_array().cloned().unwrap_or_default();
         let keys = samplers
             .iter()
-            .map(|x| count(x["input"].as_u64()))
+            .map(|x| acc_count(x["input"].as_u64()))
             .max()
             .unwrap_or(0);
+        // The last key time (from the data: an accessor's "max" may be missing).
         let duration = samplers
             .iter()
-            .filter_map(|x| accessors.get(x["input"].as_u64()? as usize)?["max"][0].as_f64())
+            .filter_map(|x| acc.read(x["input"].as_u64()? as usize, "time").ok())
+            .flat_map(|d| d.values)
             .fold(0.0, f64::max);
         let channels = anim["channels"].as_array().map_or(0, Vec::len);
         let _ = writeln!(
             s,
-            "  animation {a}{}: {channels} channels, {keys} keys, {duration:.3} s",
-            name(anim)
+            "  animation {a}{}: {}, {} (most in one sampler), {duration:.3} s",
+            name(anim),
+            count(channels, "channel", "channels"),
+            count(keys, "key", "keys")
         );
     }
+    Ok(())
 }
 
 /// The groups `compress` would fit, their clips, and the bandwidth it would save.
-fn conversion_summary(src: &Source, bones: usize, s: &mut String) {
+fn conversion_summary(src: &Source, kind: InputKind, bones: usize, s: &mut String) {
     let frames: usize = src.clips.iter().map(|c| c.times.len()).sum();
     let _ = writeln!(s, "clips (sampled):");
     for c in &src.clips {
@@ -102,44 +234,63 @@ fn conversion_summary(src: &Source, bones: usize, s: &mut String) {
         );
         let _ = writeln!(
             s,
-            "  \"{}\": {} frames, {t0:.3} s .. {t1:.3} s",
+            "  \"{}\": {}, {t0:.3} s .. {t1:.3} s",
             c.name,
-            c.times.len()
+            count(c.times.len(), "frame", "frames")
         );
     }
     let _ = writeln!(s, "compress would convert:");
     for g in &src.groups {
-        let parts: Vec<String> = g
-            .parts
+        let what = match (kind, &g.rig, g.parent) {
+            (InputKind::PointCache, ..) => "point cache on the rest mesh".to_string(),
+            (InputKind::ObjSequence, ..) => "OBJ frames".to_string(),
+            (_, Some(_), _) => "skinned, re-fitted; skeleton at the scene root".to_string(),
+            (_, None, SkeletonParent::World) => {
+                "morph animation; skeleton at the scene root".to_string()
+            }
+            (_, None, SkeletonParent::Node(n)) => {
+                format!("morph animation; skeleton under node {n}")
+            }
+        };
+        // Parts in order, one entry per (mesh, node) with its primitive count.
+        let mut parts: Vec<(usize, usize, usize)> = Vec::new();
+        for p in &g.parts {
+            match parts.last_mut() {
+                Some((m, n, k)) if *m == p.mesh && *n == p.node => *k += 1,
+                _ => parts.push((p.mesh, p.node, 1)),
+            }
+        }
+        let parts: Vec<String> = parts
             .iter()
-            .map(|p| {
+            .map(|&(m, n, k)| {
                 format!(
-                    "mesh {} primitive {} on node {}",
-                    p.mesh, p.primitive, p.node
+                    "mesh {m} on node {n} ({})",
+                    count(k, "primitive", "primitives")
                 )
             })
             .collect();
-        let kind = if g.rig.is_some() {
-            "skinned, re-fitted"
+        let from = if kind == InputKind::Gltf {
+            format!(" from {}", parts.join(", "))
         } else {
-            "morph / vertex animation"
-        };
-        let space = match g.parent {
-            SkeletonParent::Node(n) => format!("skeleton under node {n}"),
-            SkeletonParent::World => "skeleton at the scene root".into(),
+            String::new()
         };
         let _ = writeln!(
             s,
-            "  \"{}\": {} vertices × {frames} frames ({kind}; {space}) from {}",
+            "  \"{}\": {} × {} ({what}){from}",
             g.name,
-            g.animation.num_vertices(),
-            parts.join(", ")
+            count(g.animation.num_vertices(), "vertex", "vertices"),
+            count(frames, "frame", "frames")
         );
     }
     let b = Bandwidth::new(src.num_vertices(), bones * src.groups.len());
     let _ = writeln!(
         s,
-        "bandwidth with {bones} bones a skeleton: {} → {} floats a frame, {} → {} bit/s at 24 fps ({:.1}× less)",
-        b.mesh_floats_per_frame, b.skin_floats_per_frame, b.mesh_bits_per_second, b.skin_bits_per_second, b.ratio
+        "bandwidth with {bones} bones a skeleton: 3N = {} → 12B = {} floats a frame, {} → {} bit/s at 24 fps ({})",
+        b.mesh_floats_per_frame, b.skin_floats_per_frame, b.mesh_bits_per_second, b.skin_bits_per_second,
+        if b.ratio >= 1.0 {
+            format!("{:.1}× less", b.ratio)
+        } else {
+            format!("{:.1}× more: too few vertices for bones to pay", 1.0 / b.ratio)
+        }
     );
 }

@@ -869,3 +869,43 @@ fn input_size_counts_external_files() {
     let want = std::fs::metadata(&gltf).unwrap().len() + d.bin.len() as u64 + 1000;
     assert_eq!(skinfit_cli::input::input_bytes(&[gltf], &args), want);
 }
+
+/// `inspect` says what becomes of every instance: fitted (by group), static, or outside the
+/// default scene, with counts and the bandwidth 3N → 12B.
+#[test]
+fn inspect_names_each_instance_and_scene() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut d = morph_doc("LINEAR", 0.0);
+    d.json["nodes"].as_array_mut().unwrap().extend([
+        json!({"mesh": 0, "translation": [0.0, 10.0, 0.0]}),
+        json!({"mesh": 0}),
+        json!({"mesh": 0, "name": "elsewhere"}),
+    ]);
+    d.json["scenes"] = json!([{"nodes": [2, 0, 3]}, {"name": "other", "nodes": [4]}]);
+    d.json["animations"][0]["channels"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({"sampler": 0, "target": {"node": 2, "path": "weights"}}));
+    let args = skinfit_cli::cli::InspectArgs {
+        input: d.write_glb(dir.path(), "inst.glb"),
+        bones: 2,
+        read: Default::default(),
+    };
+    let text = skinfit_cli::inspect::inspect(&args).unwrap();
+    for line in [
+        "2 scenes; the default, 0, is read (the others are not fitted)",
+        "  scene 1 \"other\": 1 root node",
+        "  mesh 0: 1 primitive, 3 vertices, 2 morph targets",
+        "    node 1: fitted as \"tri\"",
+        "    node 2: fitted as \"mesh0_node2\"",
+        "    node 3: static, written as it is",
+        "    node 4: not in the default scene",
+        "  animation 0 \"w\": 2 channels, 3 keys (most in one sampler), 2.000 s",
+        "  \"w\": 3 frames, 0.000 s .. 2.000 s",
+        // Two groups of 3 vertices, 2 bones each: 3·6 → 12·4 floats.
+        "3N = 18 → 12B = 48 floats a frame",
+        "2.7× more: too few vertices for bones to pay",
+    ] {
+        assert!(text.contains(line), "missing {line:?} in\n{text}");
+    }
+}
