@@ -83,9 +83,10 @@ pub struct CompressArgs {
     /// B, the number of bones.
     #[arg(short = 'b', long, default_value_t = FitOptions::default().bones)]
     pub bones: usize,
-    /// K, the most bones per vertex (1..=8; three.js and most engines read only 4).
-    #[arg(short = 'k', long, default_value_t = FitOptions::default().max_influences)]
-    pub max_influences: usize,
+    /// K, the most bones per vertex (1..=8; three.js and most engines read only 4)
+    /// [default: 4, or B when B < 4].
+    #[arg(short = 'k', long)]
+    pub max_influences: Option<usize>,
     /// Initialisation.
     #[arg(long, value_enum, default_value_t = InitArg::Auto)]
     pub init: InitArg,
@@ -149,7 +150,9 @@ impl CompressArgs {
     pub fn fit_options(&self) -> FitOptions {
         FitOptions {
             bones: self.bones,
-            max_influences: self.max_influences,
+            max_influences: self
+                .max_influences
+                .unwrap_or(FitOptions::default().max_influences.min(self.bones.max(1))),
             init: match self.init {
                 InitArg::Auto => Init::Auto,
                 InitArg::RandomWeights => Init::RandomWeights,

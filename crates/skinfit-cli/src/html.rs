@@ -179,10 +179,10 @@ fn histogram(values: &[f64], bins: usize) -> String {
             (bw - 1.0).max(0.5)
         );
     }
-    let _ = write!(
+    let _ = writeln!(
         svg,
         "<text x=\"{MARGIN}\" y=\"{:.1}\">0</text><text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{top:.3e} (vertex RMS)</text>\
-         <text x=\"4\" y=\"{:.1}\">{} vertices</text></svg>\n",
+         <text x=\"4\" y=\"{:.1}\">{} vertices</text></svg>",
         HEIGHT - MARGIN + 16.0,
         WIDTH - MARGIN,
         HEIGHT - MARGIN + 16.0,

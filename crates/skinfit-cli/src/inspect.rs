@@ -137,9 +137,17 @@ fn conversion_summary(src: &Source, bones: usize, s: &mut String) {
         );
     }
     let b = Bandwidth::new(src.num_vertices(), bones * src.groups.len());
+    let gain = if b.ratio >= 1.0 || b.ratio <= 0.0 {
+        format!("{:.1}× less", b.ratio)
+    } else {
+        format!(
+            "{:.1}× more: too few vertices for {bones} bones",
+            1.0 / b.ratio
+        )
+    };
     let _ = writeln!(
         s,
-        "bandwidth with {bones} bones a skeleton: {} → {} floats a frame, {} → {} bit/s at 24 fps ({:.1}× less)",
-        b.mesh_floats_per_frame, b.skin_floats_per_frame, b.mesh_bits_per_second, b.skin_bits_per_second, b.ratio
+        "bandwidth with {bones} bones a skeleton: {} → {} floats a frame, {} → {} bit/s at 24 fps ({gain})",
+        b.mesh_floats_per_frame, b.skin_floats_per_frame, b.mesh_bits_per_second, b.skin_bits_per_second
     );
 }

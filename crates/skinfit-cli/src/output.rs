@@ -62,11 +62,13 @@ impl PendingFile {
     /// Writes `bytes` to a temporary beside `target` and syncs it to disk.
     pub fn write(target: &Path, bytes: &[u8]) -> Result<Self> {
         let dir = parent_dir(target);
-        let mut temp = tempfile::Builder::new()
-            .prefix(".skinfit-")
-            .suffix(".tmp")
-            .tempfile_in(dir)
-            .map_err(|e| Error::io(target, e))?;
+        let mut builder = tempfile::Builder::new();
+        builder.prefix(".skinfit-").suffix(".tmp");
+        // a temporary is private (0600) by default; the output should get the usual
+        // permissions of a new file (0666 less the umask), as any other tool's output does
+        #[cfg(unix)]
+        builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666));
+        let mut temp = builder.tempfile_in(dir).map_err(|e| Error::io(target, e))?;
         IN_FLIGHT
             .lock()
             .map_err(|_| Error::Internal("poisoned lock".into()))?

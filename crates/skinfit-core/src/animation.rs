@@ -42,7 +42,7 @@ impl Animation {
         if n == 0 {
             return Err(Error::InvalidAnimation("the mesh has no vertices".into()));
         }
-        if frames.is_empty() || frames.len() % n != 0 {
+        if frames.is_empty() || !frames.len().is_multiple_of(n) {
             return Err(Error::InvalidAnimation(format!(
                 "{} positions do not make whole frames of {n} vertices",
                 frames.len()

@@ -1,15 +1,15 @@
 //! Error metrics between a reference animation V and an approximation V' (same N, P).
 //!
 //! With D = V − V' over all 3NP coordinates:
-//! - `erms`         = 100·‖D‖_F / √(3NP)                       (Kavan et al. 2010)
-//! - `disper`       = 100·‖D‖_F / ‖V − V_avg‖_F, where V_avg repeats, in each frame, the centroid
-//!                    (mean position) of that frame's N reference vertices
+//! - `erms` = 100·‖D‖_F / √(3NP) (Kavan et al. 2010)
+//! - `disper` = 100·‖D‖_F / ‖V − V_avg‖_F, where V_avg repeats, in each frame, the centroid
+//!   (mean position) of that frame's N reference vertices
 //! - `max_avg_dist` = (1/P) Σ_p maxᵢ ‖vᵢᵖ − v'ᵢᵖ‖
-//! - `max`          = max_{p,i} ‖vᵢᵖ − v'ᵢᵖ‖
-//! - `rms`          = ‖D‖_F / √(3NP), the coordinate RMS in model units
-//! - `erms_diag`    = 1000·rms / diag, diag = bounding-box diagonal of the rest pose: scale-free,
-//!                    so models of different sizes compare (the published E_RMS of Le & Deng uses
-//!                    ½·diag instead, i.e. twice this figure).
+//! - `max` = max_{p,i} ‖vᵢᵖ − v'ᵢᵖ‖
+//! - `rms` = ‖D‖_F / √(3NP), the coordinate RMS in model units
+//! - `erms_diag` = 1000·rms / diag, diag = bounding-box diagonal of the rest pose: scale-free,
+//!   so models of different sizes compare (the published E_RMS of Le & Deng uses ½·diag
+//!   instead, i.e. twice this figure).
 
 /// The summary figures of one comparison.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -46,7 +46,7 @@ pub fn compare(reference: &[[f32; 3]], approx: &[[f32; 3]], n: usize, diag: f64)
         "compare: animations of different sizes"
     );
     assert!(
-        n > 0 && reference.len() % n == 0,
+        n > 0 && reference.len().is_multiple_of(n),
         "compare: not a whole number of frames"
     );
     let mut acc = ErrorAccumulator::new(n, diag);
