@@ -13,11 +13,13 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 /// Frames the clustering looks at (evenly spaced over the animation).
-const CLUSTER_FRAMES: usize = 32;
+const CLUSTER_FRAMES: usize = 16;
 /// Lloyd iterations of the trajectory k-means.
 const KMEANS_ITERATIONS: usize = 8;
-/// Rounds of rigid k-means (fit a rigid bone per cluster, reassign vertices).
+/// Most rounds of rigid k-means (fit a rigid bone per cluster, reassign vertices).
 const RIGID_ROUNDS: usize = 10;
+/// Rigid k-means has settled when fewer than 1/SETTLED of the vertices change bone.
+const SETTLED: usize = 500;
 /// Most swap moves (drop the cheapest cluster, re-seed one at the worst-fitted vertices).
 const SWAP_ATTEMPTS: usize = 10;
 /// Gauss–Seidel sweeps when rigid bones are solved from scratch.
@@ -135,6 +137,7 @@ pub fn cluster(anim: &Animation, nb: usize, k: usize, seed: u64) -> Skinning {
     };
     let labels = trajectory_kmeans(anim, &sub, nb, seed);
     let mut best = rigid_kmeans(anim, labels, nb, &sub);
+
     for _ in 0..SWAP_ATTEMPTS.min(nb) {
         if nb < 2 {
             break;
@@ -263,15 +266,16 @@ struct Clustering {
     total: f64,
 }
 
-/// Rigid k-means from `labels` until no vertex changes bone (at most `RIGID_ROUNDS`).
+/// Rigid k-means from `labels` until it settles (at most `RIGID_ROUNDS`).
 fn rigid_kmeans(anim: &Animation, mut labels: Vec<u32>, nb: usize, sub: &[usize]) -> Clustering {
     let mut err = vec![0.0; labels.len()];
     let mut out = None;
     for _ in 0..RIGID_ROUNDS {
         fill_empty(&mut labels, &err, nb);
         let tf = fit_clusters(anim, &labels, nb, sub);
-        let (new, e, second) = assign(anim, &tf, nb, sub);
-        let changed = new != labels;
+        let (new, e, second) = assign(anim, &tf, nb, sub, &labels);
+        let moved = new.iter().zip(&labels).filter(|(a, b)| a != b).count();
+        let changed = moved * SETTLED > new.len();
         labels = new;
         err = e;
         out = Some(second);
@@ -387,43 +391,54 @@ fn fit_clusters(
     per_frame.into_iter().flatten().collect()
 }
 
-/// Each vertex's best bone, argmin_b Σ_{p ∈ frames} ‖T_bᵖ vᵢᴿ − vᵢᵖ‖² (lowest index on
-/// ties), that error, and the second-best bone with its error. Partial sums stop as soon as
-/// they exceed the second best so far.
+/// Each vertex's best bone, argmin_b Σ_{p ∈ frames} ‖T_bᵖ vᵢᴿ − vᵢᵖ‖² (its bone in `prev`
+/// wins ties and is tried first), that error, and the second-best bone with its error. `tf`
+/// is frame-major over `frames`. Partial sums stop once they exceed the second best so far.
 #[allow(clippy::type_complexity)]
 fn assign(
     anim: &Animation,
     tf: &[BoneTransform],
     nb: usize,
     frames: &[usize],
+    prev: &[u32],
 ) -> (Vec<u32>, Vec<f64>, Vec<(u32, f64)>) {
+    let nf = frames.len();
+    // bone-major copy: bone b's transforms over the frames are contiguous
+    let by_bone: Vec<BoneTransform> = (0..nb * nf).map(|k| tf[(k % nf) * nb + k / nf]).collect();
     let res: Vec<((u32, f64), (u32, f64))> = (0..anim.num_vertices())
         .into_par_iter()
         .with_min_len(CHUNK)
-        .map(|i| {
-            let r = anim.rest[i];
-            let mut best = (0u32, f64::INFINITY);
-            let mut second = (0u32, f64::INFINITY);
-            for b in 0..nb {
-                let mut e = 0.0;
-                for (j, &p) in frames.iter().enumerate() {
-                    e += (tf[j * nb + b].apply(&r) - anim.position(p, i)).norm_squared();
-                    if e >= second.1 {
-                        break;
+        .map_init(
+            || vec![Vector3::zeros(); nf],
+            |x, i| {
+                for (xj, &p) in x.iter_mut().zip(frames) {
+                    *xj = anim.position(p, i);
+                }
+                let r = anim.rest[i];
+                let first = prev[i] as usize;
+                let mut best = (0u32, f64::INFINITY);
+                let mut second = (0u32, f64::INFINITY);
+                for b in std::iter::once(first).chain((0..nb).filter(|&b| b != first)) {
+                    let mut e = 0.0;
+                    for (t, xj) in by_bone[b * nf..(b + 1) * nf].iter().zip(x.iter()) {
+                        e += (t.apply(&r) - xj).norm_squared();
+                        if e >= second.1 {
+                            break;
+                        }
+                    }
+                    if e < best.1 {
+                        second = best;
+                        best = (b as u32, e);
+                    } else if e < second.1 {
+                        second = (b as u32, e);
                     }
                 }
-                if e < best.1 {
+                if second.1 == f64::INFINITY {
                     second = best;
-                    best = (b as u32, e);
-                } else if e < second.1 {
-                    second = (b as u32, e);
                 }
-            }
-            if second.1 == f64::INFINITY {
-                second = best;
-            }
-            (best, second)
-        })
+                (best, second)
+            },
+        )
         .collect();
     let mut labels = Vec::with_capacity(res.len());
     let mut err = Vec::with_capacity(res.len());

@@ -27,7 +27,7 @@ pub const GHOST: f64 = 0.2;
 /// Alternates bone and weight updates from `start` until converged (see `FitOptions`).
 ///
 /// A bone that has (nearly) dropped out is re-seeded where the error is largest ([`reseed`]);
-/// the best state seen is returned.
+/// the state of least error is returned (with smoothing, the last state).
 pub fn solve(
     anim: &Animation,
     start: Skinning,
@@ -54,7 +54,8 @@ pub fn solve(
         bones::update(anim, &mut s, opts.bone_model, RIGID_SWEEPS)?;
         let r = make_record(anim, &s, Phase::Linear, it);
         record(r);
-        if r.sq_error < best.0 {
+        // with smoothing the objective is not the error alone: the latest state is the answer
+        if r.sq_error < best.0 || smoothing.is_some() {
             best = (r.sq_error, s.clone());
         }
         let decrease = if prev > 0.0 {
@@ -151,6 +152,85 @@ mod tests {
     use crate::metrics::compare;
     use crate::options::{BoneModel, FitOptions, Init};
     use crate::{fit, Animation, Skinning};
+
+    /// Σ over mesh edges of ‖wᵢ − wⱼ‖².
+    fn roughness(anim: &Animation, s: &Skinning) -> f64 {
+        let dense = |i: usize| {
+            let mut d = vec![0.0; s.num_bones];
+            for (b, w) in s.weights.vertex(i) {
+                d[b] += w;
+            }
+            d
+        };
+        let adj = crate::weights::Adjacency::from_triangles(anim.num_vertices(), &anim.triangles);
+        (0..anim.num_vertices())
+            .flat_map(|i| adj.neighbours(i).iter().map(move |&j| (i, j as usize)))
+            .map(|(i, j)| {
+                let (a, b) = (dense(i), dense(j));
+                a.iter().zip(&b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>()
+            })
+            .sum()
+    }
+
+    #[test]
+    fn smoothing_makes_weights_smoother_at_small_cost() {
+        use rand::{Rng, SeedableRng};
+        // a 20×20 grid (with triangles) bent by 4 bones, plus noise on every position
+        let (_, mut truth) = synthetic(44, 400, 4, 8, 3, false);
+        let rest: Vec<_> = (0..400)
+            .map(|i| nalgebra::Vector3::new((i % 20) as f64 / 19.0, (i / 20) as f64 / 19.0, 0.0))
+            .collect();
+        let mut triangles = Vec::new();
+        for y in 0..19u32 {
+            for x in 0..19u32 {
+                let v = y * 20 + x;
+                triangles.push([v, v + 1, v + 20]);
+                triangles.push([v + 1, v + 21, v + 20]);
+            }
+        }
+        // the truth's weights over the grid: by distance to 4 centres, as `synthetic` does
+        let centres = [(0.2, 0.2), (0.8, 0.2), (0.2, 0.8), (0.8, 0.8)];
+        for (i, r) in rest.iter().enumerate() {
+            let d: Vec<f64> = centres
+                .iter()
+                .map(|c| ((r.x - c.0).powi(2) + (r.y - c.1).powi(2)).sqrt())
+                .collect();
+            let dmin = d.iter().copied().fold(f64::INFINITY, f64::min);
+            let mut pairs: Vec<(usize, f64)> = d
+                .iter()
+                .enumerate()
+                .map(|(b, &x)| (b, (-(x - dmin) / 0.1).exp()))
+                .filter(|p| p.1 > 0.05)
+                .collect();
+            pairs.sort_by(|a, b| b.1.total_cmp(&a.1));
+            pairs.truncate(3);
+            let sum: f64 = pairs.iter().map(|p| p.1).sum();
+            pairs.iter_mut().for_each(|p| p.1 /= sum);
+            truth.weights.set_vertex(i, &pairs);
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let frames: Vec<[f32; 3]> = truth
+            .deform_all(&rest)
+            .into_iter()
+            .map(|v| v.map(|c| c + rng.gen_range(-0.01f32..0.01)))
+            .collect();
+        let anim =
+            Animation::new(rest, frames, Animation::single_clip("g", 8, 30.0), triangles).unwrap();
+        let run = |smooth: f64| {
+            let o = FitOptions {
+                smooth,
+                init: Init::GivenBones,
+                iterations: 5,
+                ..opts(4, 3)
+            };
+            fit(&anim, &o, Some(&truth), &|_| {}).unwrap().skinning
+        };
+        let (rough, smooth) = (run(0.0), run(1e-2));
+        let (r0, r1) = (roughness(&anim, &rough), roughness(&anim, &smooth));
+        let (e0, e1) = (erms_diag(&anim, &rough), erms_diag(&anim, &smooth));
+        assert!(r1 < 0.9 * r0, "roughness {r0} → {r1}");
+        assert!(e1 < 1.5 * e0, "error {e0} → {e1}");
+    }
 
     #[test]
     fn given_bones_recover_the_weights() {

@@ -97,7 +97,7 @@ pub fn update(anim: &Animation, s: &mut Skinning, k: usize, smooth: Option<Smoot
         anim,
         nb,
         k,
-        flat: flat_transforms(s),
+        rows: row_transforms(s),
         coef: pair_moments(s),
         old: &s.weights.clone(),
         smooth,
@@ -114,6 +114,25 @@ pub fn update(anim: &Animation, s: &mut Skinning, k: usize, smooth: Option<Smoot
             }
         });
     s.weights = out;
+}
+
+/// Frame p's transforms as three rows of 4B numbers: entry 4b + k of row d is (T̃_bᵖ)_dk, so
+/// Σ_p T̃_bᵖᵀ v for all b is three contiguous multiply-adds per frame. Frame-major.
+fn row_transforms(s: &Skinning) -> Vec<f64> {
+    let nb = s.num_bones;
+    let mut out = vec![0.0; 12 * nb * s.num_frames()];
+    for (p, frame) in out.chunks_mut(12 * nb).enumerate() {
+        for (b, t) in s.frame_transforms(p).iter().enumerate() {
+            for d in 0..3 {
+                let row = &mut frame[d * 4 * nb + 4 * b..d * 4 * nb + 4 * b + 4];
+                row[0] = t.m[(d, 0)];
+                row[1] = t.m[(d, 1)];
+                row[2] = t.m[(d, 2)];
+                row[3] = t.t[d];
+            }
+        }
+    }
+    out
 }
 
 /// Every T̃_bᵖ as 12 numbers, the columns of [M | t] in order, frame-major.
@@ -169,7 +188,7 @@ struct Context<'a> {
     anim: &'a Animation,
     nb: usize,
     k: usize,
-    flat: Vec<[f64; 12]>,
+    rows: Vec<f64>,
     coef: Vec<[f64; 10]>,
     old: &'a Weights,
     smooth: Option<Smoothing<'a>>,
@@ -177,8 +196,8 @@ struct Context<'a> {
 
 /// Per-thread buffers of the vertex solves (no allocation per vertex).
 struct Scratch {
-    /// u_b = Σ_p T̃_bᵖᵀ vᵢᵖ
-    u: Vec<[f64; 4]>,
+    /// u_b = Σ_p T̃_bᵖᵀ vᵢᵖ, at 4b..4b+4
+    u: Vec<f64>,
     /// h_b = u_b · r̃
     h: Vec<f64>,
     diag: Vec<f64>,
@@ -193,7 +212,7 @@ struct Scratch {
 impl Scratch {
     fn new(nb: usize) -> Self {
         Self {
-            u: vec![[0.0; 4]; nb],
+            u: vec![0.0; 4 * nb],
             h: vec![0.0; nb],
             diag: vec![0.0; nb],
             c: vec![0.0; nb],
@@ -213,17 +232,18 @@ impl Context<'_> {
         let r = anim.rest[i];
         let rt = [r.x, r.y, r.z, 1.0];
         // u_b = Σ_p T̃_bᵖᵀ vᵢᵖ and ‖v‖² = Σ_p ‖vᵢᵖ‖²: the O(PB) part
-        sc.u.iter_mut().for_each(|u| *u = [0.0; 4]);
+        sc.u.iter_mut().for_each(|u| *u = 0.0);
         let mut vv = 0.0;
+        let w = 4 * nb;
         for p in 0..anim.num_frames() {
             let v = anim.frames[p * n + i];
             let (x, y, z) = (v[0] as f64, v[1] as f64, v[2] as f64);
             vv += x * x + y * y + z * z;
-            for (u, t) in sc.u.iter_mut().zip(&self.flat[p * nb..(p + 1) * nb]) {
-                u[0] += t[0] * x + t[1] * y + t[2] * z;
-                u[1] += t[3] * x + t[4] * y + t[5] * z;
-                u[2] += t[6] * x + t[7] * y + t[8] * z;
-                u[3] += t[9] * x + t[10] * y + t[11] * z;
+            let rows = &self.rows[p * 3 * w..(p + 1) * 3 * w];
+            let (r0, rest) = rows.split_at(w);
+            let (r1, r2) = rest.split_at(w);
+            for (((u, a), b), c) in sc.u.iter_mut().zip(r0).zip(r1).zip(r2) {
+                *u += a * x + b * y + c * z;
             }
         }
         let mut rr = [0.0; 10];
@@ -231,7 +251,7 @@ impl Context<'_> {
             *o = rt[k] * rt[l];
         }
         let quad = |c: &[f64; 10]| -> f64 { c.iter().zip(&rr).map(|(a, b)| a * b).sum() };
-        for (h, u) in sc.h.iter_mut().zip(&sc.u) {
+        for (h, u) in sc.h.iter_mut().zip(sc.u.chunks_exact(4)) {
             *h = u[0] * rt[0] + u[1] * rt[1] + u[2] * rt[2] + u[3];
         }
         // smoothness: λᵢ and c = λᵢ w̄ᵢ
