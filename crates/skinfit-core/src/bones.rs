@@ -3,21 +3,22 @@
 use crate::animation::Animation;
 use crate::error::{Error, Result};
 use crate::options::BoneModel;
-use crate::procrustes::RigidFit;
+use crate::procrustes::{RestMoments, RigidFit};
 use crate::skinning::{Skinning, Weights};
 use crate::transform::BoneTransform;
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use rayon::prelude::*;
 
 /// Updates every bone transform of `s` for its weights: `sweeps` Gauss–Seidel sweeps for rigid
-/// bones, one exact solve for affine ones.
-pub fn update(anim: &Animation, s: &mut Skinning, model: BoneModel, sweeps: usize) -> Result<()> {
+/// bones, one exact solve for affine ones. Returns the squared error Σ_p Σᵢ ‖v̂ᵢᵖ − vᵢᵖ‖² of the
+/// updated model.
+pub fn update(anim: &Animation, s: &mut Skinning, model: BoneModel, sweeps: usize) -> Result<f64> {
     match model {
-        BoneModel::Rigid => {
-            update_rigid(anim, s, sweeps);
-            Ok(())
+        BoneModel::Rigid => Ok(update_rigid(anim, s, sweeps)),
+        BoneModel::Affine => {
+            update_affine(anim, s)?;
+            Ok(crate::fit::squared_error(anim, s))
         }
-        BoneModel::Affine => update_affine(anim, s),
     }
 }
 
@@ -62,67 +63,85 @@ impl BoneLists {
 
 /// Rigid bones, frame by frame (frames are independent, so in parallel). Within a frame,
 /// Gauss–Seidel over bones: with the current reconstruction v̂ᵢ = Σ_c w_ic T_c vᵢᴿ, bone b's
-/// targets are qᵢ = vᵢᵖ − (v̂ᵢ − w_ib T_b vᵢᴿ) over its vertices, and T_b minimises
-/// Σᵢ ‖qᵢ − w_ib T_b vᵢᴿ‖² (the SSDR form of [`RigidFit`]); then v̂ is updated. Bones without
-/// vertices keep their transform.
-pub fn update_rigid(anim: &Animation, s: &mut Skinning, sweeps: usize) {
+/// targets are qᵢ = vᵢᵖ − (v̂ᵢ − w_ib T_b vᵢᴿ) = dᵢ + w_ib T_b vᵢᴿ (dᵢ = vᵢᵖ − v̂ᵢ) over its
+/// vertices, and T_b minimises Σᵢ ‖qᵢ − w_ib T_b vᵢᴿ‖² (the SSDR form of [`RigidFit`]). The
+/// w T vᴿ part of its sums comes from the bone's rest moments ([`RigidFit::mapped`]), so the
+/// pass over the vertices adds only dᵢ; then v̂ᵢ += w_ib (T_b' − T_b) vᵢᴿ. Bones without
+/// vertices keep their transform. Returns the squared error of the result, Σ_p Σᵢ ‖vᵢᵖ − v̂ᵢ‖².
+pub fn update_rigid(anim: &Animation, s: &mut Skinning, sweeps: usize) -> f64 {
     let nb = s.num_bones;
     let n = anim.num_vertices();
     let lists = BoneLists::new(&s.weights, nb);
-    // origin of each bone's fit: the w²-weighted centroid of its rest vertices
-    let origins: Vec<Vector3<f64>> = (0..nb)
+    // each bone's origin o (the w²-weighted centroid of its rest vertices), its rest moments
+    // about o, and a′ᵢ = vᵢᴿ − o for each of its entries (parallel to `lists.entries`)
+    let mut rel = vec![Vector3::zeros(); lists.entries.len()];
+    let moments: Vec<RestMoments> = (0..nb)
         .map(|b| {
+            let list = lists.bone(b);
             let (mut sw, mut sa) = (0.0, Vector3::zeros());
-            for &(i, w) in lists.bone(b) {
+            for &(i, w) in list {
                 sw += w * w;
                 sa += (w * w) * anim.rest[i as usize];
             }
-            if sw > 0.0 {
-                sa / sw
-            } else {
-                Vector3::zeros()
+            let origin = if sw > 0.0 { sa / sw } else { Vector3::zeros() };
+            let mut m = RestMoments::new(origin);
+            for (&(i, w), a) in list.iter().zip(&mut rel[lists.offsets[b]..]) {
+                *a = anim.rest[i as usize] - origin;
+                m.add(a, w);
             }
+            m
         })
         .collect();
-    let rest = &anim.rest;
-    s.transforms.par_chunks_mut(nb).enumerate().for_each_init(
-        || (vec![Vector3::zeros(); n], Vec::new()),
-        |(recon, mapped), (p, tf)| {
-            let frame = anim.frame(p);
-            recon.iter_mut().for_each(|x| *x = Vector3::zeros());
-            for (b, t) in tf.iter().enumerate() {
-                for &(i, w) in lists.bone(b) {
-                    recon[i as usize] += w * t.apply(&rest[i as usize]);
+    let rel_of = |b: usize| &rel[lists.offsets[b]..lists.offsets[b + 1]];
+    let errors: Vec<f64> = s
+        .transforms
+        .par_chunks_mut(nb)
+        .enumerate()
+        .map_init(
+            || vec![Vector3::zeros(); n],
+            |recon, (p, tf)| {
+                let frame = anim.frame(p);
+                let target = |i: usize| {
+                    let v = frame[i];
+                    Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64)
+                };
+                recon.iter_mut().for_each(|x| *x = Vector3::zeros());
+                for (b, t) in tf.iter().enumerate() {
+                    // T vᴿ = M a′ + (t + M o)
+                    let tp = t.t + t.m * moments[b].origin;
+                    for (&(i, w), a) in lists.bone(b).iter().zip(rel_of(b)) {
+                        recon[i as usize] += w * (t.m * a + tp);
+                    }
                 }
-            }
-            for _ in 0..sweeps {
-                for (b, t) in tf.iter_mut().enumerate() {
-                    let list = lists.bone(b);
-                    if list.is_empty() {
-                        continue;
-                    }
-                    mapped.clear();
-                    let mut fit = RigidFit::new(origins[b]);
-                    for &(i, w) in list {
-                        let i = i as usize;
-                        let x = t.apply(&rest[i]);
-                        mapped.push(x);
-                        let v = frame[i];
-                        let v = Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64);
-                        let q = v - recon[i] + w * x;
-                        fit.add_scaled(&rest[i], &q, w);
-                    }
-                    if let Some(new) = fit.solve(&t.m) {
-                        for (&(i, w), x) in list.iter().zip(mapped.iter()) {
-                            let i = i as usize;
-                            recon[i] += w * (new.apply(&rest[i]) - x);
+                for _ in 0..sweeps {
+                    for (b, t) in tf.iter_mut().enumerate() {
+                        let list = lists.bone(b);
+                        if list.is_empty() {
+                            continue;
                         }
-                        *t = new;
+                        let mut fit = RigidFit::mapped(&moments[b], t);
+                        for (&(i, w), a) in list.iter().zip(rel_of(b)) {
+                            let i = i as usize;
+                            fit.add_residual(a, &(target(i) - recon[i]), w);
+                        }
+                        if let Some(new) = fit.solve(&t.m) {
+                            // (T' − T) vᴿ = ΔM a′ + (Δt + ΔM o)
+                            let dm = new.m - t.m;
+                            let dt = new.t - t.t + dm * moments[b].origin;
+                            for (&(i, w), a) in list.iter().zip(rel_of(b)) {
+                                recon[i as usize] += w * (dm * a + dt);
+                            }
+                            *t = new;
+                        }
                     }
                 }
-            }
-        },
-    );
+                (0..n)
+                    .map(|i| (target(i) - recon[i]).norm_squared())
+                    .sum::<f64>()
+            },
+        )
+        .collect();
+    errors.iter().sum()
 }
 
 /// Affine bones: for fixed weights, frame p's 12B unknowns are one linear least-squares
@@ -324,6 +343,19 @@ pub(crate) mod tests {
         for t in &s.transforms {
             assert!((t.m.determinant() - 1.0).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn rigid_update_returns_the_error_of_its_result() {
+        let (anim, truth) = synthetic(14, 300, 5, 6, 3, false);
+        // the nearest bone only: the bones cannot fit exactly
+        let mut s = truth.clone();
+        s.weights = crate::init::truncate_weights(&truth.weights, 1);
+        let before = crate::fit::squared_error(&anim, &s);
+        let e = update_rigid(&anim, &mut s, 2);
+        let exact = crate::fit::squared_error(&anim, &s);
+        assert!(e > 0.0 && e < before, "{before} → {e}");
+        assert!((e - exact).abs() < 1e-9 * exact, "{e} vs {exact}");
     }
 
     #[test]

@@ -151,12 +151,18 @@ pub fn squared_error(anim: &Animation, s: &Skinning) -> f64 {
 
 /// A record for the state `s` reached at `iteration` of `phase`.
 pub fn record(anim: &Animation, s: &Skinning, phase: Phase, iteration: usize) -> IterationRecord {
-    let sq_error = squared_error(anim, s);
-    let count = (3 * anim.num_vertices() * anim.num_frames()) as f64;
-    IterationRecord {
-        phase,
-        iteration,
-        sq_error,
-        erms: 100.0 * (sq_error / count).sqrt(),
+    IterationRecord::new(anim, squared_error(anim, s), phase, iteration)
+}
+
+impl IterationRecord {
+    /// The record of a state whose squared error on `anim` is `sq_error`.
+    pub fn new(anim: &Animation, sq_error: f64, phase: Phase, iteration: usize) -> Self {
+        let count = (3 * anim.num_vertices() * anim.num_frames()) as f64;
+        Self {
+            phase,
+            iteration,
+            sq_error,
+            erms: 100.0 * (sq_error / count).sqrt(),
+        }
     }
 }

@@ -51,8 +51,8 @@ pub fn solve(
     let mut stalled = 0;
     for it in 1..=opts.iterations {
         weights::update(anim, &mut s, k, smoothing);
-        bones::update(anim, &mut s, opts.bone_model, RIGID_SWEEPS)?;
-        let r = make_record(anim, &s, Phase::Linear, it);
+        let sq_error = bones::update(anim, &mut s, opts.bone_model, RIGID_SWEEPS)?;
+        let r = IterationRecord::new(anim, sq_error, Phase::Linear, it);
         record(r);
         // with smoothing the objective is not the error alone: the latest state is the answer
         if r.sq_error < best.0 || smoothing.is_some() {
@@ -167,7 +167,10 @@ mod tests {
             .flat_map(|i| adj.neighbours(i).iter().map(move |&j| (i, j as usize)))
             .map(|(i, j)| {
                 let (a, b) = (dense(i), dense(j));
-                a.iter().zip(&b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>()
+                a.iter()
+                    .zip(&b)
+                    .map(|(x, y)| (x - y) * (x - y))
+                    .sum::<f64>()
             })
             .sum()
     }
@@ -214,8 +217,13 @@ mod tests {
             .into_iter()
             .map(|v| v.map(|c| c + rng.gen_range(-0.01f32..0.01)))
             .collect();
-        let anim =
-            Animation::new(rest, frames, Animation::single_clip("g", 8, 30.0), triangles).unwrap();
+        let anim = Animation::new(
+            rest,
+            frames,
+            Animation::single_clip("g", 8, 30.0),
+            triangles,
+        )
+        .unwrap();
         let run = |smooth: f64| {
             let o = FitOptions {
                 smooth,

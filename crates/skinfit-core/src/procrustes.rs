@@ -59,6 +59,29 @@ impl RigidFit {
         self.sum_aq += (w * a) * q.transpose();
     }
 
+    /// The SSDR sums of targets qᵢ = wᵢ T aᵢ over a bone's points (those summed in `m`), for
+    /// an affine T; add each point's residual with [`Self::add_residual`] to get the targets
+    /// qᵢ = dᵢ + wᵢ T aᵢ. With x = M a′ + t′ (a′ = a − o, t′ = t + M o):
+    /// Σ w q = M S₁ + t′ S₀ and Σ w a′ qᵀ = S₂ Mᵀ + S₁ t′ᵀ, no pass over the points.
+    pub fn mapped(m: &RestMoments, t: &BoneTransform) -> Self {
+        let tp = t.t + t.m * m.origin;
+        Self {
+            origin: m.origin,
+            sum_c: m.c,
+            sum_a: m.a,
+            sum_q: t.m * m.a + m.c * tp,
+            sum_aq: m.aa * t.m.transpose() + m.a * tp.transpose(),
+        }
+    }
+
+    /// Adds the residual part w d of a target q = d + w T a (see [`Self::mapped`]).
+    #[inline]
+    pub fn add_residual(&mut self, a_rel: &Vector3<f64>, d: &Vector3<f64>, w: f64) {
+        let wd = w * d;
+        self.sum_q += wd;
+        self.sum_aq += a_rel * wd.transpose();
+    }
+
     /// The optimal rigid transform, or `None` when no term has positive weight.
     ///
     /// Where the data leave the rotation undetermined (one point, collinear points) the
@@ -81,6 +104,36 @@ impl RigidFit {
         };
         // t = q̄ − R ā, with ā = ā′ + origin
         Some(BoneTransform::new(r, qbar - r * (abar + self.origin)))
+    }
+}
+
+/// w²-weighted moments of a bone's rest points about an origin o: S₀ = Σ w², S₁ = Σ w² a′,
+/// S₂ = Σ w² a′ a′ᵀ with a′ = a − o (for [`RigidFit::mapped`]).
+#[derive(Debug, Clone, Copy)]
+pub struct RestMoments {
+    pub origin: Vector3<f64>,
+    c: f64,
+    a: Vector3<f64>,
+    aa: Matrix3<f64>,
+}
+
+impl RestMoments {
+    /// Empty sums about `origin`.
+    pub fn new(origin: Vector3<f64>) -> Self {
+        Self {
+            origin,
+            c: 0.0,
+            a: Vector3::zeros(),
+            aa: Matrix3::zeros(),
+        }
+    }
+
+    /// Adds a point a′ (relative to the origin) with weight w.
+    pub fn add(&mut self, a_rel: &Vector3<f64>, w: f64) {
+        let w2 = w * w;
+        self.c += w2;
+        self.a += w2 * a_rel;
+        self.aa += (w2 * a_rel) * a_rel.transpose();
     }
 }
 
@@ -130,6 +183,37 @@ mod tests {
             f.add(&a[i], &q[i], c[i]);
         }
         f.solve(&Matrix3::identity()).unwrap()
+    }
+
+    #[test]
+    fn mapped_sums_equal_the_pointwise_ssdr_sums() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let t = BoneTransform::new(
+            random_rotation(&mut rng) + Matrix3::from_fn(|_, _| rng.gen_range(-0.1..0.1)),
+            random_vec(&mut rng, 5.0),
+        );
+        let origin = Vector3::new(10.0, -3.0, 2.0);
+        let (mut pointwise, mut moments) = (RigidFit::new(origin), RestMoments::new(origin));
+        let pts: Vec<_> = (0..30)
+            .map(|_| {
+                let a = origin + random_vec(&mut rng, 1.0);
+                (a, random_vec(&mut rng, 0.5), rng.gen_range(0.05..1.0))
+            })
+            .collect();
+        for (a, d, w) in &pts {
+            pointwise.add_scaled(a, &(d + *w * t.apply(a)), *w);
+            moments.add(&(a - origin), *w);
+        }
+        let mut mapped = RigidFit::mapped(&moments, &t);
+        for (a, d, w) in &pts {
+            mapped.add_residual(&(a - origin), d, *w);
+        }
+        let (x, y) = (
+            pointwise.solve(&Matrix3::identity()).unwrap(),
+            mapped.solve(&Matrix3::identity()).unwrap(),
+        );
+        assert!((x.m - y.m).norm() < 1e-10 && (x.t - y.t).norm() < 1e-9);
+        assert!((pointwise.sum_aq - mapped.sum_aq).norm() < 1e-9 * pointwise.sum_aq.norm());
     }
 
     #[test]
