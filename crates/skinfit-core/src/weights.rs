@@ -280,8 +280,9 @@ impl Context<'_> {
         let floor = 1e-13 * gscale + 1e-250;
         let (coef, h) = (&self.coef, &sc.h);
         let mut column = |c: usize, out: &mut [f64]| {
-            for (j, o) in out.iter_mut().enumerate() {
-                *o = quad(&coef[j * nb + c]) - h[j] - h[c] + vv;
+            // coef is symmetric in (b, c): row c is column c
+            for ((o, m), hj) in out.iter_mut().zip(&coef[c * nb..(c + 1) * nb]).zip(h) {
+                *o = quad(m) - hj - h[c] + vv;
             }
             out[c] += lambda;
         };
@@ -339,6 +340,7 @@ pub struct SimplexQp {
     in_free: Vec<bool>,
     banned: Vec<bool>,
     chol: Vec<f64>,
+    inv: Vec<f64>,
     x: Vec<f64>,
     y: Vec<f64>,
 }
@@ -355,6 +357,7 @@ impl SimplexQp {
             in_free: vec![false; nb],
             banned: vec![false; nb],
             chol: vec![0.0; nb * nb],
+            inv: vec![0.0; nb],
             x: vec![0.0; nb],
             y: vec![0.0; nb],
         }
@@ -524,55 +527,20 @@ impl SimplexQp {
             maxd = maxd.max(self.cols[j * nb + j].abs());
         }
         let mut rho = ridge.max(1e-12 * maxd);
-        loop {
-            // L Lᵀ = Q_FF + ρ I, lower triangle of `chol`, row-major f×f
-            let mut ok = true;
-            for a in 0..f {
-                for b in 0..=a {
-                    let mut s = self.cols[self.free[b] * nb + self.free[a]];
-                    if a == b {
-                        s += rho;
-                    }
-                    for k in 0..b {
-                        s -= self.chol[a * f + k] * self.chol[b * f + k];
-                    }
-                    if a == b {
-                        if s.is_nan() || s <= 0.0 {
-                            ok = false;
-                            break;
-                        }
-                        self.chol[a * f + a] = s.sqrt();
-                    } else {
-                        self.chol[a * f + b] = s / self.chol[b * f + b];
-                    }
-                }
-                if !ok {
-                    break;
-                }
-            }
-            if ok {
-                break;
-            }
+        while !self.factor(rho) {
             rho = (rho * 100.0).max(1e-300);
         }
-        // x = (Q+ρI)⁻¹ c_F, y = (Q+ρI)⁻¹ 1
+        // y = (Q+ρI)⁻¹ 1, x = (Q+ρI)⁻¹ c_F (x = 0 when c_F = 0: no smoothing)
+        let (l, inv) = (&self.chol[..f * f], &self.inv[..f]);
+        self.y[..f].fill(1.0);
+        chol_solve(l, inv, &mut self.y[..f]);
+        let mut any = false;
         for a in 0..f {
             self.x[a] = c[self.free[a]];
-            self.y[a] = 1.0;
+            any |= self.x[a] != 0.0;
         }
-        for v in [&mut self.x, &mut self.y] {
-            for a in 0..f {
-                let row = &self.chol[a * f..a * f + a];
-                let s = v[a] - row.iter().zip(&v[..a]).map(|(l, x)| l * x).sum::<f64>();
-                v[a] = s / self.chol[a * f + a];
-            }
-            for a in (0..f).rev() {
-                let mut s = v[a];
-                for (k, x) in v.iter().enumerate().take(f).skip(a + 1) {
-                    s -= self.chol[k * f + a] * x;
-                }
-                v[a] = s / self.chol[a * f + a];
-            }
+        if any {
+            chol_solve(l, inv, &mut self.x[..f]);
         }
         let sx: f64 = self.x[..f].iter().sum();
         let sy: f64 = self.y[..f].iter().sum();
@@ -581,6 +549,47 @@ impl SimplexQp {
             self.x[a] += alpha * self.y[a];
         }
         alpha
+    }
+
+    /// L Lᵀ = Q_FF + ρ I: the lower triangle of `chol` (row-major |F|×|F|) and 1/L_aa in
+    /// `inv`; false when a pivot is not positive.
+    fn factor(&mut self, rho: f64) -> bool {
+        let nb = self.nb;
+        let f = self.free.len();
+        for a in 0..f {
+            for b in 0..=a {
+                let (ra, rb) = (&self.chol[a * f..a * f + b], &self.chol[b * f..b * f + b]);
+                let dot: f64 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
+                let s = self.cols[self.free[b] * nb + self.free[a]] - dot;
+                if a == b {
+                    let s = s + rho;
+                    if s.is_nan() || s <= 0.0 {
+                        return false;
+                    }
+                    self.chol[a * f + a] = s.sqrt();
+                    self.inv[a] = 1.0 / self.chol[a * f + a];
+                } else {
+                    self.chol[a * f + b] = s * self.inv[b];
+                }
+            }
+        }
+        true
+    }
+}
+
+/// Solves L Lᵀ z = v in place: L lower triangular, row-major n×n, `inv` = 1/diag(L).
+fn chol_solve(l: &[f64], inv: &[f64], v: &mut [f64]) {
+    let n = v.len();
+    for a in 0..n {
+        let dot: f64 = l[a * n..a * n + a].iter().zip(&v[..a]).map(|(l, x)| l * x).sum();
+        v[a] = (v[a] - dot) * inv[a];
+    }
+    for a in (0..n).rev() {
+        let mut s = v[a];
+        for k in a + 1..n {
+            s -= l[k * n + a] * v[k];
+        }
+        v[a] = s * inv[a];
     }
 }
 
