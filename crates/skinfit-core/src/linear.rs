@@ -18,7 +18,7 @@ use crate::skinning::Skinning;
 use crate::weights::{self, Adjacency, Smoothing};
 
 /// Rigid Gauss–Seidel sweeps per bone update.
-pub const RIGID_SWEEPS: usize = 2;
+pub const RIGID_SWEEPS: usize = 1;
 /// Most bone re-seeds per solve (see [`reseed`]).
 pub const RESEEDS: usize = 4;
 /// A bone with less than this share of an average bone's weight is re-seeded.
