@@ -581,7 +581,11 @@ impl SimplexQp {
 fn chol_solve(l: &[f64], inv: &[f64], v: &mut [f64]) {
     let n = v.len();
     for a in 0..n {
-        let dot: f64 = l[a * n..a * n + a].iter().zip(&v[..a]).map(|(l, x)| l * x).sum();
+        let dot: f64 = l[a * n..a * n + a]
+            .iter()
+            .zip(&v[..a])
+            .map(|(l, x)| l * x)
+            .sum();
         v[a] = (v[a] - dot) * inv[a];
     }
     for a in (0..n).rev() {
