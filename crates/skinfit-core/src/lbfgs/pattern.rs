@@ -37,6 +37,9 @@ pub fn swap_slots(anim: &Animation, s: &mut Skinning) -> usize {
     changed
 }
 
+/// A swap: the vertex's error after it, the pairs kept, the bone brought in and its weight.
+type Candidate = (f64, Vec<(usize, f64)>, usize, f64);
+
 /// Vertex i's improved (bone, weight) pairs, if a swap lowers its error.
 fn best_swap(anim: &Animation, s: &Skinning, i: usize, k: usize) -> Option<Vec<(usize, f64)>> {
     let rest = &anim.rest[i];
@@ -57,7 +60,8 @@ fn best_swap(anim: &Animation, s: &Skinning, i: usize, k: usize) -> Option<Vec<(
     } else {
         (0..pairs.len()).map(Some).collect()
     };
-    let mut best: Option<(f64, Vec<(usize, f64)>, usize, f64)> = None;
+    // (error, kept pairs, new bone, its weight)
+    let mut best: Option<Candidate> = None;
     for drop in drops {
         let mut kept = pairs.clone();
         if let Some(d) = drop {
@@ -84,7 +88,11 @@ fn best_swap(anim: &Animation, s: &Skinning, i: usize, k: usize) -> Option<Vec<(
                 0.0
             };
             let err = ee - 2.0 * t * ed + t * t * dd;
-            if best.as_ref().map_or(true, |c| err < c.0) {
+            let better = match &best {
+                Some(c) => err < c.0,
+                None => true,
+            };
+            if better {
                 best = Some((err, kept.clone(), b, t));
             }
         }
