@@ -54,6 +54,8 @@ pub fn fit(
     let skinning = match opts.method {
         Method::Linear => linear::solve(anim, start, opts, &mut record)?,
         Method::Lbfgs => lbfgs::solve(anim, start, opts, &mut record)?,
+        // L-BFGS has no smoothness term and would undo it: with --smooth, linear alone
+        Method::Both if opts.smooth > 0.0 => linear::solve(anim, start, opts, &mut record)?,
         Method::Both => {
             let s = linear::solve(anim, start, opts, &mut record)?;
             lbfgs::solve(anim, s, opts, &mut record)?

@@ -333,6 +333,7 @@ mod tests {
             iterations: 300,
             tolerance: 1e-9,
             patience: 3,
+            method: crate::options::Method::Linear,
             ..FitOptions::default()
         }
     }

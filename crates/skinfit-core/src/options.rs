@@ -32,7 +32,8 @@ pub enum Method {
     /// L-BFGS on weights and bones together, from the initialisation.
     Lbfgs,
     /// Linear to convergence, then L-BFGS to refine (the default: lower error on
-    /// horse-gallop and dembones-bone, see docs/methods.md).
+    /// horse-gallop and dembones-bone, see docs/methods.md). With weight smoothness
+    /// (`smooth` > 0) the L-BFGS phase is skipped: it has no smoothness term.
     #[default]
     Both,
 }

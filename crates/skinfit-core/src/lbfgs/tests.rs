@@ -247,3 +247,25 @@ fn start_of_the_wrong_size_is_an_error() {
     assert!(Objective::new(&other, &truth, &opts).is_err());
     assert!(solve(&anim, truth, &opts, &mut |_| {}).is_ok());
 }
+
+#[test]
+fn both_refines_with_lbfgs_unless_smoothing() {
+    let (anim, truth) = exact_lbs(60, 4, 4, 2, BoneModel::Rigid, 41);
+    let phases = |smooth: f64| {
+        let o = FitOptions {
+            init: crate::options::Init::GivenWeights,
+            method: crate::options::Method::Both,
+            iterations: 2,
+            smooth,
+            lbfgs: LbfgsOptions {
+                max_iterations: 5,
+                ..LbfgsOptions::default()
+            },
+            ..options(BoneModel::Rigid, 4, 2)
+        };
+        let r = crate::fit(&anim, &o, Some(&perturbed(&truth, 0.05, 3, 42)), &|_| {}).unwrap();
+        r.history.iter().filter(|h| h.phase == Phase::Lbfgs).count()
+    };
+    assert!(phases(0.0) > 1, "both runs L-BFGS after the linear method");
+    assert_eq!(phases(0.1), 0, "L-BFGS has no smoothness term: skipped");
+}
