@@ -48,6 +48,18 @@ pub struct ReadArgs {
     /// Rest mesh (.obj) with the faces, UVs and normals of a .pc2 point cache.
     #[arg(long, value_name = "REST.obj")]
     pub mesh: Option<PathBuf>,
+    /// Refuse jobs estimated to need more memory than this many MiB (default: half of RAM).
+    #[arg(long, value_name = "MIB")]
+    pub max_memory: Option<u64>,
+}
+
+impl ReadArgs {
+    /// The memory limit in bytes: `--max-memory`, or half of the physical memory.
+    pub fn memory_limit(&self) -> u64 {
+        self.max_memory
+            .map(|m| m.saturating_mul(1 << 20))
+            .unwrap_or_else(crate::memory::default_limit)
+    }
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -131,9 +143,6 @@ pub struct CompressArgs {
     /// Overwrite an existing output.
     #[arg(short = 'f', long)]
     pub force: bool,
-    /// Refuse jobs estimated to need more memory than this many MiB (default: half of RAM).
-    #[arg(long, value_name = "MIB")]
-    pub max_memory: Option<u64>,
     /// No progress and no summary.
     #[arg(short, long)]
     pub quiet: bool,

@@ -3,6 +3,7 @@
 
 use crate::cli::CompressArgs;
 use crate::error::{Error, Result};
+use crate::gltf_doc::GltfFile;
 use crate::gltf_read::{self, ReadOptions};
 use crate::gltf_write::{self, Format};
 use crate::input;
@@ -46,10 +47,7 @@ pub fn compress(
     progress.phase(&format!("reading {}", first.display()));
     let src = input::read_source(inputs, &args.read)?;
     let frames = src.clips.iter().map(|c| c.times.len()).sum::<usize>();
-    let limit = args
-        .max_memory
-        .map(|m| m << 20)
-        .unwrap_or_else(memory::default_limit);
+    let limit = args.read.memory_limit();
     memory::check(
         &format!(
             "{} ({} vertices × {frames} frames)",
@@ -86,19 +84,22 @@ pub fn compress(
         fits.push(fitted.skinning);
     }
 
-    progress.phase(&format!("writing {}", output.display()));
+    // The file is measured from its bytes before it is written, so that it is on disk only
+    // for the moment of writing and renaming.
     let bytes = gltf_write::write_skinned(&src, &fits, format)?;
-    let pending = PendingFile::write(output, &bytes)?;
     progress.phase("measuring the written file");
     let read_opts = ReadOptions {
         clip: None,
         fps: args.read.fps,
         merge: false,
+        max_bytes: None,
     };
-    let written = gltf_read::read_gltf(pending.path(), &read_opts)
+    let written = GltfFile::from_bytes(output, &bytes)
+        .and_then(|doc| gltf_read::read_document(doc, &read_opts))
         .map_err(|e| Error::Internal(format!("the written file does not read back: {e}")))?;
     let error_detail = compare_sources(&src, &written)?;
-    pending.commit(args.force)?;
+    progress.phase(&format!("writing {}", output.display()));
+    PendingFile::write(output, &bytes)?.commit(args.force)?;
 
     let bones: usize = fits.iter().map(|s| s.num_bones).sum();
     let report = Report {

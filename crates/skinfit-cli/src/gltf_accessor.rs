@@ -36,6 +36,8 @@ impl AccessorData {
 pub struct Accessors<'a> {
     pub file: &'a GltfFile,
     pub root: &'a Root,
+    /// Most values (count × components) one accessor may decode (`MAX_VALUES` by default).
+    pub max_values: u64,
 }
 
 fn component_size(ctype: u32) -> Option<usize> {
@@ -92,7 +94,11 @@ fn component(b: &[u8], ctype: u32, normalized: bool) -> f64 {
 
 impl<'a> Accessors<'a> {
     pub fn new(file: &'a GltfFile, root: &'a Root) -> Self {
-        Self { file, root }
+        Self {
+            file,
+            root,
+            max_values: MAX_VALUES,
+        }
     }
 
     fn err(&self, index: usize, what: &str, problem: impl std::fmt::Display) -> Error {
@@ -161,13 +167,13 @@ impl<'a> Accessors<'a> {
         if acc.count == 0 {
             return Err(self.err(index, what, "count is 0"));
         }
-        if acc.count.saturating_mul(ncomp as u64) > MAX_VALUES {
+        if acc.count.saturating_mul(ncomp as u64) > self.max_values {
             return Err(self.err(
                 index,
                 what,
                 format!(
-                    "count {} × {ncomp} components exceeds the limit of {MAX_VALUES} values",
-                    acc.count
+                    "count {} × {ncomp} components exceeds the limit of {} values",
+                    acc.count, self.max_values
                 ),
             ));
         }

@@ -160,10 +160,16 @@ impl Clip {
         out
     }
 
+    /// How many samples `fps_times` gives, floor(duration·fps + 1e-3) + 1, as f64 so that an
+    /// absurd count can be refused before anything is allocated.
+    pub fn fps_count(&self, fps: f64) -> f64 {
+        (self.duration() * fps + 1e-3).floor() + 1.0
+    }
+
     /// k/fps for k = 0 ..= floor(duration·fps + 1e-3).
     pub fn fps_times(&self, fps: f64) -> Vec<f64> {
-        let n = (self.duration() * fps + 1e-3).floor() as usize;
-        (0..=n).map(|k| k as f64 / fps).collect()
+        let n = self.fps_count(fps) as usize;
+        (0..n).map(|k| k as f64 / fps).collect()
     }
 }
 

@@ -29,11 +29,17 @@ impl GltfFile {
     /// GLB magic is read as GLB; a `.glb` file without it is an error; anything else is JSON.
     pub fn load(path: &Path) -> Result<GltfFile> {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        Self::from_bytes(path, &bytes)
+    }
+
+    /// Parses the bytes of a .glb or .gltf file as if read from `path` (which names it in
+    /// messages and anchors relative buffer URIs).
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<GltfFile> {
         let is_glb_name = path
             .extension()
             .is_some_and(|e| e.eq_ignore_ascii_case("glb"));
         let (json_bytes, bin) = if bytes.starts_with(GLB_MAGIC) {
-            let (j, b) = split_glb(&bytes).map_err(|m| Error::input(path, m))?;
+            let (j, b) = split_glb(bytes).map_err(|m| Error::input(path, m))?;
             (j, b)
         } else if is_glb_name {
             let magic = &bytes[..bytes.len().min(4)];
@@ -42,7 +48,7 @@ impl GltfFile {
                 format!("not a GLB file: magic {magic:02x?}, expected \"glTF\""),
             ));
         } else {
-            (&bytes[..], None)
+            (bytes, None)
         };
         let json_bytes = json_bytes
             .strip_prefix(b"\xEF\xBB\xBF")

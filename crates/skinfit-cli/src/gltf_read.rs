@@ -39,7 +39,15 @@ pub struct ReadOptions {
     pub fps: Option<f64>,
     /// Fit every animated mesh together in world space, as one group.
     pub merge: bool,
+    /// Refuse, before allocating, an accessor or a sampling that would take more than this
+    /// many bytes (e.g. `--max-memory`); the fixed caps `MAX_VALUES` and `MAX_VERTEX_FRAMES`
+    /// apply regardless.
+    pub max_bytes: Option<u64>,
 }
+
+/// Bytes a read holds per sampled vertex position: the per-frame f32 output, its copy into
+/// the `Animation`, and the f64 deformation scratch of the frames in flight.
+const BYTES_PER_VERTEX_FRAME: u64 = 2 * 12 + 8;
 
 /// One primitive's geometry.
 struct Prim {
@@ -335,9 +343,18 @@ struct GroupFrame {
 
 /// Reads `path` and samples its animated meshes (see the module doc for which).
 pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
-    let doc = GltfFile::load(path)?;
+    read_document(GltfFile::load(path)?, opts)
+}
+
+/// Samples the animated meshes of a loaded document (see the module doc for which).
+pub fn read_document(doc: GltfFile, opts: &ReadOptions) -> Result<Source> {
+    let path_buf = doc.path.clone();
+    let path = path_buf.as_path();
     let root = doc.root()?;
-    let acc = Accessors::new(&doc, &root);
+    let mut acc = Accessors::new(&doc, &root);
+    if let Some(bytes) = opts.max_bytes {
+        acc.max_values = acc.max_values.min(bytes / 8);
+    }
     let hierarchy = Hierarchy::new(&root, path)?;
     let targets = mesh_targets(&root, path)?;
     let node_targets = |n: usize| -> Option<usize> {
@@ -382,17 +399,6 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
             )));
         }
     }
-    let samplings: Vec<ClipSampling> = clips
-        .iter()
-        .map(|c| ClipSampling {
-            name: c.name.clone(),
-            animation: Some(c.index),
-            times: match opts.fps {
-                Some(fps) => c.fps_times(fps),
-                None => c.key_times(),
-            },
-        })
-        .collect();
 
     // Which instances are animated.
     let moved = |node: usize| {
@@ -449,21 +455,55 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
         .map(|inst| read_mesh(&acc, inst.mesh, inst.skin.as_ref().map(|s| s.joints.len())))
         .collect::<Result<_>>()?;
 
+    // The sampling's size, checked before its times or frames are allocated.
+    let total_vertices: usize = geometry.iter().flatten().map(|p| p.base.len()).sum();
+    let num_frames: f64 = clips
+        .iter()
+        .map(|c| match opts.fps {
+            Some(fps) => c.fps_count(fps),
+            None => c.key_times().len() as f64,
+        })
+        .sum();
+    let vertex_frames = num_frames * total_vertices as f64;
+    if vertex_frames > MAX_VERTEX_FRAMES as f64 {
+        return Err(Error::input(
+            path,
+            format!(
+                "{num_frames} frames × {total_vertices} vertices exceed the limit of \
+                 {MAX_VERTEX_FRAMES} sampled positions"
+            ),
+        ));
+    }
+    if let Some(limit) = opts.max_bytes {
+        let need = vertex_frames * BYTES_PER_VERTEX_FRAME as f64;
+        if need > limit as f64 {
+            return Err(Error::input(
+                path,
+                format!(
+                    "sampling {num_frames} frames × {total_vertices} vertices needs about \
+                     {} MiB, more than the memory limit of {} MiB",
+                    (need / (1u64 << 20) as f64).ceil(),
+                    limit >> 20
+                ),
+            ));
+        }
+    }
+    let samplings: Vec<ClipSampling> = clips
+        .iter()
+        .map(|c| ClipSampling {
+            name: c.name.clone(),
+            animation: Some(c.index),
+            times: match opts.fps {
+                Some(fps) => c.fps_times(fps),
+                None => c.key_times(),
+            },
+        })
+        .collect();
     let frame_list: Vec<(usize, f64)> = samplings
         .iter()
         .enumerate()
         .flat_map(|(c, s)| s.times.iter().map(move |&t| (c, t)))
         .collect();
-    let total_vertices: usize = geometry.iter().flatten().map(|p| p.base.len()).sum();
-    if frame_list.len().saturating_mul(total_vertices) > MAX_VERTEX_FRAMES {
-        return Err(Error::input(
-            path,
-            format!(
-                "{} frames × {total_vertices} vertices exceed the limit of {MAX_VERTEX_FRAMES}",
-                frame_list.len()
-            ),
-        ));
-    }
     let rest_pose = Pose::rest(&root, path, node_targets)?;
 
     // frames[p][g]: every group's output at frame p.

@@ -51,6 +51,7 @@ pub fn read_source(paths: &[PathBuf], args: &ReadArgs) -> Result<Source> {
         clip: args.clip.clone(),
         fps: args.fps,
         merge: args.merge,
+        max_bytes: Some(args.memory_limit()),
     };
     if let Some(fps) = args.fps {
         if !(fps.is_finite() && fps > 0.0) {

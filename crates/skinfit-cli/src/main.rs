@@ -6,11 +6,30 @@ fn main() {
     skinfit_cli::output::install_interrupt_handler();
     let cli = match skinfit_cli::cli::Cli::try_parse() {
         Ok(cli) => cli,
-        Err(e) => {
-            // --help and --version exit 0; usage errors exit 2 with clap's message
-            let code = if e.use_stderr() { 2 } else { 0 };
+        // --help and --version print and exit 0
+        Err(e) if !e.use_stderr() => {
             let _ = e.print();
-            std::process::exit(code);
+            std::process::exit(0);
+        }
+        // usage errors: clap's message up to its first blank line (it names the argument)
+        // joined into one line, exit 2
+        Err(e) if e.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            eprintln!(
+                "skinfit: error: no command given: compress, bake or inspect (see skinfit --help)"
+            );
+            std::process::exit(2);
+        }
+        Err(e) => {
+            let text = e.render().to_string();
+            let message: Vec<&str> = text
+                .lines()
+                .map(str::trim)
+                .take_while(|l| !l.is_empty() && !l.starts_with("Usage:"))
+                .collect();
+            let message = message.join(" ");
+            let problem = message.strip_prefix("error: ").unwrap_or(&message);
+            eprintln!("skinfit: error: {problem} (see skinfit --help)");
+            std::process::exit(2);
         }
     };
     std::process::exit(skinfit_cli::run::run(cli));

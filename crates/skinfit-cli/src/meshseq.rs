@@ -40,6 +40,11 @@ impl Pc2 {
 /// Reads a PC2 file, checking the header and that the data is complete.
 pub fn read_pc2(path: &Path) -> Result<Pc2> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    parse_pc2(path, &bytes)
+}
+
+/// Parses the bytes of a PC2 file read from `path` (which names it in messages).
+pub fn parse_pc2(path: &Path, bytes: &[u8]) -> Result<Pc2> {
     let bad = |m: String| Error::input(path, m);
     if bytes.len() < 32 {
         return Err(bad(format!(

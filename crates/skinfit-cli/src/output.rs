@@ -24,7 +24,7 @@ pub fn install_interrupt_handler() {
 }
 
 /// Checks that `output` can be written for `input` before any work is done: not the input
-/// itself, its directory exists, and it does not exist unless `force`.
+/// itself, its directory takes new files, and it does not exist unless `force`.
 pub fn check_output(input: &Path, output: &Path, force: bool) -> Result<()> {
     if let (Ok(a), Ok(b)) = (input.canonicalize(), output.canonicalize()) {
         if a == b {
@@ -34,13 +34,7 @@ pub fn check_output(input: &Path, output: &Path, force: bool) -> Result<()> {
             )));
         }
     }
-    let dir = parent_dir(output);
-    if !dir.is_dir() {
-        return Err(Error::Usage(format!(
-            "output directory {} does not exist",
-            dir.display()
-        )));
-    }
+    check_writable(output)?;
     if output.exists() && !force {
         return Err(Error::Usage(format!(
             "{} exists; pass --force to overwrite it",
@@ -50,60 +44,167 @@ pub fn check_output(input: &Path, output: &Path, force: bool) -> Result<()> {
     Ok(())
 }
 
+/// Checks that a file can be created where `path` goes: its directory exists and takes a
+/// temporary file (written empty and removed again).
+pub fn check_writable(path: &Path) -> Result<()> {
+    let dir = parent_dir(path);
+    if !dir.is_dir() {
+        return Err(Error::Usage(format!(
+            "output directory {} does not exist",
+            dir.display()
+        )));
+    }
+    match PendingFile::write(path, &[]) {
+        Ok(_) => Ok(()),
+        Err(Error::Io { source, .. }) => Err(Error::Usage(format!(
+            "output directory {} cannot be written: {source}",
+            dir.display()
+        ))),
+        Err(e) => Err(e),
+    }
+}
+
 /// A file being written: bytes go to a temporary file in the target's directory, which
-/// becomes the target only on [`PendingFile::commit`]. Dropping it removes the temporary.
+/// becomes the target only on [`PendingFile::commit`]. On Linux the temporary is unnamed
+/// (`O_TMPFILE`), so that not even SIGKILL can leave it behind; elsewhere it is a named
+/// `.skinfit-*.tmp`, removed on drop and on interrupt.
 pub struct PendingFile {
     /// `None` once committed.
-    temp: Option<tempfile::NamedTempFile>,
+    temp: Option<Temp>,
     target: PathBuf,
+}
+
+enum Temp {
+    #[cfg(target_os = "linux")]
+    Unnamed(std::fs::File),
+    Named(tempfile::NamedTempFile),
+}
+
+impl Temp {
+    fn file(&mut self) -> &mut std::fs::File {
+        match self {
+            #[cfg(target_os = "linux")]
+            Temp::Unnamed(f) => f,
+            Temp::Named(t) => t.as_file_mut(),
+        }
+    }
+}
+
+/// A `.skinfit-*.tmp` name in `dir`, made by `make` (which fails if the name is taken).
+fn temp_name<R>(
+    dir: &Path,
+    make: impl FnMut(&Path) -> std::io::Result<R>,
+) -> std::io::Result<tempfile::NamedTempFile<R>> {
+    tempfile::Builder::new()
+        .prefix(".skinfit-")
+        .suffix(".tmp")
+        .make_in(dir, make)
+}
+
+fn named_temp(dir: &Path) -> std::io::Result<Temp> {
+    let t = temp_name(dir, |p| {
+        std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(p)
+    })?;
+    if let Ok(mut files) = IN_FLIGHT.lock() {
+        files.push(t.path().to_path_buf());
+    }
+    Ok(Temp::Named(t))
+}
+
+#[cfg(target_os = "linux")]
+mod unnamed {
+    use rustix::fs::{linkat, openat, AtFlags, Mode, OFlags, CWD};
+    use std::fs::File;
+    use std::os::fd::AsRawFd;
+    use std::path::{Path, PathBuf};
+
+    /// An unnamed file in `dir` (mode 0666 less the umask, like a plain create), if the
+    /// file system supports `O_TMPFILE` and /proc is there to link it by.
+    pub fn create(dir: &Path) -> Option<File> {
+        let flags = OFlags::WRONLY | OFlags::TMPFILE | OFlags::CLOEXEC;
+        let file = File::from(openat(CWD, dir, flags, Mode::from_bits_truncate(0o666)).ok()?);
+        proc_path(&file).exists().then_some(file)
+    }
+
+    fn proc_path(file: &File) -> PathBuf {
+        PathBuf::from(format!("/proc/self/fd/{}", file.as_raw_fd()))
+    }
+
+    /// Gives the unnamed `file` the name `path`; fails if `path` exists.
+    pub fn link(file: &File, path: &Path) -> std::io::Result<()> {
+        linkat(CWD, proc_path(file), CWD, path, AtFlags::SYMLINK_FOLLOW).map_err(Into::into)
+    }
 }
 
 impl PendingFile {
     /// Writes `bytes` to a temporary beside `target` and syncs it to disk.
     pub fn write(target: &Path, bytes: &[u8]) -> Result<Self> {
         let dir = parent_dir(target);
-        let mut temp = tempfile::Builder::new()
-            .prefix(".skinfit-")
-            .suffix(".tmp")
-            .tempfile_in(dir)
-            .map_err(|e| Error::io(target, e))?;
-        IN_FLIGHT
-            .lock()
-            .map_err(|_| Error::Internal("poisoned lock".into()))?
-            .push(temp.path().to_path_buf());
-        temp.write_all(bytes)
-            .and_then(|_| temp.as_file().sync_all())
-            .map_err(|e| Error::io(target, e))?;
-        Ok(Self {
-            temp: Some(temp),
+        #[cfg(target_os = "linux")]
+        let temp = match unnamed::create(dir) {
+            Some(f) => Ok(Temp::Unnamed(f)),
+            None => named_temp(dir),
+        };
+        #[cfg(not(target_os = "linux"))]
+        let temp = named_temp(dir);
+        let mut pending = Self {
+            temp: Some(temp.map_err(|e| Error::io(target, e))?),
             target: target.to_path_buf(),
-        })
+        };
+        if let Some(t) = pending.temp.as_mut() {
+            let f = t.file();
+            f.write_all(bytes)
+                .and_then(|_| f.sync_all())
+                .map_err(|e| Error::io(target, e))?;
+        }
+        Ok(pending)
     }
 
-    /// The temporary file's path (complete, not yet in place).
-    pub fn path(&self) -> &Path {
-        self.temp.as_ref().map(|t| t.path()).unwrap_or(&self.target)
-    }
-
-    /// Renames the temporary into place; without `force`, fails if the target appeared.
+    /// Puts the temporary in place; without `force`, fails if the target appeared.
     pub fn commit(mut self, force: bool) -> Result<()> {
         let Some(temp) = self.temp.take() else {
             return Ok(());
         };
-        let tmp = temp.path().to_path_buf();
+        let target = &self.target;
+        let named = match temp {
+            #[cfg(target_os = "linux")]
+            Temp::Unnamed(f) if !force => {
+                return unnamed::link(&f, target).map_err(|e| Error::io(target, e));
+            }
+            // Linked under a temporary name, then renamed over the target.
+            #[cfg(target_os = "linux")]
+            Temp::Unnamed(f) => {
+                let t = temp_name(parent_dir(target), |p| unnamed::link(&f, p))
+                    .map_err(|e| Error::io(target, e))?;
+                if let Ok(mut files) = IN_FLIGHT.lock() {
+                    files.push(t.path().to_path_buf());
+                }
+                t.into_temp_path()
+            }
+            Temp::Named(t) => t.into_temp_path(),
+        };
+        let tmp = named.to_path_buf();
         let result = if force {
-            temp.persist(&self.target).map(|_| ())
+            named.persist(target).map(|_| ())
         } else {
-            temp.persist_noclobber(&self.target).map(|_| ())
+            named.persist_noclobber(target).map(|_| ())
         };
         forget_in_flight(&tmp);
-        result.map_err(|e| Error::io(&self.target, e.error))
+        result.map_err(|e| Error::io(target, e.error))?;
+        // The rename is durable once the directory is synced (best effort).
+        if let Ok(d) = std::fs::File::open(parent_dir(target)) {
+            let _ = d.sync_all();
+        }
+        Ok(())
     }
 }
 
 impl Drop for PendingFile {
     fn drop(&mut self) {
-        if let Some(t) = &self.temp {
+        if let Some(Temp::Named(t)) = &self.temp {
             forget_in_flight(t.path());
         }
     }

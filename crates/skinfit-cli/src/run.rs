@@ -4,7 +4,7 @@
 use crate::cli::{Cli, Command, CompressArgs};
 use crate::compress::{compress, Compressed};
 use crate::error::{Error, Result};
-use crate::output::PendingFile;
+use crate::output::{self, PendingFile};
 use crate::progress::Progress;
 use crate::report::FailureReport;
 use crate::{bake, html, inspect};
@@ -86,6 +86,12 @@ fn run_compress(args: &CompressArgs) -> i32 {
         Ok(j) => j,
         Err(e) => return finish(Err(e)),
     };
+    // Report files are overwritten, but their directories must take them.
+    for path in args.report.iter().chain(&args.report_html) {
+        if let Err(e) = output::check_writable(path) {
+            return finish(Err(e));
+        }
+    }
     let several = jobs.len() > 1;
     if several && args.report_html.is_some() {
         return finish(Err(Error::Usage(

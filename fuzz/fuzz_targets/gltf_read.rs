@@ -1,0 +1,31 @@
+//! The glTF reader on arbitrary bytes (GLB or JSON): it must return Ok or Err, never panic,
+//! and never allocate past the memory limit it is given.
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+use skinfit_cli::gltf_doc::GltfFile;
+use skinfit_cli::gltf_read::{read_document, ReadOptions};
+use std::path::Path;
+
+/// The decoded-data budget of one read: far below libFuzzer's 2 GiB RSS limit.
+const MAX_BYTES: u64 = 64 << 20;
+
+fuzz_target!(|data: &[u8]| {
+    // A directory that does not exist: external buffer URIs fail to load.
+    let path = Path::new("/nonexistent-skinfit-fuzz/input.gltf");
+    let Ok(doc) = GltfFile::from_bytes(path, data) else {
+        return;
+    };
+    let plain = ReadOptions {
+        max_bytes: Some(MAX_BYTES),
+        ..Default::default()
+    };
+    let resampled = ReadOptions {
+        fps: Some(30.0),
+        merge: true,
+        max_bytes: Some(MAX_BYTES),
+        ..Default::default()
+    };
+    let _ = read_document(doc.clone(), &plain);
+    let _ = read_document(doc, &resampled);
+});
