@@ -5,6 +5,7 @@ use crate::error::{Error, Result};
 use crate::gltf_json::Root;
 use base64::Engine;
 use serde::Deserialize;
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 /// A loaded glTF document.
@@ -80,7 +81,7 @@ impl GltfFile {
                         format!("buffer {i} has no uri and no GLB BIN chunk"),
                     ))
                 }
-                Some(uri) => load_uri(path, i, uri)?,
+                Some(uri) => load_uri(path, i, uri, b.byte_length)?,
             };
             if (data.len() as u64) < b.byte_length {
                 return Err(Error::input(
@@ -171,8 +172,9 @@ fn split_glb(bytes: &[u8]) -> std::result::Result<(&[u8], Option<&[u8]>), String
     Ok((json, bin))
 }
 
-/// The bytes of buffer `index` from a `data:` URI (base64) or a file relative to `gltf`.
-fn load_uri(gltf: &Path, index: usize, uri: &str) -> Result<Vec<u8>> {
+/// The bytes of buffer `index` from a `data:` URI (base64) or a file relative to `gltf` (at
+/// most `byte_length` of them).
+fn load_uri(gltf: &Path, index: usize, uri: &str, byte_length: u64) -> Result<Vec<u8>> {
     if let Some(rest) = uri.strip_prefix("data:") {
         let (header, payload) = rest
             .split_once(',')
@@ -196,12 +198,23 @@ fn load_uri(gltf: &Path, index: usize, uri: &str) -> Result<Vec<u8>> {
     let name = percent_decode(uri)
         .ok_or_else(|| Error::input(gltf, format!("buffer {index}: bad URI {uri}")))?;
     let file = gltf.parent().unwrap_or(Path::new("")).join(name);
-    std::fs::read(&file).map_err(|e| {
+    let cannot = |e: &dyn std::fmt::Display| {
         Error::input(
             gltf,
             format!("buffer {index}: cannot read {}: {e}", file.display()),
         )
-    })
+    };
+    // Only a regular file, and only its first byteLength bytes: a device such as /dev/zero
+    // or a pipe would otherwise be read without end.
+    let meta = std::fs::metadata(&file).map_err(|e| cannot(&e))?;
+    if !meta.is_file() {
+        return Err(cannot(&"not a regular file"));
+    }
+    let mut data = Vec::new();
+    std::fs::File::open(&file)
+        .and_then(|f| f.take(byte_length.min(meta.len())).read_to_end(&mut data))
+        .map_err(|e| cannot(&e))?;
+    Ok(data)
 }
 
 /// Decodes %XX escapes (RFC 3986) into UTF-8; None for a malformed escape or bad UTF-8.

@@ -104,6 +104,9 @@ fn to_vec3(d: &crate::gltf_accessor::AccessorData) -> Vec<Vector3<f64>> {
 fn read_mesh(acc: &Accessors, mi: usize, joints: Option<usize>) -> Result<Vec<Prim>> {
     let path = &acc.file.path;
     let mesh = &acc.root.meshes[mi];
+    if mesh.primitives.is_empty() {
+        return Err(Error::input(path, format!("mesh {mi} has no primitives")));
+    }
     let mut prims = Vec::with_capacity(mesh.primitives.len());
     for (pi, p) in mesh.primitives.iter().enumerate() {
         let of = |what: &str| format!("{what} of mesh {mi} primitive {pi}");
@@ -464,8 +467,9 @@ pub fn read_document(doc: GltfFile, opts: &ReadOptions) -> Result<Source> {
             None => c.key_times().len() as f64,
         })
         .sum();
-    let vertex_frames = num_frames * total_vertices as f64;
-    if vertex_frames > MAX_VERTEX_FRAMES as f64 {
+    // Frames count at least one vertex each: their times are allocated even without any.
+    let vertex_frames = num_frames * total_vertices.max(1) as f64;
+    if !(vertex_frames <= MAX_VERTEX_FRAMES as f64) {
         return Err(Error::input(
             path,
             format!(

@@ -339,6 +339,16 @@ fn gltf_cases() -> Vec<Case> {
             fragment: "gone.bin",
         },
         Case {
+            file: "device_bin.gltf",
+            bytes: base().gltf("/dev/zero"),
+            fragment: "not a regular file",
+        },
+        Case {
+            file: "directory_bin.gltf",
+            bytes: base().gltf("."),
+            fragment: "not a regular file",
+        },
+        Case {
             file: "remote.gltf",
             bytes: base().gltf("https://example.com/a.bin"),
             fragment: "remote URI",
@@ -1015,4 +1025,66 @@ fn huge_sampling_is_refused_before_allocating() {
         "memory limit",
     );
     assert!(!d.join("o.glb").exists());
+}
+
+/// A job that reads within `--max-memory` but whose fit would not fit is refused before
+/// fitting, naming the file, the sizes and the limit; a limit that suffices lets it run.
+#[test]
+fn compress_past_max_memory_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let input = d.join("wide.glb");
+    // 10 000 vertices × 2 key frames: about 0.6 MiB to sample, 14 MiB to fit with 20 bones.
+    std::fs::write(&input, morph_grid(100, 2, 1.0).glb()).unwrap();
+    let out = d.join("wide_out.glb");
+    let (i, o) = (s(&input), s(&out));
+    let args = |mib: &'static str| ["compress", i, o, "-b", "20", "-q", "--max-memory", mib];
+    fails(
+        d,
+        "1 MiB",
+        &args("1"),
+        "wide.glb (10000 vertices × 2 frames)",
+        "more than the --max-memory limit of 1 MiB",
+    );
+    let r = skinfit(&args("64"));
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(out.exists());
+}
+
+/// Every input a fuzz target crashed on (tests/fuzz_regressions/gltf_read/), through every
+/// command as the target read it (key times, and resampled at 30 fps with --merge): a clean
+/// result or a one-line error naming the file, never a panic.
+#[test]
+fn fuzz_crashes_stay_fixed() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let found = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz_regressions/gltf_read");
+    let mut count = 0;
+    for e in std::fs::read_dir(&found).unwrap().flatten() {
+        let input = d.join(e.file_name());
+        std::fs::copy(e.path(), &input).unwrap();
+        let name = input.file_name().unwrap().to_str().unwrap();
+        for extra in [&[][..], &["--fps", "30", "--merge"][..]] {
+            let pc2 = d.join("out.pc2");
+            let mut inspect = vec!["inspect", s(&input)];
+            let mut bake = vec!["bake", s(&input), s(&pc2), "--force"];
+            inspect.extend_from_slice(extra);
+            bake.extend_from_slice(extra);
+            for args in [inspect, bake] {
+                let out = skinfit(&args);
+                let err = String::from_utf8_lossy(&out.stderr);
+                assert!(!err.contains("panicked"), "{args:?}: {err}");
+                match out.status.code() {
+                    Some(0) => {}
+                    Some(2) => assert!(
+                        err.lines().count() == 1 && err.contains(name),
+                        "{args:?}: {err}"
+                    ),
+                    other => panic!("{args:?}: exit {other:?}: {err}"),
+                }
+            }
+        }
+        count += 1;
+    }
+    assert!(count > 0, "no regression inputs in {}", found.display());
 }
