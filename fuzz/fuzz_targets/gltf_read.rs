@@ -7,8 +7,9 @@ use skinfit_cli::gltf_doc::GltfFile;
 use skinfit_cli::gltf_read::{read_document, ReadOptions};
 use std::path::Path;
 
-/// The decoded-data budget of one read: far below libFuzzer's 2 GiB RSS limit.
-const MAX_BYTES: u64 = 64 << 20;
+/// The memory budget of one read: far below libFuzzer's 2 GiB RSS limit, and small enough
+/// that a unit stays well under a second with AddressSanitizer.
+const MAX_BYTES: u64 = 16 << 20;
 
 fuzz_target!(|data: &[u8]| {
     // A directory that does not exist: external buffer URIs fail to load.

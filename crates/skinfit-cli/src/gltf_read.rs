@@ -49,6 +49,11 @@ pub struct ReadOptions {
 /// the `Animation`, and the f64 deformation scratch of the frames in flight.
 const BYTES_PER_VERTEX_FRAME: u64 = 2 * 12 + 8;
 
+/// Bytes a read holds per sampled frame and animated mesh, whatever its size: the mesh's
+/// world matrix (f64 4×4), per-frame buffers and bookkeeping (measured: 601 411 frames of a
+/// 3-vertex mesh peak at 285 MB, about 470 bytes a frame).
+const BYTES_PER_GROUP_FRAME: u64 = 448;
+
 /// One primitive's geometry.
 struct Prim {
     /// POSITION.
@@ -469,7 +474,7 @@ pub fn read_document(doc: GltfFile, opts: &ReadOptions) -> Result<Source> {
         .sum();
     // Frames count at least one vertex each: their times are allocated even without any.
     let vertex_frames = num_frames * total_vertices.max(1) as f64;
-    if !(vertex_frames <= MAX_VERTEX_FRAMES as f64) {
+    if vertex_frames.is_nan() || vertex_frames > MAX_VERTEX_FRAMES as f64 {
         return Err(Error::input(
             path,
             format!(
@@ -479,7 +484,8 @@ pub fn read_document(doc: GltfFile, opts: &ReadOptions) -> Result<Source> {
         ));
     }
     if let Some(limit) = opts.max_bytes {
-        let need = vertex_frames * BYTES_PER_VERTEX_FRAME as f64;
+        let need = vertex_frames * BYTES_PER_VERTEX_FRAME as f64
+            + num_frames * (instances.len() * BYTES_PER_GROUP_FRAME as usize) as f64;
         if need > limit as f64 {
             return Err(Error::input(
                 path,

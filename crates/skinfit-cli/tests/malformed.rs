@@ -1051,9 +1051,10 @@ fn compress_past_max_memory_is_refused() {
     assert!(out.exists());
 }
 
-/// Every input a fuzz target crashed on (tests/fuzz_regressions/gltf_read/), through every
-/// command as the target read it (key times, and resampled at 30 fps with --merge): a clean
-/// result or a one-line error naming the file, never a panic.
+/// Every input a fuzz target crashed or timed out on (tests/fuzz_regressions/gltf_read/),
+/// through the binary as the target read it (key times, and resampled at 30 fps with --merge,
+/// within its 16 MiB budget): a clean result or a one-line error naming the file, never a
+/// panic.
 #[test]
 fn fuzz_crashes_stay_fixed() {
     let dir = tempfile::tempdir().unwrap();
@@ -1066,8 +1067,8 @@ fn fuzz_crashes_stay_fixed() {
         let name = input.file_name().unwrap().to_str().unwrap();
         for extra in [&[][..], &["--fps", "30", "--merge"][..]] {
             let pc2 = d.join("out.pc2");
-            let mut inspect = vec!["inspect", s(&input)];
-            let mut bake = vec!["bake", s(&input), s(&pc2), "--force"];
+            let mut inspect = vec!["inspect", s(&input), "--max-memory", "16"];
+            let mut bake = vec!["bake", s(&input), s(&pc2), "--force", "--max-memory", "16"];
             inspect.extend_from_slice(extra);
             bake.extend_from_slice(extra);
             for args in [inspect, bake] {
@@ -1087,4 +1088,27 @@ fn fuzz_crashes_stay_fixed() {
         count += 1;
     }
     assert!(count > 0, "no regression inputs in {}", found.display());
+}
+
+/// Outputs get the permissions of any new file (0666 less the umask), not a temporary's 0600.
+#[test]
+fn outputs_get_the_usual_permissions() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("grid.glb");
+    std::fs::write(&input, base().glb()).unwrap();
+    let out = dir.path().join("grid.pc2");
+    let r = Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            "umask 022 && exec '{}' bake '{}' '{}'",
+            env!("CARGO_BIN_EXE_skinfit"),
+            s(&input),
+            s(&out)
+        ))
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let mode = std::fs::metadata(&out).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o644, "mode {mode:o}");
 }
