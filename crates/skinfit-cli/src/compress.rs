@@ -45,6 +45,7 @@ pub fn compress(
 
     progress.phase(&format!("reading {}", first.display()));
     let src = input::read_source(inputs, &args.read)?;
+    warnings.extend(crate::gltf_read::scene_notes(&src));
     let frames = src.clips.iter().map(|c| c.times.len()).sum::<usize>();
     let limit = args
         .max_memory

@@ -771,3 +771,40 @@ fn merge_groups(
         rig,
     })
 }
+
+/// What a user may not expect of how `src` was read: scenes besides the default one, and
+/// instances of a fitted mesh that stay static (they keep the original mesh).
+pub fn scene_notes(src: &Source) -> Vec<String> {
+    let Ok(root) = src.doc.root() else {
+        return Vec::new();
+    };
+    let mut notes = Vec::new();
+    if root.scenes.len() > 1 {
+        notes.push(format!(
+            "only the default scene ({}) is fitted; the other {} scene(s) are written as they are",
+            root.scene.unwrap_or(0),
+            root.scenes.len() - 1
+        ));
+    }
+    let fitted = |n: usize| {
+        src.groups
+            .iter()
+            .any(|g| g.parts.iter().any(|p| p.node == n))
+    };
+    let fitted_meshes: std::collections::BTreeSet<usize> = src
+        .groups
+        .iter()
+        .flat_map(|g| g.parts.iter().map(|p| p.mesh))
+        .collect();
+    for (n, node) in root.nodes.iter().enumerate() {
+        if let Some(m) = node
+            .mesh
+            .filter(|m| fitted_meshes.contains(m) && !fitted(n))
+        {
+            notes.push(format!(
+                "node {n} shows mesh {m} without animation: it keeps the original mesh"
+            ));
+        }
+    }
+    notes
+}

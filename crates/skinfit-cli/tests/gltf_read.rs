@@ -589,6 +589,15 @@ fn malformed_documents_are_errors() {
     d.json.as_object_mut().unwrap().remove("animations");
     assert!(fails(&d, dir).contains("no animation"));
 
+    // 2 s at 1e9 fps: refused before any frame time is made.
+    let p = morph_doc("LINEAR", 0.0).write_glb(dir, "fps.glb");
+    let opts = ReadOptions {
+        fps: Some(1e9),
+        ..Default::default()
+    };
+    let e = read_gltf(&p, &opts).unwrap_err().to_string();
+    assert!(e.contains("too many frames"), "{e}");
+
     let mut d = morph_doc("LINEAR", 0.0);
     d.json["nodes"][0]["children"] = json!([0]);
     assert!(!fails(&d, dir).is_empty());
@@ -892,6 +901,16 @@ fn inspect_names_each_instance_and_scene() {
         read: Default::default(),
     };
     let text = skinfit_cli::inspect::inspect(&args).unwrap();
+    // compress warns of the same.
+    let src = read_gltf(&args.input, &ReadOptions::default()).unwrap();
+    assert_eq!(
+        skinfit_cli::gltf_read::scene_notes(&src),
+        [
+            "only the default scene (0) is fitted; the other 1 scene(s) are written as they are",
+            "node 3 shows mesh 0 without animation: it keeps the original mesh",
+            "node 4 shows mesh 0 without animation: it keeps the original mesh",
+        ]
+    );
     for line in [
         "2 scenes; the default, 0, is read (the others are not fitted)",
         "  scene 1 \"other\": 1 root node",
