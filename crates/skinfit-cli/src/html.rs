@@ -27,8 +27,8 @@ pub fn page(report: &Report, detail: &ErrorReport, options: &str) -> String {
     let worst = argmax(&detail.frame_rms);
     let _ = write!(
         h,
-        "<h2>Error per frame</h2>\n<p>RMS (blue) and largest (orange) vertex distance in every frame of the \
-         written file; the worst frame is {worst} (RMS {:.4e}).</p>\n",
+        "<h2>Error per frame</h2>\n<p>The coordinate RMS (top) and the largest vertex distance (bottom) in \
+         every frame of the written file, each on its own scale; the worst frame is {worst} (RMS {:.4e}).</p>\n",
         detail.frame_rms.get(worst).copied().unwrap_or(0.0)
     );
     h.push_str(&frame_plot(&detail.frame_rms, &detail.frame_max));
@@ -124,34 +124,50 @@ fn bandwidth(h: &mut String, r: &Report) {
 }
 
 /// A line plot of two series over frames, with axes and tick labels.
+/// Two panels over the frames, each on its own scale (the RMS is often a tenth of the
+/// maximum): the coordinate RMS and the largest vertex distance, with the worst frame marked.
 fn frame_plot(rms: &[f64], max: &[f64]) -> String {
-    let top = max
+    let mut out = series_plot(rms, "#26c", "RMS per frame");
+    out.push_str(&series_plot(
+        max,
+        "#e80",
+        "largest vertex distance per frame",
+    ));
+    out
+}
+
+/// One line chart of `values` over the frames, scaled to its own maximum, with a dashed
+/// marker at that maximum.
+fn series_plot(values: &[f64], colour: &str, label: &str) -> String {
+    let top = values
         .iter()
-        .chain(rms)
         .copied()
         .fold(0.0, f64::max)
         .max(f64::MIN_POSITIVE);
-    let n = rms.len().max(2) - 1;
+    let n = values.len().max(2) - 1;
     let x = |i: usize| MARGIN + (WIDTH - 2.0 * MARGIN) * i as f64 / n as f64;
     let y = |v: f64| HEIGHT - MARGIN + (2.0 * MARGIN - HEIGHT) * v / top;
-    let line = |s: &[f64], colour: &str| {
-        let pts: Vec<String> = s
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| format!("{:.1},{:.1}", x(i), y(v)))
-            .collect();
-        format!(
-            "<polyline fill=\"none\" stroke=\"{colour}\" stroke-width=\"1.5\" points=\"{}\"/>",
-            pts.join(" ")
-        )
-    };
-    let mut svg = format!(
-        "<svg width=\"{WIDTH}\" height=\"{HEIGHT}\" role=\"img\" aria-label=\"error per frame\">"
+    let pts: Vec<String> = values
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| format!("{:.1},{:.1}", x(i), y(v)))
+        .collect();
+    let worst = argmax(values);
+    let mut svg =
+        format!("<svg width=\"{WIDTH}\" height=\"{HEIGHT}\" role=\"img\" aria-label=\"{label}\">");
+    svg.push_str(&axes(top, values.len().saturating_sub(1), "frame"));
+    let _ = write!(
+        svg,
+        "<line x1=\"{wx:.1}\" y1=\"{MARGIN}\" x2=\"{wx:.1}\" y2=\"{:.1}\" stroke=\"#999\" stroke-dasharray=\"3,3\"/>\
+         <text x=\"{:.1}\" y=\"{:.1}\">{label}; worst: frame {worst}</text>\
+         <polyline fill=\"none\" stroke=\"{colour}\" stroke-width=\"1.5\" points=\"{}\"/></svg>",
+        HEIGHT - MARGIN,
+        MARGIN + 6.0,
+        MARGIN - 8.0,
+        pts.join(" "),
+        wx = x(worst),
     );
-    svg.push_str(&axes(top, rms.len().saturating_sub(1), "frame"));
-    svg.push_str(&line(max, "#e80"));
-    svg.push_str(&line(rms, "#26c"));
-    svg.push_str("</svg>\n");
+    svg.push('\n');
     svg
 }
 
