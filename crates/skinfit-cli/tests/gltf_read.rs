@@ -928,3 +928,34 @@ fn inspect_names_each_instance_and_scene() {
         assert!(text.contains(line), "missing {line:?} in\n{text}");
     }
 }
+
+/// A morph mesh under a parent whose rotation is animated (keys at 0 and 2 s, 0 → 90° about
+/// z): local frames hold only the morph, `to_world` the parent's motion per frame.
+#[test]
+fn morph_mesh_under_an_animated_parent() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut d = morph_doc("LINEAR", 0.0);
+    let keys = d.floats(&[0.0, 2.0], "SCALAR");
+    let h = std::f32::consts::FRAC_1_SQRT_2;
+    let rot = d.floats(&[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, h, h], "VEC4");
+    d.json["animations"][0]["samplers"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({"input": keys, "output": rot}));
+    d.json["animations"][0]["channels"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({"sampler": 1, "target": {"node": 0, "path": "rotation"}}));
+    let s = read_gltf(&d.write_glb(dir.path(), "p.glb"), &ReadOptions::default()).unwrap();
+    let g = &s.groups[0];
+    assert_eq!(g.parent, SkeletonParent::Node(1));
+    // Key times 0, 1, 2: at t = 1 the parent is at 45°; vertex 0 is (w0, 2·w1) = (1, 1) locally.
+    assert_eq!(g.animation.frame(1)[0], [1.0, 1.0, 0.0]);
+    let w = g.world_frame(1)[0];
+    // R(45°)·(1, 1, 0) + (0, 0, 5) = (0, √2, 5).
+    let want = [0.0, std::f64::consts::SQRT_2, 5.0];
+    assert!((0..3).all(|c| close(w[c] as f64, want[c])), "{w:?}");
+    // At t = 2 (90°), vertex 0 = (0, 2) locally → (−2, 0, 5).
+    let w = g.world_frame(2)[0];
+    assert!(close(w[0] as f64, -2.0) && close(w[1] as f64, 0.0), "{w:?}");
+}
