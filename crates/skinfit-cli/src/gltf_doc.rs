@@ -195,9 +195,8 @@ fn load_uri(gltf: &Path, index: usize, uri: &str, byte_length: u64) -> Result<Ve
             format!("buffer {index}: remote URI {uri} is not supported"),
         ));
     }
-    let name = percent_decode(uri)
+    let file = uri_file(gltf, uri)
         .ok_or_else(|| Error::input(gltf, format!("buffer {index}: bad URI {uri}")))?;
-    let file = gltf.parent().unwrap_or(Path::new("")).join(name);
     let cannot = |e: &dyn std::fmt::Display| {
         Error::input(
             gltf,
@@ -215,6 +214,18 @@ fn load_uri(gltf: &Path, index: usize, uri: &str, byte_length: u64) -> Result<Ve
         .and_then(|f| f.take(byte_length.min(meta.len())).read_to_end(&mut data))
         .map_err(|e| cannot(&e))?;
     Ok(data)
+}
+
+/// The file a relative URI of `gltf` names; None for data: and remote URIs and bad escapes.
+pub fn uri_file(gltf: &Path, uri: &str) -> Option<PathBuf> {
+    if uri.starts_with("data:") || uri.contains("://") {
+        return None;
+    }
+    Some(
+        gltf.parent()
+            .unwrap_or(Path::new(""))
+            .join(percent_decode(uri)?),
+    )
 }
 
 /// Decodes %XX escapes (RFC 3986) into UTF-8; None for a malformed escape or bad UTF-8.
