@@ -1,24 +1,45 @@
 //! Output files are written whole or not at all: into a temporary file beside the target,
-//! flushed, then renamed into place. An interrupt (Ctrl-C) removes the temporary file.
+//! flushed, then renamed into place. An interrupt (Ctrl-C) removes the temporary file and
+//! says which outputs, if any, were already complete.
 
 use crate::error::{Error, Result};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-/// Temporary files being written now, removed by the interrupt handler.
-static IN_FLIGHT: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+/// What the interrupt handler needs; held while a file is put in place, so that the handler
+/// sees each output either absent or complete.
+struct Files {
+    /// Named temporary files now on disk, removed by the handler.
+    temps: Vec<PathBuf>,
+    /// Outputs put in place by this process.
+    written: Vec<PathBuf>,
+}
 
-/// Installs the Ctrl-C / SIGTERM handler: remove in-flight temporary files, exit 130.
+static FILES: Mutex<Files> = Mutex::new(Files {
+    temps: Vec::new(),
+    written: Vec::new(),
+});
+
+fn files() -> std::sync::MutexGuard<'static, Files> {
+    FILES.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Installs the Ctrl-C / SIGTERM handler: remove temporary files, say what was written,
+/// exit 130.
 pub fn install_interrupt_handler() {
     // Failing to install (e.g. a handler already set) only loses the clean-up.
     let _ = ctrlc::set_handler(|| {
-        if let Ok(files) = IN_FLIGHT.lock() {
-            for f in files.iter() {
-                let _ = std::fs::remove_file(f);
-            }
+        let f = files();
+        for t in &f.temps {
+            let _ = std::fs::remove_file(t);
         }
-        eprintln!("skinfit: interrupted, no output written");
+        if f.written.is_empty() {
+            eprintln!("skinfit: interrupted, no output written");
+        } else {
+            let names: Vec<String> = f.written.iter().map(|p| p.display().to_string()).collect();
+            eprintln!("skinfit: interrupted after writing {}", names.join(", "));
+        }
         std::process::exit(130);
     });
 }
@@ -108,9 +129,7 @@ fn named_temp(dir: &Path) -> std::io::Result<Temp> {
             .create_new(true)
             .open(p)
     })?;
-    if let Ok(mut files) = IN_FLIGHT.lock() {
-        files.push(t.path().to_path_buf());
-    }
+    files().temps.push(t.path().to_path_buf());
     Ok(Temp::Named(t))
 }
 
@@ -169,19 +188,20 @@ impl PendingFile {
             return Ok(());
         };
         let target = &self.target;
+        let mut state = files();
         let named = match temp {
             #[cfg(target_os = "linux")]
             Temp::Unnamed(f) if !force => {
-                return unnamed::link(&f, target).map_err(|e| Error::io(target, e));
+                unnamed::link(&f, target).map_err(|e| Error::io(target, e))?;
+                state.written.push(target.clone());
+                return Ok(());
             }
             // Linked under a temporary name, then renamed over the target.
             #[cfg(target_os = "linux")]
             Temp::Unnamed(f) => {
                 let t = temp_name(parent_dir(target), |p| unnamed::link(&f, p))
                     .map_err(|e| Error::io(target, e))?;
-                if let Ok(mut files) = IN_FLIGHT.lock() {
-                    files.push(t.path().to_path_buf());
-                }
+                state.temps.push(t.path().to_path_buf());
                 t.into_temp_path()
             }
             Temp::Named(t) => t.into_temp_path(),
@@ -192,8 +212,10 @@ impl PendingFile {
         } else {
             named.persist_noclobber(target).map(|_| ())
         };
-        forget_in_flight(&tmp);
+        state.temps.retain(|f| *f != tmp);
         result.map_err(|e| Error::io(target, e.error))?;
+        state.written.push(target.clone());
+        drop(state);
         // The rename is durable once the directory is synced (best effort).
         if let Ok(d) = std::fs::File::open(parent_dir(target)) {
             let _ = d.sync_all();
@@ -211,9 +233,7 @@ impl Drop for PendingFile {
 }
 
 fn forget_in_flight(p: &Path) {
-    if let Ok(mut files) = IN_FLIGHT.lock() {
-        files.retain(|f| f != p);
-    }
+    files().temps.retain(|f| f != p);
 }
 
 /// The directory a path lives in ("." for a bare file name).

@@ -937,7 +937,8 @@ fn killed_run_leaves_previous_output_or_none() {
 }
 
 /// SIGINT at several points: the run stops (exit 130) without a temporary or partial output,
-/// or it had finished (exit 0, complete output).
+/// saying whether the output was already complete, or it had finished (exit 0, complete
+/// output).
 #[test]
 fn interrupted_run_leaves_no_partial_output_or_temporary() {
     let dir = tempfile::tempdir().unwrap();
@@ -952,27 +953,33 @@ fn interrupted_run_leaves_no_partial_output_or_temporary() {
     let mut interrupted = 0;
     for tenth in [1u32, 3, 5, 7, 9, 10, 12] {
         std::fs::remove_file(&out).unwrap_or(());
-        let mut child = spawn_compress(&input, &out);
+        let child = spawn_compress(&input, &out);
         std::thread::sleep(full * tenth / 10);
         let _ = Command::new("kill")
             .args(["-INT", &child.id().to_string()])
             .status();
-        let code = child.wait().unwrap().code();
-        match code {
-            Some(130) => {
+        let result = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&result.stderr);
+        let at = format!("interrupted at {tenth}/10: {err}");
+        match result.status.code() {
+            Some(130) if err.contains("no output written") => {
                 interrupted += 1;
+                assert!(!out.exists(), "{at}: but the output is there");
+            }
+            Some(130) => {
+                assert!(err.contains("interrupted after writing"), "{at}");
                 assert!(
-                    !out.exists(),
-                    "interrupted at {tenth}/10 but output written"
+                    std::fs::read(&out).unwrap() == reference,
+                    "{at}: output differs"
                 );
             }
-            Some(0) => assert!(std::fs::read(&out).unwrap() == reference),
-            other => panic!("interrupted at {tenth}/10: exit {other:?}"),
+            Some(0) => assert!(std::fs::read(&out).unwrap() == reference, "{at}"),
+            other => panic!("{at}: exit {other:?}"),
         }
         assert_eq!(
             assert_only_temporaries(d, &[&input, &out]),
             0,
-            "temporary left at {tenth}/10"
+            "{at}: temporary left"
         );
     }
     assert!(interrupted > 0, "no run was interrupted");
