@@ -7,12 +7,15 @@
 #        SKINFIT_DATA the data folder (default ../shared/data beside the repository)
 #        THREADS      threads for both tools (default 2)
 #        KEEP=1       keep the work folder (outputs, JSON) and print its path
+#        OMP_WAIT_POLICY  Dem Bones' OpenMP waiting (default PASSIVE: on a shared, loaded machine
+#                     the default spin-waiting roughly triples its wall and CPU time)
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(cd "$here/../.." && pwd)
 venv=${PEERS_VENV:-$here/.venv}
 data=${SKINFIT_DATA:-$root/../shared/data}
 threads=${THREADS:-2}
+export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
 doc=$root/docs/benchmarks.md
 skinfit=$root/target/release/skinfit
 
@@ -48,6 +51,7 @@ commit = subprocess.run(["git", "-C", root, "rev-parse", "--short", "HEAD"], cap
 json.dump({"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
            "machine": f"{os.cpu_count()} cores ({cpu})", "load": "%.2f" % os.getloadavg()[0],
            "threads": int(threads), "commit": commit or "?",
+           "omp_wait": os.environ.get("OMP_WAIT_POLICY", "unset"),
            "dembones": f"Dem Bones {py_dem_bones.__dem_bones_version__} (py-dem-bones {py_dem_bones.__version__})"},
           open(out, "w"))
 EOF

@@ -24,7 +24,13 @@ pub const RESEEDS: usize = 4;
 /// A bone with less than this share of an average bone's weight is re-seeded.
 pub const GHOST: f64 = 0.2;
 
-/// Alternates bone and weight updates from `start` until converged (see `FitOptions`).
+/// The linear method also stops once the RMS error is below this share of the rest diagonal:
+/// about ten times the rounding of the f32 positions it is written with, so further progress
+/// cannot show in the file.
+pub const RMS_FLOOR: f64 = 3e-7;
+
+/// Alternates bone and weight updates from `start` until converged (see `FitOptions`) or
+/// below [`RMS_FLOOR`].
 ///
 /// A bone that has (nearly) dropped out is re-seeded where the error is largest ([`reseed`]);
 /// the state of least error is returned (with smoothing, the last state).
@@ -69,7 +75,8 @@ pub fn solve(
         } else {
             0
         };
-        if stalled >= opts.patience.max(1) {
+        let rms = (r.sq_error / (3 * anim.num_vertices() * anim.num_frames()) as f64).sqrt();
+        if stalled >= opts.patience.max(1) || rms <= RMS_FLOOR * diag {
             break;
         }
         if reseeds < RESEEDS && it < opts.iterations && reseed(anim, &mut s, opts)? {
@@ -151,6 +158,7 @@ mod tests {
     use crate::bones::tests::synthetic;
     use crate::metrics::compare;
     use crate::options::{BoneModel, FitOptions, Init};
+    use super::RMS_FLOOR;
     use crate::{fit, Animation, Skinning};
 
     /// Σ over mesh edges of ‖wᵢ − wⱼ‖².
@@ -238,6 +246,21 @@ mod tests {
         let (e0, e1) = (erms_diag(&anim, &rough), erms_diag(&anim, &smooth));
         assert!(r1 < 0.9 * r0, "roughness {r0} → {r1}");
         assert!(e1 < 1.5 * e0, "error {e0} → {e1}");
+    }
+
+    #[test]
+    fn stops_once_the_error_is_below_the_floor() {
+        let (anim, truth) = synthetic(45, 400, 5, 8, 3, false);
+        // the true bones: the first weight update is exact, and no tolerance would stop it
+        let o = FitOptions {
+            init: Init::GivenBones,
+            tolerance: 1e-300,
+            ..opts(5, 3)
+        };
+        let r = fit(&anim, &o, Some(&truth), &|_| {}).unwrap();
+        let last = r.history.last().unwrap();
+        assert!(last.iteration <= 2, "ran {} iterations", last.iteration);
+        assert!(erms_diag(&anim, &r.skinning) <= 1000.0 * RMS_FLOOR);
     }
 
     #[test]
