@@ -325,9 +325,10 @@ fn bone_transform(m: &Matrix4<f64>) -> BoneTransform {
     )
 }
 
-/// Per frame output of one group.
+/// One group's pose at one frame (its positions are computed from it in `build_group`).
 struct GroupFrame {
-    positions: Vec<[f32; 3]>,
+    /// The morph target weights of its node.
+    weights: Vec<f64>,
     to_world: Matrix4<f64>,
     /// Skinning matrices G_j · IBM_j of a skinned group.
     joints: Vec<Matrix4<f64>>,
@@ -447,22 +448,20 @@ fn find_instances(
     Ok(instances)
 }
 
-/// Every instance's output at time t of `clip`.
+/// Every instance's pose at time t of `clip`.
 fn sample_frame(
     rest_pose: &Pose,
     hierarchy: &Hierarchy,
     clip: &Clip,
     t: f64,
     instances: &[Instance],
-    geometry: &[Vec<Prim>],
 ) -> Vec<GroupFrame> {
     let mut pose = rest_pose.clone();
     pose.apply(clip, t);
     let world = pose.world(hierarchy);
     instances
         .iter()
-        .zip(geometry)
-        .map(|(inst, prims)| {
+        .map(|inst| {
             let (joints, to_world) = match &inst.skin {
                 Some(s) => (
                     s.joints
@@ -474,13 +473,8 @@ fn sample_frame(
                 ),
                 None => (Vec::new(), world[inst.node]),
             };
-            let skinning = inst.skin.as_ref().map(|_| &joints[..]);
-            let pos = deform(prims, &pose.weights[inst.node], skinning);
             GroupFrame {
-                positions: pos
-                    .iter()
-                    .map(|v| [v.x as f32, v.y as f32, v.z as f32])
-                    .collect(),
+                weights: pose.weights[inst.node].clone(),
                 to_world,
                 joints,
             }
@@ -503,24 +497,16 @@ fn rig_weights(prims: &[Prim], n: usize) -> Weights {
     weights
 }
 
-/// Group g from the sampled frames (its positions are moved out of `frames`).
+/// Group g from the sampled poses.
 fn build_group(
     path: &Path,
     g: usize,
     inst: &Instance,
     prims: &[Prim],
     rest_pose: &Pose,
-    frames: &mut [Vec<GroupFrame>],
+    frames: &[Vec<GroupFrame>],
     clips: Vec<CoreClip>,
 ) -> Result<AnimatedGroup> {
-    let rest = match &inst.skin {
-        Some(_) => deform(prims, &rest_pose.weights[inst.node], None),
-        None => frames[0][g]
-            .positions
-            .iter()
-            .map(|v| Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64))
-            .collect(),
-    };
     let mut parts = Vec::with_capacity(prims.len());
     let mut triangles = Vec::new();
     let mut offset = 0;
@@ -536,11 +522,24 @@ fn build_group(
         triangles.extend(p.triangles.iter().map(|t| t.map(|i| i + offset as u32)));
         offset += count;
     }
-    // Each frame's positions are freed as they are copied (peak memory ≈ one copy).
-    let mut positions: Vec<[f32; 3]> = Vec::with_capacity(frames.len() * offset);
-    for f in frames.iter_mut() {
-        positions.extend(std::mem::take(&mut f[g].positions));
-    }
+    // every frame deformed straight into the group's buffer: one copy of the positions
+    let mut positions = vec![[0.0f32; 3]; frames.len() * offset];
+    positions
+        .par_chunks_mut(offset.max(1))
+        .zip(frames.par_iter())
+        .for_each(|(out, f)| {
+            let skinning = inst.skin.as_ref().map(|_| &f[g].joints[..]);
+            for (o, v) in out.iter_mut().zip(deform(prims, &f[g].weights, skinning)) {
+                *o = [v.x as f32, v.y as f32, v.z as f32];
+            }
+        });
+    let rest = match &inst.skin {
+        Some(_) => deform(prims, &rest_pose.weights[inst.node], None),
+        None => positions[..offset]
+            .iter()
+            .map(|v| Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64))
+            .collect(),
+    };
     let animation = Animation::new(rest, positions, clips, triangles)
         .map_err(|e| Error::input(path, format!("{}: {e}", inst.name)))?;
     let rig = inst.skin.as_ref().map(|s| Rig {
@@ -610,10 +609,10 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
         ));
     }
     let rest_pose = Pose::rest(&root, path, node_targets)?;
-    // frames[p][g]: group g at frame p (frames are independent: parallel, deterministic).
-    let mut frames: Vec<Vec<GroupFrame>> = frame_list
+    // frames[p][g]: group g's pose at frame p (frames are independent: parallel, deterministic).
+    let frames: Vec<Vec<GroupFrame>> = frame_list
         .par_iter()
-        .map(|&(c, t)| sample_frame(&rest_pose, &hierarchy, clips[c], t, &instances, &geometry))
+        .map(|&(c, t)| sample_frame(&rest_pose, &hierarchy, clips[c], t, &instances))
         .collect();
 
     let mut start = 0;
@@ -640,7 +639,7 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
                 inst,
                 prims,
                 &rest_pose,
-                &mut frames,
+                &frames,
                 core_clips.clone(),
             )
         })

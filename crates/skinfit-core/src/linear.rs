@@ -155,10 +155,10 @@ pub fn reseed(anim: &Animation, s: &mut Skinning, opts: &FitOptions) -> Result<b
 
 #[cfg(test)]
 mod tests {
+    use super::RMS_FLOOR;
     use crate::bones::tests::synthetic;
     use crate::metrics::compare;
     use crate::options::{BoneModel, FitOptions, Init};
-    use super::RMS_FLOOR;
     use crate::{fit, Animation, Skinning};
 
     /// Σ over mesh edges of ‖wᵢ − wⱼ‖².
