@@ -5,6 +5,7 @@ use crate::error::{Error, Result};
 use crate::gltf_json::Root;
 use base64::Engine;
 use serde::Deserialize;
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 /// A loaded glTF document.
@@ -29,11 +30,17 @@ impl GltfFile {
     /// GLB magic is read as GLB; a `.glb` file without it is an error; anything else is JSON.
     pub fn load(path: &Path) -> Result<GltfFile> {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        Self::from_bytes(path, &bytes)
+    }
+
+    /// Parses the bytes of a .glb or .gltf file as if read from `path` (which names it in
+    /// messages and anchors relative buffer URIs).
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<GltfFile> {
         let is_glb_name = path
             .extension()
             .is_some_and(|e| e.eq_ignore_ascii_case("glb"));
         let (json_bytes, bin) = if bytes.starts_with(GLB_MAGIC) {
-            let (j, b) = split_glb(&bytes).map_err(|m| Error::input(path, m))?;
+            let (j, b) = split_glb(bytes).map_err(|m| Error::input(path, m))?;
             (j, b)
         } else if is_glb_name {
             let magic = &bytes[..bytes.len().min(4)];
@@ -42,7 +49,7 @@ impl GltfFile {
                 format!("not a GLB file: magic {magic:02x?}, expected \"glTF\""),
             ));
         } else {
-            (&bytes[..], None)
+            (bytes, None)
         };
         let json_bytes = json_bytes
             .strip_prefix(b"\xEF\xBB\xBF")
@@ -74,7 +81,7 @@ impl GltfFile {
                         format!("buffer {i} has no uri and no GLB BIN chunk"),
                     ))
                 }
-                Some(uri) => load_uri(path, i, uri)?,
+                Some(uri) => load_uri(path, i, uri, b.byte_length)?,
             };
             if (data.len() as u64) < b.byte_length {
                 return Err(Error::input(
@@ -165,8 +172,9 @@ fn split_glb(bytes: &[u8]) -> std::result::Result<(&[u8], Option<&[u8]>), String
     Ok((json, bin))
 }
 
-/// The bytes of buffer `index` from a `data:` URI (base64) or a file relative to `gltf`.
-fn load_uri(gltf: &Path, index: usize, uri: &str) -> Result<Vec<u8>> {
+/// The bytes of buffer `index` from a `data:` URI (base64) or a file relative to `gltf` (at
+/// most `byte_length` of them).
+fn load_uri(gltf: &Path, index: usize, uri: &str, byte_length: u64) -> Result<Vec<u8>> {
     if let Some(rest) = uri.strip_prefix("data:") {
         let (header, payload) = rest
             .split_once(',')
@@ -189,12 +197,23 @@ fn load_uri(gltf: &Path, index: usize, uri: &str) -> Result<Vec<u8>> {
     }
     let file = uri_file(gltf, uri)
         .ok_or_else(|| Error::input(gltf, format!("buffer {index}: bad URI {uri}")))?;
-    std::fs::read(&file).map_err(|e| {
+    let cannot = |e: &dyn std::fmt::Display| {
         Error::input(
             gltf,
             format!("buffer {index}: cannot read {}: {e}", file.display()),
         )
-    })
+    };
+    // Only a regular file, and only its first byteLength bytes: a device such as /dev/zero
+    // or a pipe would otherwise be read without end.
+    let meta = std::fs::metadata(&file).map_err(|e| cannot(&e))?;
+    if !meta.is_file() {
+        return Err(cannot(&"not a regular file"));
+    }
+    let mut data = Vec::new();
+    std::fs::File::open(&file)
+        .and_then(|f| f.take(byte_length.min(meta.len())).read_to_end(&mut data))
+        .map_err(|e| cannot(&e))?;
+    Ok(data)
 }
 
 /// The file a relative URI of `gltf` names; None for data: and remote URIs and bad escapes.

@@ -39,7 +39,20 @@ pub struct ReadOptions {
     pub fps: Option<f64>,
     /// Fit every animated mesh together in world space, as one group.
     pub merge: bool,
+    /// Refuse, before allocating, an accessor or a sampling that would take more than this
+    /// many bytes (e.g. `--max-memory`); the fixed caps `MAX_VALUES` and `MAX_VERTEX_FRAMES`
+    /// apply regardless.
+    pub max_bytes: Option<u64>,
 }
+
+/// Bytes a read holds per sampled vertex position: the per-frame f32 output, its copy into
+/// the `Animation`, and the f64 deformation scratch of the frames in flight.
+const BYTES_PER_VERTEX_FRAME: u64 = 2 * 12 + 8;
+
+/// Bytes a read holds per sampled frame and animated mesh, whatever its size: the mesh's
+/// world matrix (f64 4×4), per-frame buffers and bookkeeping (measured: 601 411 frames of a
+/// 3-vertex mesh peak at 285 MB, about 470 bytes a frame).
+const BYTES_PER_GROUP_FRAME: u64 = 448;
 
 /// One primitive's geometry.
 struct Prim {
@@ -96,6 +109,9 @@ fn to_vec3(d: &crate::gltf_accessor::AccessorData) -> Vec<Vector3<f64>> {
 fn read_mesh(acc: &Accessors, mi: usize, joints: Option<usize>) -> Result<Vec<Prim>> {
     let path = &acc.file.path;
     let mesh = &acc.root.meshes[mi];
+    if mesh.primitives.is_empty() {
+        return Err(Error::input(path, format!("mesh {mi} has no primitives")));
+    }
     let mut prims = Vec::with_capacity(mesh.primitives.len());
     for (pi, p) in mesh.primitives.iter().enumerate() {
         let of = |what: &str| format!("{what} of mesh {mi} primitive {pi}");
@@ -325,9 +341,10 @@ fn bone_transform(m: &Matrix4<f64>) -> BoneTransform {
     )
 }
 
-/// Per frame output of one group.
+/// One group's pose at one frame (its positions are computed from it in `build_group`).
 struct GroupFrame {
-    positions: Vec<[f32; 3]>,
+    /// The morph target weights of its node.
+    weights: Vec<f64>,
     to_world: Matrix4<f64>,
     /// Skinning matrices G_j · IBM_j of a skinned group.
     joints: Vec<Matrix4<f64>>,
@@ -363,37 +380,86 @@ fn select_clips<'c>(all: &'c [Clip], opts: &ReadOptions, path: &Path) -> Result<
     Ok(clips)
 }
 
-/// Sample times of each clip: key times, or k/fps.
-fn sample_times(clips: &[&Clip], fps: Option<f64>, path: &Path) -> Result<Vec<ClipSampling>> {
+/// How many frames `sample_times` gives each clip, as f64 so that an absurd count can be
+/// refused before anything is allocated.
+fn sample_counts(clips: &[&Clip], fps: Option<f64>) -> Result<Vec<f64>> {
+    if let Some(f) = fps {
+        if !(f.is_finite() && f > 0.0) {
+            return Err(Error::Usage(format!(
+                "--fps must be a positive number, got {f}"
+            )));
+        }
+    }
+    Ok(clips
+        .iter()
+        .map(|c| match fps {
+            Some(f) => c.fps_count(f),
+            None => c.key_times().len() as f64,
+        })
+        .collect())
+}
+
+/// Sample times of each clip: key times, or k/fps (`sample_counts` checked first).
+fn sample_times(clips: &[&Clip], fps: Option<f64>) -> Vec<ClipSampling> {
     clips
         .iter()
-        .map(|c| {
-            let times = match fps {
+        .map(|c| ClipSampling {
+            name: c.name.clone(),
+            animation: Some(c.index),
+            times: match fps {
                 None => c.key_times(),
-                Some(f) if !(f.is_finite() && f > 0.0) => {
-                    return Err(Error::Usage(format!(
-                        "--fps must be a positive number, got {f}"
-                    )))
-                }
-                Some(f) if c.duration() * f > MAX_VERTEX_FRAMES as f64 => {
-                    return Err(Error::input(
-                        path,
-                        format!(
-                            "animation {}: {} s at {f} fps is too many frames",
-                            c.name,
-                            c.duration()
-                        ),
-                    ))
-                }
                 Some(f) => c.fps_times(f),
-            };
-            Ok(ClipSampling {
-                name: c.name.clone(),
-                animation: Some(c.index),
-                times,
-            })
+            },
         })
         .collect()
+}
+
+/// Refuses a sampling of `counts` frames over `vertices` vertices in `groups` meshes past
+/// `MAX_VERTEX_FRAMES` or past `max_bytes`, before it is allocated.
+fn check_sampling_size(
+    path: &Path,
+    clips: &[&Clip],
+    counts: &[f64],
+    vertices: usize,
+    groups: usize,
+    max_bytes: Option<u64>,
+) -> Result<()> {
+    let frames: f64 = counts.iter().sum();
+    // Frames count at least one vertex each: their times are allocated even without any.
+    let vertex_frames = frames * vertices.max(1) as f64;
+    if vertex_frames.is_nan() || vertex_frames > MAX_VERTEX_FRAMES as f64 {
+        let (c, longest) = clips
+            .iter()
+            .zip(counts)
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(c, &n)| (c, n))
+            .unwrap_or((&clips[0], frames));
+        return Err(Error::input(
+            path,
+            format!(
+                "too many frames: {frames} frames × {vertices} vertices exceed the limit of \
+                 {MAX_VERTEX_FRAMES} sampled positions (animation {}: {longest} frames over {} s)",
+                c.name,
+                c.duration()
+            ),
+        ));
+    }
+    if let Some(limit) = max_bytes {
+        let need = vertex_frames * BYTES_PER_VERTEX_FRAME as f64
+            + frames * groups as f64 * BYTES_PER_GROUP_FRAME as f64;
+        if need > limit as f64 {
+            return Err(Error::input(
+                path,
+                format!(
+                    "sampling {frames} frames × {vertices} vertices needs about {} MiB, more \
+                     than the memory limit of {} MiB",
+                    (need / (1u64 << 20) as f64).ceil(),
+                    limit >> 20
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The mesh instances of the default scene, in scene order, that `clips` animate (see the
@@ -447,22 +513,20 @@ fn find_instances(
     Ok(instances)
 }
 
-/// Every instance's output at time t of `clip`.
+/// Every instance's pose at time t of `clip`.
 fn sample_frame(
     rest_pose: &Pose,
     hierarchy: &Hierarchy,
     clip: &Clip,
     t: f64,
     instances: &[Instance],
-    geometry: &[Vec<Prim>],
 ) -> Vec<GroupFrame> {
     let mut pose = rest_pose.clone();
     pose.apply(clip, t);
     let world = pose.world(hierarchy);
     instances
         .iter()
-        .zip(geometry)
-        .map(|(inst, prims)| {
+        .map(|inst| {
             let (joints, to_world) = match &inst.skin {
                 Some(s) => (
                     s.joints
@@ -474,13 +538,8 @@ fn sample_frame(
                 ),
                 None => (Vec::new(), world[inst.node]),
             };
-            let skinning = inst.skin.as_ref().map(|_| &joints[..]);
-            let pos = deform(prims, &pose.weights[inst.node], skinning);
             GroupFrame {
-                positions: pos
-                    .iter()
-                    .map(|v| [v.x as f32, v.y as f32, v.z as f32])
-                    .collect(),
+                weights: pose.weights[inst.node].clone(),
                 to_world,
                 joints,
             }
@@ -503,24 +562,16 @@ fn rig_weights(prims: &[Prim], n: usize) -> Weights {
     weights
 }
 
-/// Group g from the sampled frames (its positions are moved out of `frames`).
+/// Group g from the sampled poses.
 fn build_group(
     path: &Path,
     g: usize,
     inst: &Instance,
     prims: &[Prim],
     rest_pose: &Pose,
-    frames: &mut [Vec<GroupFrame>],
+    frames: &[Vec<GroupFrame>],
     clips: Vec<CoreClip>,
 ) -> Result<AnimatedGroup> {
-    let rest = match &inst.skin {
-        Some(_) => deform(prims, &rest_pose.weights[inst.node], None),
-        None => frames[0][g]
-            .positions
-            .iter()
-            .map(|v| Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64))
-            .collect(),
-    };
     let mut parts = Vec::with_capacity(prims.len());
     let mut triangles = Vec::new();
     let mut offset = 0;
@@ -536,11 +587,24 @@ fn build_group(
         triangles.extend(p.triangles.iter().map(|t| t.map(|i| i + offset as u32)));
         offset += count;
     }
-    // Each frame's positions are freed as they are copied (peak memory ≈ one copy).
-    let mut positions: Vec<[f32; 3]> = Vec::with_capacity(frames.len() * offset);
-    for f in frames.iter_mut() {
-        positions.extend(std::mem::take(&mut f[g].positions));
-    }
+    // every frame deformed straight into the group's buffer: one copy of the positions
+    let mut positions = vec![[0.0f32; 3]; frames.len() * offset];
+    positions
+        .par_chunks_mut(offset.max(1))
+        .zip(frames.par_iter())
+        .for_each(|(out, f)| {
+            let skinning = inst.skin.as_ref().map(|_| &f[g].joints[..]);
+            for (o, v) in out.iter_mut().zip(deform(prims, &f[g].weights, skinning)) {
+                *o = [v.x as f32, v.y as f32, v.z as f32];
+            }
+        });
+    let rest = match &inst.skin {
+        Some(_) => deform(prims, &rest_pose.weights[inst.node], None),
+        None => positions[..offset]
+            .iter()
+            .map(|v| Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64))
+            .collect(),
+    };
     let animation = Animation::new(rest, positions, clips, triangles)
         .map_err(|e| Error::input(path, format!("{}: {e}", inst.name)))?;
     let rig = inst.skin.as_ref().map(|s| Rig {
@@ -569,9 +633,18 @@ fn build_group(
 
 /// Reads `path` and samples its animated meshes (see the module doc for which).
 pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
-    let doc = GltfFile::load(path)?;
+    read_document(GltfFile::load(path)?, opts)
+}
+
+/// Samples the animated meshes of a loaded document (see the module doc for which).
+pub fn read_document(doc: GltfFile, opts: &ReadOptions) -> Result<Source> {
+    let path_buf = doc.path.clone();
+    let path = path_buf.as_path();
     let root = doc.root()?;
-    let acc = Accessors::new(&doc, &root);
+    let mut acc = Accessors::new(&doc, &root);
+    if let Some(bytes) = opts.max_bytes {
+        acc.max_values = acc.max_values.min(bytes / 8);
+    }
     let hierarchy = Hierarchy::new(&root, path)?;
     let targets = mesh_targets(&root, path)?;
     if let Some(i) = root
@@ -587,33 +660,32 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
     };
     let all_clips = load_clips(&acc, path, node_targets)?;
     let clips = select_clips(&all_clips, opts, path)?;
-    let samplings = sample_times(&clips, opts.fps, path)?;
+    let counts = sample_counts(&clips, opts.fps)?;
     let instances = find_instances(&acc, &hierarchy, &clips, &targets)?;
     let geometry: Vec<Vec<Prim>> = instances
         .iter()
         .map(|inst| read_mesh(&acc, inst.mesh, inst.skin.as_ref().map(|s| s.joints.len())))
         .collect::<Result<_>>()?;
-
+    let total_vertices: usize = geometry.iter().flatten().map(|p| p.base.len()).sum();
+    check_sampling_size(
+        path,
+        &clips,
+        &counts,
+        total_vertices,
+        instances.len(),
+        opts.max_bytes,
+    )?;
+    let samplings = sample_times(&clips, opts.fps);
     let frame_list: Vec<(usize, f64)> = samplings
         .iter()
         .enumerate()
         .flat_map(|(c, s)| s.times.iter().map(move |&t| (c, t)))
         .collect();
-    let total_vertices: usize = geometry.iter().flatten().map(|p| p.base.len()).sum();
-    if frame_list.len().saturating_mul(total_vertices) > MAX_VERTEX_FRAMES {
-        return Err(Error::input(
-            path,
-            format!(
-                "{} frames × {total_vertices} vertices exceed the limit of {MAX_VERTEX_FRAMES}",
-                frame_list.len()
-            ),
-        ));
-    }
     let rest_pose = Pose::rest(&root, path, node_targets)?;
-    // frames[p][g]: group g at frame p (frames are independent: parallel, deterministic).
-    let mut frames: Vec<Vec<GroupFrame>> = frame_list
+    // frames[p][g]: group g's pose at frame p (frames are independent: parallel, deterministic).
+    let frames: Vec<Vec<GroupFrame>> = frame_list
         .par_iter()
-        .map(|&(c, t)| sample_frame(&rest_pose, &hierarchy, clips[c], t, &instances, &geometry))
+        .map(|&(c, t)| sample_frame(&rest_pose, &hierarchy, clips[c], t, &instances))
         .collect();
 
     let mut start = 0;
@@ -640,7 +712,7 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
                 inst,
                 prims,
                 &rest_pose,
-                &mut frames,
+                &frames,
                 core_clips.clone(),
             )
         })
@@ -770,4 +842,41 @@ fn merge_groups(
         to_world: vec![Matrix4::identity(); frames_n],
         rig,
     })
+}
+
+/// What a user may not expect of how `src` was read: scenes besides the default one, and
+/// instances of a fitted mesh that stay static (they keep the original mesh).
+pub fn scene_notes(src: &Source) -> Vec<String> {
+    let Ok(root) = src.doc.root() else {
+        return Vec::new();
+    };
+    let mut notes = Vec::new();
+    if root.scenes.len() > 1 {
+        notes.push(format!(
+            "only the default scene ({}) is fitted; the other {} scene(s) are written as they are",
+            root.scene.unwrap_or(0),
+            root.scenes.len() - 1
+        ));
+    }
+    let fitted = |n: usize| {
+        src.groups
+            .iter()
+            .any(|g| g.parts.iter().any(|p| p.node == n))
+    };
+    let fitted_meshes: std::collections::BTreeSet<usize> = src
+        .groups
+        .iter()
+        .flat_map(|g| g.parts.iter().map(|p| p.mesh))
+        .collect();
+    for (n, node) in root.nodes.iter().enumerate() {
+        if let Some(m) = node
+            .mesh
+            .filter(|m| fitted_meshes.contains(m) && !fitted(n))
+        {
+            notes.push(format!(
+                "node {n} shows mesh {m} without animation: it keeps the original mesh"
+            ));
+        }
+    }
+    notes
 }
