@@ -96,9 +96,7 @@ pub fn compress(
         fps: args.read.fps,
         merge: false,
     };
-    let written = gltf_read::read_gltf(pending.path(), &read_opts)
-        .map_err(|e| Error::Internal(format!("the written file does not read back: {e}")))?;
-    let error_detail = compare_sources(&src, &written)?;
+    let error_detail = measure_written(pending.path(), &read_opts, &src)?;
     pending.commit(args.force)?;
 
     let bones: usize = fits.iter().map(|s| s.num_bones).sum();
@@ -155,6 +153,34 @@ pub fn compare_sources(input: &Source, written: &Source) -> Result<ErrorReport> 
     let mut acc = ErrorAccumulator::new(n, world_rest_diagonal(input));
     for p in 0..frames {
         acc.add_frame(&world_frame(input, p), &world_frame(written, p));
+    }
+    Ok(acc.finish())
+}
+
+/// Positions of the written file decoded at a time when measuring it (bytes of f32).
+const MEASURE_BLOCK_BYTES: usize = 32 << 20;
+
+/// [`compare_sources`] of the file at `path` with `input`, decoding the file a block of frames
+/// at a time: only one block of its positions is held at once.
+fn measure_written(path: &Path, opts: &ReadOptions, input: &Source) -> Result<ErrorReport> {
+    let n = input.num_vertices();
+    let frames = input.clips.iter().map(|c| c.times.len()).sum::<usize>();
+    let block = (MEASURE_BLOCK_BYTES / (12 * n.max(1))).max(1);
+    let mut acc = ErrorAccumulator::new(n, world_rest_diagonal(input));
+    for start in (0..frames).step_by(block) {
+        let end = (start + block).min(frames);
+        let (written, total) = gltf_read::read_gltf_frames(path, opts, start..end)
+            .map_err(|e| Error::Internal(format!("the written file does not read back: {e}")))?;
+        let got = written.clips.iter().map(|c| c.times.len()).sum::<usize>();
+        if total != frames || got != end - start || written.num_vertices() != n {
+            return Err(Error::Internal(format!(
+                "the written file reads back as {} vertices × {total} frames, the input has {n} × {frames}",
+                written.num_vertices()
+            )));
+        }
+        for p in start..end {
+            acc.add_frame(&world_frame(input, p), &world_frame(&written, p - start));
+        }
     }
     Ok(acc.finish())
 }

@@ -22,6 +22,7 @@ use crate::source::{AnimatedGroup, ClipSampling, MeshPart, Rig, SkeletonParent, 
 use nalgebra::{Matrix4, Vector3, Vector4};
 use rayon::prelude::*;
 use skinfit_core::{Animation, BoneTransform, Clip as CoreClip, Skinning, Weights};
+use std::ops::Range;
 use std::path::Path;
 
 /// Most skin influences kept per vertex (the strongest, renormalised).
@@ -568,6 +569,48 @@ fn build_group(
 
 /// Reads `path` and samples its animated meshes (see the module doc for which).
 pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
+    Ok(read_window(path, opts, None)?.0)
+}
+
+/// As [`read_gltf`], but only the frames `window` of the sampling (the frames of all clips
+/// counted in order; clips outside it are left out), to go through a long animation a block at
+/// a time. Also returns the number of frames of the whole sampling. (A morph-animated group's
+/// rest pose is its first frame, so here the window's.)
+pub fn read_gltf_frames(
+    path: &Path,
+    opts: &ReadOptions,
+    window: Range<usize>,
+) -> Result<(Source, usize)> {
+    read_window(path, opts, Some(window))
+}
+
+/// The clips and their samplings cut to the frames in `w`; clips left without frames are dropped.
+fn cut_to_window<'c>(
+    clips: Vec<&'c Clip>,
+    samplings: Vec<ClipSampling>,
+    w: &Range<usize>,
+) -> (Vec<&'c Clip>, Vec<ClipSampling>) {
+    let (mut kept_clips, mut kept) = (Vec::new(), Vec::new());
+    let mut start = 0;
+    for (c, mut s) in clips.into_iter().zip(samplings) {
+        let n = s.times.len();
+        let a = w.start.clamp(start, start + n) - start;
+        let b = w.end.clamp(start, start + n) - start;
+        start += n;
+        if a < b {
+            s.times = s.times[a..b].to_vec();
+            kept_clips.push(c);
+            kept.push(s);
+        }
+    }
+    (kept_clips, kept)
+}
+
+fn read_window(
+    path: &Path,
+    opts: &ReadOptions,
+    window: Option<Range<usize>>,
+) -> Result<(Source, usize)> {
     let doc = GltfFile::load(path)?;
     let root = doc.root()?;
     let acc = Accessors::new(&doc, &root);
@@ -592,6 +635,11 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
         .iter()
         .map(|inst| read_mesh(&acc, inst.mesh, inst.skin.as_ref().map(|s| s.joints.len())))
         .collect::<Result<_>>()?;
+    let total_frames = samplings.iter().map(|s| s.times.len()).sum();
+    let (clips, samplings) = match &window {
+        Some(w) => cut_to_window(clips, samplings, w),
+        None => (clips, samplings),
+    };
 
     let frame_list: Vec<(usize, f64)> = samplings
         .iter()
@@ -658,11 +706,14 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
     } else {
         groups
     };
-    Ok(Source {
-        doc,
-        groups,
-        clips: samplings,
-    })
+    Ok((
+        Source {
+            doc,
+            groups,
+            clips: samplings,
+        },
+        total_frames,
+    ))
 }
 
 /// A group re-expressed in world space (`SkeletonParent::World`, identity `to_world`).

@@ -1,0 +1,38 @@
+//! `read_gltf_frames`: a window of the sampling reads the same frames as the whole file.
+
+use skinfit_cli::gltf_read::{read_gltf, read_gltf_frames, ReadOptions};
+use std::path::Path;
+
+#[test]
+fn windows_read_the_frames_of_the_whole_file() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../samples");
+    for name in ["dembones-bone.glb", "RiggedSimple/RiggedSimple.glb"] {
+        let path = root.join(name);
+        let opts = ReadOptions::default();
+        let whole = read_gltf(&path, &opts).unwrap();
+        let frames: usize = whole.clips.iter().map(|c| c.times.len()).sum();
+        assert!(frames > 7, "{name}: {frames} frames");
+        let mut seen = 0;
+        for start in (0..frames).step_by(7) {
+            let end = (start + 7).min(frames);
+            let (part, total) = read_gltf_frames(&path, &opts, start..end).unwrap();
+            assert_eq!(total, frames);
+            assert_eq!(part.num_vertices(), whole.num_vertices());
+            let times: Vec<f64> = part.clips.iter().flat_map(|c| c.times.clone()).collect();
+            let all: Vec<f64> = whole.clips.iter().flat_map(|c| c.times.clone()).collect();
+            assert_eq!(times, all[start..end]);
+            for (g, w) in part.groups.iter().zip(&whole.groups) {
+                for p in start..end {
+                    assert_eq!(
+                        g.animation.frame(p - start),
+                        w.animation.frame(p),
+                        "{name} {p}"
+                    );
+                    assert_eq!(g.world_frame(p - start), w.world_frame(p));
+                }
+            }
+            seen += end - start;
+        }
+        assert_eq!(seen, frames);
+    }
+}
