@@ -3,6 +3,7 @@
 
 use crate::cli::CompressArgs;
 use crate::error::{Error, Result};
+use crate::gltf_doc::GltfFile;
 use crate::gltf_read::{self, ReadOptions};
 use crate::gltf_write::{self, Format};
 use crate::input;
@@ -47,10 +48,7 @@ pub fn compress(
     let src = input::read_source(inputs, &args.read)?;
     warnings.extend(crate::gltf_read::scene_notes(&src));
     let frames = src.clips.iter().map(|c| c.times.len()).sum::<usize>();
-    let limit = args
-        .max_memory
-        .map(|m| m << 20)
-        .unwrap_or_else(memory::default_limit);
+    let limit = args.read.memory_limit();
     memory::check(
         &format!(
             "{} ({} vertices × {frames} frames)",
@@ -87,17 +85,19 @@ pub fn compress(
         fits.push(fitted.skinning);
     }
 
-    progress.phase(&format!("writing {}", output.display()));
+    // The file is measured from its bytes before it is written, so that it is on disk only
+    // for the moment of writing and renaming.
     let bytes = gltf_write::write_skinned(&src, &fits, format)?;
-    let pending = PendingFile::write(output, &bytes)?;
     progress.phase("measuring the written file");
     let read_opts = ReadOptions {
         clip: None,
         fps: args.read.fps,
         merge: false,
+        max_bytes: None,
     };
-    let error_detail = measure_written(pending.path(), &read_opts, &src)?;
-    pending.commit(args.force)?;
+    let error_detail = measure_written(output, &bytes, &read_opts, &src)?;
+    progress.phase(&format!("writing {}", output.display()));
+    PendingFile::write(output, &bytes)?.commit(args.force)?;
 
     let bones: usize = fits.iter().map(|s| s.num_bones).sum();
     let report = Report {
@@ -160,16 +160,22 @@ pub fn compare_sources(input: &Source, written: &Source) -> Result<ErrorReport> 
 /// Positions of the written file decoded at a time when measuring it (bytes of f32).
 const MEASURE_BLOCK_BYTES: usize = 32 << 20;
 
-/// [`compare_sources`] of the file at `path` with `input`, decoding the file a block of frames
-/// at a time: only one block of its positions is held at once.
-fn measure_written(path: &Path, opts: &ReadOptions, input: &Source) -> Result<ErrorReport> {
+/// [`compare_sources`] of the file `bytes` (to be written at `path`) with `input`, decoding
+/// it a block of frames at a time: only one block of its positions is held at once.
+fn measure_written(
+    path: &Path,
+    bytes: &[u8],
+    opts: &ReadOptions,
+    input: &Source,
+) -> Result<ErrorReport> {
     let n = input.num_vertices();
     let frames = input.clips.iter().map(|c| c.times.len()).sum::<usize>();
     let block = (MEASURE_BLOCK_BYTES / (12 * n.max(1))).max(1);
     let mut acc = ErrorAccumulator::new(n, world_rest_diagonal(input));
     for start in (0..frames).step_by(block) {
         let end = (start + block).min(frames);
-        let (written, total) = gltf_read::read_gltf_frames(path, opts, start..end)
+        let (written, total) = GltfFile::from_bytes(path, bytes)
+            .and_then(|doc| gltf_read::read_document_frames(doc, opts, start..end))
             .map_err(|e| Error::Internal(format!("the written file does not read back: {e}")))?;
         let got = written.clips.iter().map(|c| c.times.len()).sum::<usize>();
         if total != frames || got != end - start || written.num_vertices() != n {

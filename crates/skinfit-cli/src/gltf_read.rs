@@ -40,7 +40,20 @@ pub struct ReadOptions {
     pub fps: Option<f64>,
     /// Fit every animated mesh together in world space, as one group.
     pub merge: bool,
+    /// Refuse, before allocating, an accessor or a sampling that would take more than this
+    /// many bytes (e.g. `--max-memory`); the fixed caps `MAX_VALUES` and `MAX_VERTEX_FRAMES`
+    /// apply regardless.
+    pub max_bytes: Option<u64>,
 }
+
+/// Bytes a read holds per sampled vertex position: the per-frame f32 output, its copy into
+/// the `Animation`, and the f64 deformation scratch of the frames in flight.
+const BYTES_PER_VERTEX_FRAME: u64 = 2 * 12 + 8;
+
+/// Bytes a read holds per sampled frame and animated mesh, whatever its size: the mesh's
+/// world matrix (f64 4×4), per-frame buffers and bookkeeping (measured: 601 411 frames of a
+/// 3-vertex mesh peak at 285 MB, about 470 bytes a frame).
+const BYTES_PER_GROUP_FRAME: u64 = 448;
 
 /// One primitive's geometry.
 struct Prim {
@@ -97,6 +110,9 @@ fn to_vec3(d: &crate::gltf_accessor::AccessorData) -> Vec<Vector3<f64>> {
 fn read_mesh(acc: &Accessors, mi: usize, joints: Option<usize>) -> Result<Vec<Prim>> {
     let path = &acc.file.path;
     let mesh = &acc.root.meshes[mi];
+    if mesh.primitives.is_empty() {
+        return Err(Error::input(path, format!("mesh {mi} has no primitives")));
+    }
     let mut prims = Vec::with_capacity(mesh.primitives.len());
     for (pi, p) in mesh.primitives.iter().enumerate() {
         let of = |what: &str| format!("{what} of mesh {mi} primitive {pi}");
@@ -365,37 +381,86 @@ fn select_clips<'c>(all: &'c [Clip], opts: &ReadOptions, path: &Path) -> Result<
     Ok(clips)
 }
 
-/// Sample times of each clip: key times, or k/fps.
-fn sample_times(clips: &[&Clip], fps: Option<f64>, path: &Path) -> Result<Vec<ClipSampling>> {
+/// How many frames `sample_times` gives each clip, as f64 so that an absurd count can be
+/// refused before anything is allocated.
+fn sample_counts(clips: &[&Clip], fps: Option<f64>) -> Result<Vec<f64>> {
+    if let Some(f) = fps {
+        if !(f.is_finite() && f > 0.0) {
+            return Err(Error::Usage(format!(
+                "--fps must be a positive number, got {f}"
+            )));
+        }
+    }
+    Ok(clips
+        .iter()
+        .map(|c| match fps {
+            Some(f) => c.fps_count(f),
+            None => c.key_times().len() as f64,
+        })
+        .collect())
+}
+
+/// Sample times of each clip: key times, or k/fps (`sample_counts` checked first).
+fn sample_times(clips: &[&Clip], fps: Option<f64>) -> Vec<ClipSampling> {
     clips
         .iter()
-        .map(|c| {
-            let times = match fps {
+        .map(|c| ClipSampling {
+            name: c.name.clone(),
+            animation: Some(c.index),
+            times: match fps {
                 None => c.key_times(),
-                Some(f) if !(f.is_finite() && f > 0.0) => {
-                    return Err(Error::Usage(format!(
-                        "--fps must be a positive number, got {f}"
-                    )))
-                }
-                Some(f) if c.duration() * f > MAX_VERTEX_FRAMES as f64 => {
-                    return Err(Error::input(
-                        path,
-                        format!(
-                            "animation {}: {} s at {f} fps is too many frames",
-                            c.name,
-                            c.duration()
-                        ),
-                    ))
-                }
                 Some(f) => c.fps_times(f),
-            };
-            Ok(ClipSampling {
-                name: c.name.clone(),
-                animation: Some(c.index),
-                times,
-            })
+            },
         })
         .collect()
+}
+
+/// Refuses a sampling of `counts` frames over `vertices` vertices in `groups` meshes past
+/// `MAX_VERTEX_FRAMES` or past `max_bytes`, before it is allocated.
+fn check_sampling_size(
+    path: &Path,
+    clips: &[&Clip],
+    counts: &[f64],
+    vertices: usize,
+    groups: usize,
+    max_bytes: Option<u64>,
+) -> Result<()> {
+    let frames: f64 = counts.iter().sum();
+    // Frames count at least one vertex each: their times are allocated even without any.
+    let vertex_frames = frames * vertices.max(1) as f64;
+    if vertex_frames.is_nan() || vertex_frames > MAX_VERTEX_FRAMES as f64 {
+        let (c, longest) = clips
+            .iter()
+            .zip(counts)
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(c, &n)| (c, n))
+            .unwrap_or((&clips[0], frames));
+        return Err(Error::input(
+            path,
+            format!(
+                "too many frames: {frames} frames × {vertices} vertices exceed the limit of \
+                 {MAX_VERTEX_FRAMES} sampled positions (animation {}: {longest} frames over {} s)",
+                c.name,
+                c.duration()
+            ),
+        ));
+    }
+    if let Some(limit) = max_bytes {
+        let need = vertex_frames * BYTES_PER_VERTEX_FRAME as f64
+            + frames * groups as f64 * BYTES_PER_GROUP_FRAME as f64;
+        if need > limit as f64 {
+            return Err(Error::input(
+                path,
+                format!(
+                    "sampling {frames} frames × {vertices} vertices needs about {} MiB, more \
+                     than the memory limit of {} MiB",
+                    (need / (1u64 << 20) as f64).ceil(),
+                    limit >> 20
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The mesh instances of the default scene, in scene order, that `clips` animate (see the
@@ -569,19 +634,24 @@ fn build_group(
 
 /// Reads `path` and samples its animated meshes (see the module doc for which).
 pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
-    Ok(read_window(path, opts, None)?.0)
+    read_document(GltfFile::load(path)?, opts)
 }
 
-/// As [`read_gltf`], but only the frames `window` of the sampling (the frames of all clips
-/// counted in order; clips outside it are left out), to go through a long animation a block at
-/// a time. Also returns the number of frames of the whole sampling. (A morph-animated group's
-/// rest pose is its first frame, so here the window's.)
-pub fn read_gltf_frames(
-    path: &Path,
+/// Samples the animated meshes of a loaded document (see the module doc for which).
+pub fn read_document(doc: GltfFile, opts: &ReadOptions) -> Result<Source> {
+    Ok(read_window(doc, opts, None)?.0)
+}
+
+/// As [`read_document`], but only the frames `window` of the sampling (the frames of all
+/// clips counted in order; clips outside it are left out), to go through a long animation a
+/// block at a time. Also returns the number of frames of the whole sampling. (A
+/// morph-animated group's rest pose is its first frame, so here the window's.)
+pub fn read_document_frames(
+    doc: GltfFile,
     opts: &ReadOptions,
     window: Range<usize>,
 ) -> Result<(Source, usize)> {
-    read_window(path, opts, Some(window))
+    read_window(doc, opts, Some(window))
 }
 
 /// The clips and their samplings cut to the frames in `w`; clips left without frames are dropped.
@@ -607,13 +677,17 @@ fn cut_to_window<'c>(
 }
 
 fn read_window(
-    path: &Path,
+    doc: GltfFile,
     opts: &ReadOptions,
     window: Option<Range<usize>>,
 ) -> Result<(Source, usize)> {
-    let doc = GltfFile::load(path)?;
+    let path_buf = doc.path.clone();
+    let path = path_buf.as_path();
     let root = doc.root()?;
-    let acc = Accessors::new(&doc, &root);
+    let mut acc = Accessors::new(&doc, &root);
+    if let Some(bytes) = opts.max_bytes {
+        acc.max_values = acc.max_values.min(bytes / 8);
+    }
     let hierarchy = Hierarchy::new(&root, path)?;
     let targets = mesh_targets(&root, path)?;
     if let Some(i) = root
@@ -629,33 +703,32 @@ fn read_window(
     };
     let all_clips = load_clips(&acc, path, node_targets)?;
     let clips = select_clips(&all_clips, opts, path)?;
-    let samplings = sample_times(&clips, opts.fps, path)?;
+    let counts = sample_counts(&clips, opts.fps)?;
     let instances = find_instances(&acc, &hierarchy, &clips, &targets)?;
     let geometry: Vec<Vec<Prim>> = instances
         .iter()
         .map(|inst| read_mesh(&acc, inst.mesh, inst.skin.as_ref().map(|s| s.joints.len())))
         .collect::<Result<_>>()?;
+    let total_vertices: usize = geometry.iter().flatten().map(|p| p.base.len()).sum();
+    check_sampling_size(
+        path,
+        &clips,
+        &counts,
+        total_vertices,
+        instances.len(),
+        opts.max_bytes,
+    )?;
+    let samplings = sample_times(&clips, opts.fps);
     let total_frames = samplings.iter().map(|s| s.times.len()).sum();
     let (clips, samplings) = match &window {
         Some(w) => cut_to_window(clips, samplings, w),
         None => (clips, samplings),
     };
-
     let frame_list: Vec<(usize, f64)> = samplings
         .iter()
         .enumerate()
         .flat_map(|(c, s)| s.times.iter().map(move |&t| (c, t)))
         .collect();
-    let total_vertices: usize = geometry.iter().flatten().map(|p| p.base.len()).sum();
-    if frame_list.len().saturating_mul(total_vertices) > MAX_VERTEX_FRAMES {
-        return Err(Error::input(
-            path,
-            format!(
-                "{} frames × {total_vertices} vertices exceed the limit of {MAX_VERTEX_FRAMES}",
-                frame_list.len()
-            ),
-        ));
-    }
     let rest_pose = Pose::rest(&root, path, node_targets)?;
     // frames[p][g]: group g's pose at frame p (frames are independent: parallel, deterministic).
     let frames: Vec<Vec<GroupFrame>> = frame_list

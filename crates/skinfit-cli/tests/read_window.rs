@@ -1,6 +1,7 @@
-//! `read_gltf_frames`: a window of the sampling reads the same frames as the whole file.
+//! `read_document_frames`: a window of the sampling reads the same frames as the whole file.
 
-use skinfit_cli::gltf_read::{read_gltf, read_gltf_frames, ReadOptions};
+use skinfit_cli::gltf_doc::GltfFile;
+use skinfit_cli::gltf_read::{read_document_frames, read_gltf, ReadOptions};
 use std::path::Path;
 
 #[test]
@@ -15,7 +16,8 @@ fn windows_read_the_frames_of_the_whole_file() {
         let mut seen = 0;
         for start in (0..frames).step_by(7) {
             let end = (start + 7).min(frames);
-            let (part, total) = read_gltf_frames(&path, &opts, start..end).unwrap();
+            let (part, total) =
+                read_document_frames(GltfFile::load(&path).unwrap(), &opts, start..end).unwrap();
             assert_eq!(total, frames);
             assert_eq!(part.num_vertices(), whole.num_vertices());
             let times: Vec<f64> = part.clips.iter().flat_map(|c| c.times.clone()).collect();
