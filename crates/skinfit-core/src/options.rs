@@ -59,7 +59,7 @@ impl Default for LbfgsOptions {
         Self {
             ftol: 1e-9,
             lambda: 100.0,
-            max_iterations: 200,
+            max_iterations: 300,
             memory: 10,
         }
     }

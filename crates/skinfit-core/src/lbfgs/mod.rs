@@ -34,11 +34,12 @@ const ROUND: u64 = 25;
 /// Refines `start` with L-BFGS (see `LbfgsOptions`). Records iteration 0 (the start) and one
 /// [`Phase::Lbfgs`] record per iteration, measured on the renormalised model; returns the best.
 ///
-/// The run is a sequence of rounds, each at most [`ROUND`] iterations on a fixed slot pattern
-/// and ended early by the ftol test; after each, [`pattern::swap_slots`] moves vertices to
-/// better bones and the next round starts from the best model so far (new pattern, new
-/// preconditioner, empty L-BFGS memory). It stops after a round that met ftol with no swap to
-/// make, or at the iteration cap.
+/// The run is a sequence of rounds on a fixed slot pattern, each ended by the ftol test (or,
+/// while the swaps still matter, after [`ROUND`] iterations); before each,
+/// [`pattern::swap_slots`] moves vertices to better bones and the round starts from the best
+/// model so far (new pattern, new preconditioner, empty L-BFGS memory). It stops after a round
+/// that met ftol when the swaps that follow lower the error by no more than ftol either, or at
+/// the iteration cap.
 pub fn solve(
     anim: &Animation,
     start: Skinning,
@@ -51,11 +52,27 @@ pub fn solve(
     let lb = &opts.lbfgs;
     let mut iteration = 0u64;
     let mut idle = 0;
-    while iteration < lb.max_iterations && idle <= MAX_RESTARTS {
+    let mut converged = false;
+    loop {
+        // The swap counts (and is recorded) as one iteration. It is "settled" when it lowers
+        // the error by no more than ftol (the same relative test): the next round then runs
+        // L-BFGS to its own ftol test, and a settled swap after a converged round ends the run.
+        let mut settled = true;
+        if iteration < lb.max_iterations && pattern::swap_slots(anim, &mut best.1) > 0 {
+            iteration += 1;
+            let r = fit::record(anim, &best.1, Phase::Lbfgs, iteration as usize);
+            record(r);
+            settled = (best.0 - r.sq_error) / best.0.max(r.sq_error).max(1.0) <= lb.ftol;
+            best.0 = r.sq_error;
+        }
+        if (converged && settled) || iteration >= lb.max_iterations || idle > MAX_RESTARTS {
+            break;
+        }
         let round_start = best.1.clone();
-        let budget = ROUND.min(lb.max_iterations - iteration);
+        let left = lb.max_iterations - iteration;
+        let budget = if settled { left } else { ROUND.min(left) };
         let before = iteration;
-        let converged = round(anim, &round_start, opts, budget, &mut |s, r| {
+        converged = round(anim, &round_start, opts, budget, &mut |s, r| {
             iteration += 1;
             let r = IterationRecord {
                 iteration: iteration as usize,
@@ -67,15 +84,6 @@ pub fn solve(
             }
         })?;
         idle = if iteration == before { idle + 1 } else { 0 };
-        // the swap counts (and is recorded) as one iteration
-        if iteration < lb.max_iterations && pattern::swap_slots(anim, &mut best.1) > 0 {
-            iteration += 1;
-            let r = fit::record(anim, &best.1, Phase::Lbfgs, iteration as usize);
-            record(r);
-            best.0 = r.sq_error;
-        } else if converged {
-            break;
-        }
     }
     Ok(best.1)
 }

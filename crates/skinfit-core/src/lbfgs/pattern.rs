@@ -18,9 +18,22 @@ use crate::skinning::Skinning;
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
-/// Swaps slots where that lowers the error (see the module doc); returns how many vertices
-/// changed. Deterministic, parallel over vertices.
+/// Swaps slots where that lowers the error (see the module doc), in passes (at most K) until
+/// none does; returns how many vertex changes were made. Deterministic, parallel over vertices.
 pub fn swap_slots(anim: &Animation, s: &mut Skinning) -> usize {
+    let mut total = 0;
+    for _ in 0..s.weights.max_influences {
+        let changed = swap_pass(anim, s);
+        total += changed;
+        if changed == 0 {
+            break;
+        }
+    }
+    total
+}
+
+/// One pass of [`swap_slots`]: at most one swap per vertex.
+fn swap_pass(anim: &Animation, s: &mut Skinning) -> usize {
     let k = s.weights.max_influences;
     let changes: Vec<Option<Vec<(usize, f64)>>> = (0..anim.num_vertices())
         .into_par_iter()
@@ -157,10 +170,11 @@ mod tests {
             weights,
         };
         let before = crate::fit::record(&anim, &s, crate::fit::Phase::Lbfgs, 0).sq_error;
-        assert_eq!(swap_slots(&anim, &mut s), 1, "only vertex 0 can improve");
+        assert!(swap_slots(&anim, &mut s) >= 1);
         let after = crate::fit::record(&anim, &s, crate::fit::Phase::Lbfgs, 0).sq_error;
-        assert!(after < before * 0.5, "error {before} → {after}");
-        assert!(s.weights.vertex(0).any(|(b, w)| b == 2 && w > 0.5));
+        // vertex 0 ends on bone 2 alone (exact), vertex 1 was already exact
+        assert!(after < before * 1e-6, "error {before} → {after}");
+        assert!(s.weights.vertex(0).any(|(b, w)| b == 2 && w > 0.999));
         assert_eq!(
             s.weights.vertex(1).collect::<Vec<_>>(),
             vec![(0, 0.5), (1, 0.5)]
