@@ -51,7 +51,8 @@ const BYTES_PER_VERTEX_FRAME: u64 = 2 * 12 + 8;
 
 /// Bytes a read holds per sampled frame and animated mesh, whatever its size: the mesh's
 /// world matrix (f64 4×4), per-frame buffers and bookkeeping (measured: 601 411 frames of a
-/// 3-vertex mesh peak at 285 MB, about 470 bytes a frame).
+/// 3-vertex mesh peak at 285 MB, about 470 bytes a frame). Add 128 a joint (its skinning
+/// matrix) and 8 a morph target (its weight).
 const BYTES_PER_GROUP_FRAME: u64 = 448;
 
 /// One primitive's geometry.
@@ -414,14 +415,15 @@ fn sample_times(clips: &[&Clip], fps: Option<f64>) -> Vec<ClipSampling> {
         .collect()
 }
 
-/// Refuses a sampling of `counts` frames over `vertices` vertices in `groups` meshes past
-/// `MAX_VERTEX_FRAMES` or past `max_bytes`, before it is allocated.
+/// Refuses a sampling of `counts` frames over `vertices` vertices, holding `frame_bytes` a
+/// frame besides the positions, past `MAX_VERTEX_FRAMES` or past `max_bytes`, before it is
+/// allocated.
 fn check_sampling_size(
     path: &Path,
     clips: &[&Clip],
     counts: &[f64],
     vertices: usize,
-    groups: usize,
+    frame_bytes: u64,
     max_bytes: Option<u64>,
 ) -> Result<()> {
     let frames: f64 = counts.iter().sum();
@@ -445,8 +447,7 @@ fn check_sampling_size(
         ));
     }
     if let Some(limit) = max_bytes {
-        let need = vertex_frames * BYTES_PER_VERTEX_FRAME as f64
-            + frames * groups as f64 * BYTES_PER_GROUP_FRAME as f64;
+        let need = vertex_frames * BYTES_PER_VERTEX_FRAME as f64 + frames * frame_bytes as f64;
         if need > limit as f64 {
             return Err(Error::input(
                 path,
@@ -667,12 +668,19 @@ pub fn read_document(doc: GltfFile, opts: &ReadOptions) -> Result<Source> {
         .map(|inst| read_mesh(&acc, inst.mesh, inst.skin.as_ref().map(|s| s.joints.len())))
         .collect::<Result<_>>()?;
     let total_vertices: usize = geometry.iter().flatten().map(|p| p.base.len()).sum();
+    let frame_bytes: u64 = instances
+        .iter()
+        .map(|i| {
+            let joints = i.skin.as_ref().map_or(0, |s| s.joints.len()) as u64;
+            BYTES_PER_GROUP_FRAME + 128 * joints + 8 * targets[i.mesh] as u64
+        })
+        .sum();
     check_sampling_size(
         path,
         &clips,
         &counts,
         total_vertices,
-        instances.len(),
+        frame_bytes,
         opts.max_bytes,
     )?;
     let samplings = sample_times(&clips, opts.fps);
