@@ -11,6 +11,7 @@
 #        SKINFIT_DATA  the data folder (default ../shared/data); BrainStem is skipped without it
 #        CACHE      where generated inputs are kept (default /tmp/skinfit-scaling)
 #        THREADS    (default 2);  BRAINSTEM=0 skips BrainStem
+#        METHOD     skinfit's --method (default linear)
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(cd "$here/.." && pwd)
@@ -18,6 +19,8 @@ tools=${TOOLS:-$root/../shared/tools}
 data=${SKINFIT_DATA:-$root/../shared/data}
 cache=${CACHE:-/tmp/skinfit-scaling}
 threads=${THREADS:-2}
+method=${METHOD:-linear}
+export METHOD=$method
 sizes=${SIZES:-"2000×50 5000×100 10000×200 20000×500"}
 py=${PY:-$HOME/.cache/skinfit-peers/venv/bin/python}
 [ -x "$py" ] || py=$here/peers/.venv/bin/python
@@ -42,7 +45,7 @@ run() {
   shift
   local t0 t1 rss
   t0=$(date +%s.%N)
-  /usr/bin/time -v -o "$work/$name.time" "$skinfit" compress "$@" -j "$threads" \
+  /usr/bin/time -v -o "$work/$name.time" "$skinfit" compress "$@" --method "$method" -j "$threads" \
     --report "$work/$name.report.json" -f -q || true
   t1=$(date +%s.%N)
   rss=$(sed -n 's/.*Maximum resident set size (kbytes): //p' "$work/$name.time")
@@ -67,7 +70,7 @@ if [ "${BRAINSTEM:-1}" != 0 ] && [ -f "$brainstem" ]; then
   echo "== BrainStem"
   # -v names each phase on stderr; monitor.py stamps it with the time and memory of the moment
   python3 "$here/monitor.py" "$work/brainstem.log" "$work/brainstem.run.json" -- \
-    "$skinfit" compress "$brainstem" "$work/brainstem.glb" --bones 18 --max-influences 4 \
+    "$skinfit" compress "$brainstem" "$work/brainstem.glb" --bones 18 --max-influences 4 --method "$method" \
     -j "$threads" --report "$work/brainstem.report.json" -f -v || true
   rm -f "$work/brainstem.glb"
 elif [ "${BRAINSTEM:-1}" != 0 ]; then

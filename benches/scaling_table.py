@@ -54,6 +54,7 @@ def failure(rep, run):
 
 def main():
     doc, workdir, threads, names = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
+    method = os.environ.get("METHOD", "linear")
     rows = [
         "| N | P | N·P | wall (s) | fit + I/O in-process (s) | peak RSS (MiB) | RSS / f32 positions | E_RMS_r |",
         "|---|---|---|---|---|---|---|---|",
@@ -84,7 +85,7 @@ def main():
         "",
         machine(threads) + " Inputs: exact LBS animations from `make_lbs_anim.py` (random bone tree, "
         "B = 20, K = 4, frame 0 = rest) fitted with `skinfit compress IN.pc2 OUT.glb --mesh IN.obj "
-        "--bones 20 --max-influences 4`; wall = the whole process, peak RSS from `/usr/bin/time -v`. "
+        f"--bones 20 --max-influences 4 --method {method}`; wall = the whole process, peak RSS from `/usr/bin/time -v`. "
         "Regenerate with `benches/scaling.sh`.",
         "",
         *rows,
@@ -97,7 +98,7 @@ def main():
         return
     goal = 2 * 34159 * 1309 * 12
     if rep is None or rep.get("status") != "ok":
-        body = [f"`skinfit compress BrainStem.glb --bones 18 --max-influences 4` failed: {failure(rep, run)}; "
+        body = [f"`skinfit compress BrainStem.glb --bones 18 --max-influences 4 --method {method}` failed: {failure(rep, run)}; "
                 f"peak RSS {run['max_rss_kib'] / 1024:.0f} MiB."]
     else:
         rss = run["max_rss_kib"] * 1024
@@ -118,7 +119,7 @@ def main():
     splice_section(doc, "brainstem", "\n".join([
         "## BrainStem: 44.7 M vertex-frames",
         "",
-        machine(threads) + " `skinfit compress BrainStem.glb OUT.glb --bones 18 --max-influences 4` "
+        machine(threads) + f" `skinfit compress BrainStem.glb OUT.glb --bones 18 --max-influences 4 --method {method}` "
         "(skinned input: baked to world-space positions, then re-fitted).",
         "",
         *body,

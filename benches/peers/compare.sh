@@ -7,6 +7,7 @@
 #        SKINFIT_DATA the data folder (default ../shared/data beside the repository)
 #        THREADS      threads for both tools (default 2)
 #        KEEP=1       keep the work folder (outputs, JSON) and print its path
+#        METHOD       skinfit's --method (default linear: the method of the issue's goals)
 #        OMP_WAIT_POLICY  Dem Bones' OpenMP waiting (default PASSIVE: on a shared, loaded machine
 #                     the default spin-waiting roughly triples its wall and CPU time)
 set -euo pipefail
@@ -15,6 +16,7 @@ root=$(cd "$here/../.." && pwd)
 venv=${PEERS_VENV:-$here/.venv}
 data=${SKINFIT_DATA:-$root/../shared/data}
 threads=${THREADS:-2}
+method=${METHOD:-linear}
 export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
 doc=$root/docs/benchmarks.md
 skinfit=$root/target/release/skinfit
@@ -42,16 +44,16 @@ cases=(
   "tree5k|synthetic/tree5k.pc2|synthetic/tree5k.obj|20"
 )
 k=4
-"$py" - "$work/meta.json" "$threads" "$root" <<'EOF'
+"$py" - "$work/meta.json" "$threads" "$root" "$method" <<'EOF'
 import json, os, platform, subprocess, sys, time
 import py_dem_bones
-out, threads, root = sys.argv[1:]
+out, threads, root, method = sys.argv[1:]
 cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.machine())
 commit = subprocess.run(["git", "-C", root, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
 json.dump({"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
            "machine": f"{os.cpu_count()} cores ({cpu})", "load": "%.2f" % os.getloadavg()[0],
            "threads": int(threads), "commit": commit or "?",
-           "omp_wait": os.environ.get("OMP_WAIT_POLICY", "unset"),
+           "omp_wait": os.environ.get("OMP_WAIT_POLICY", "unset"), "method": method,
            "dembones": f"Dem Bones {py_dem_bones.__dem_bones_version__} (py-dem-bones {py_dem_bones.__version__})"},
           open(out, "w"))
 EOF
@@ -68,7 +70,7 @@ for c in "${cases[@]}"; do
     --threads "$threads" >"$work/$name.dembones.json"
   t0=$(date +%s.%N)
   ${timer[@]+"${timer[@]}" "$work/$name.time"} "$skinfit" compress "$data/$anim" "$work/$name.glb" \
-    --mesh "$data/$mesh" --bones "$bones" --max-influences "$k" -j "$threads" \
+    --mesh "$data/$mesh" --bones "$bones" --max-influences "$k" --method "$method" -j "$threads" \
     --report "$work/$name.report.json" -f -q
   t1=$(date +%s.%N)
   rss=$(sed -n 's/.*Maximum resident set size (kbytes): //p' "$work/$name.time" 2>/dev/null || true)

@@ -80,7 +80,7 @@ def main():
         f"Measured {meta['date']} on {meta['machine']}, load average {meta['load']} at the start; "
         f"skinfit {meta['commit']}, {meta['dembones']}. Both with {meta['threads']} threads, rigid bones, "
         f"the same B and K; Dem Bones with nIters 30, OMP_WAIT_POLICY={meta.get('omp_wait', 'unset')} and its other "
-        "defaults, skinfit with its defaults. "
+        f"defaults, skinfit with `--method {meta.get('method', '?')}` and its other defaults. "
         "Regenerate with `benches/peers/compare.sh`.",
         "",
         "Time: Dem Bones' solve alone (`compute()`, input already in memory) against skinfit's whole "
