@@ -47,7 +47,7 @@ pub fn compress(
     progress.phase(&format!("reading {}", first.display()));
     let src = input::read_source(inputs, &args.read)?;
     warnings.extend(crate::gltf_read::scene_notes(&src));
-    let frames = src.clips.iter().map(|c| c.times.len()).sum::<usize>();
+    let frames = src.num_frames();
     let limit = args.read.memory_limit();
     memory::check(
         &format!(
@@ -139,11 +139,8 @@ pub fn compress(
 /// Compares what a viewer shows of `written` with the input, frame by frame in world space.
 /// The scale is the world-space rest-pose diagonal of the input.
 pub fn compare_sources(input: &Source, written: &Source) -> Result<ErrorReport> {
-    let (n, frames) = (
-        input.num_vertices(),
-        input.clips.iter().map(|c| c.times.len()).sum::<usize>(),
-    );
-    let written_frames = written.clips.iter().map(|c| c.times.len()).sum::<usize>();
+    let (n, frames) = (input.num_vertices(), input.num_frames());
+    let written_frames = written.num_frames();
     if written.num_vertices() != n || written_frames != frames {
         return Err(Error::Internal(format!(
             "the written file reads back as {} vertices × {written_frames} frames, the input has {n} × {frames}",
@@ -169,7 +166,7 @@ fn measure_written(
     input: &Source,
 ) -> Result<ErrorReport> {
     let n = input.num_vertices();
-    let frames = input.clips.iter().map(|c| c.times.len()).sum::<usize>();
+    let frames = input.num_frames();
     let block = (MEASURE_BLOCK_BYTES / (12 * n.max(1))).max(1);
     let mut acc = ErrorAccumulator::new(n, world_rest_diagonal(input));
     for start in (0..frames).step_by(block) {
@@ -177,7 +174,7 @@ fn measure_written(
         let (written, total) = GltfFile::from_bytes(path, bytes)
             .and_then(|doc| gltf_read::read_document_frames(doc, opts, start..end))
             .map_err(|e| Error::Internal(format!("the written file does not read back: {e}")))?;
-        let got = written.clips.iter().map(|c| c.times.len()).sum::<usize>();
+        let got = written.num_frames();
         if total != frames || got != end - start || written.num_vertices() != n {
             return Err(Error::Internal(format!(
                 "the written file reads back as {} vertices × {total} frames, the input has {n} × {frames}",
@@ -209,7 +206,7 @@ fn world_rest_diagonal(src: &Source) -> f64 {
 
 /// The error of the fitted models as solved, in world space like `compare_sources`.
 fn fit_error(src: &Source, fits: &[Skinning]) -> ErrorReport {
-    let frames = src.clips.iter().map(|c| c.times.len()).sum::<usize>();
+    let frames = src.num_frames();
     let mut acc = ErrorAccumulator::new(src.num_vertices(), world_rest_diagonal(src));
     for p in 0..frames {
         let mut approx = Vec::with_capacity(src.num_vertices());

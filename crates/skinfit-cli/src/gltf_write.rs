@@ -81,7 +81,7 @@ fn check(src: &Source, fits: &[Skinning]) -> Result<()> {
             src.groups.len()
         ));
     }
-    let frames: usize = src.clips.iter().map(|c| c.times.len()).sum();
+    let frames: usize = src.num_frames();
     for (g, (group, fit)) in src.groups.iter().zip(fits).enumerate() {
         let n = group.animation.num_vertices();
         let k = fit.weights.max_influences;

@@ -12,7 +12,6 @@ use crate::source::{SkeletonParent, Source};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::Path;
 
 /// The inspection text for `args.input`.
 pub fn inspect(args: &InspectArgs) -> Result<String> {
@@ -44,13 +43,15 @@ pub fn inspect(args: &InspectArgs) -> Result<String> {
         InputKind::ObjSequence => {
             let files = meshseq::sequence_files(paths)?;
             let obj = ObjMesh::read(&files[0])?;
-            let name = |p: &Path| p.file_name().map(|n| n.to_string_lossy().into_owned());
             let _ = writeln!(
                 s,
                 "OBJ sequence: {} ({} .. {}), each {}",
                 count(files.len(), "file", "files"),
-                name(&files[0]).unwrap_or_default(),
-                files.last().and_then(|f| name(f)).unwrap_or_default(),
+                meshseq::file_name(&files[0]),
+                files
+                    .last()
+                    .map(|f| meshseq::file_name(f))
+                    .unwrap_or_default(),
                 obj_summary(&obj)
             );
         }
@@ -99,12 +100,10 @@ fn document_summary(src: &Source, s: &mut String) -> Result<()> {
             .map(|n| format!(" \"{n}\""))
             .unwrap_or_default()
     };
-    let accessors = list("accessors");
     let acc = Accessors::new(&src.doc, &root);
     let acc_count = |i: Option<u64>| {
-        i.and_then(|i| accessors.get(i as usize))
-            .and_then(|a| a["count"].as_u64())
-            .unwrap_or(0) as usize
+        i.and_then(|i| root.accessors.get(i as usize))
+            .map_or(0, |a| a.count as usize)
     };
     let scenes = list("scenes");
     let default_scene = root.scene.unwrap_or(0);
@@ -225,7 +224,7 @@ fn document_summary(src: &Source, s: &mut String) -> Result<()> {
 
 /// The groups `compress` would fit, their clips, and the bandwidth it would save.
 fn conversion_summary(src: &Source, kind: InputKind, bones: usize, s: &mut String) {
-    let frames: usize = src.clips.iter().map(|c| c.times.len()).sum();
+    let frames: usize = src.num_frames();
     let _ = writeln!(s, "clips (sampled):");
     for c in &src.clips {
         let (t0, t1) = (

@@ -44,7 +44,7 @@ pub fn read_pc2(path: &Path) -> Result<Pc2> {
 }
 
 /// Parses the bytes of a PC2 file read from `path` (which names it in messages).
-pub fn parse_pc2(path: &Path, bytes: &[u8]) -> Result<Pc2> {
+fn parse_pc2(path: &Path, bytes: &[u8]) -> Result<Pc2> {
     let bad = |m: String| Error::input(path, m);
     if bytes.len() < 32 {
         return Err(bad(format!(
@@ -242,11 +242,10 @@ pub fn sequence_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
         [] => return Err(Error::Usage("no OBJ files given".into())),
         [one] if one.is_dir() => Some((one.as_path(), None)),
         [one] if !one.exists() && file_name(one).contains(['*', '?']) => {
-            let dir = match one.parent() {
-                Some(d) if d.as_os_str().is_empty() => Path::new("."),
-                Some(d) => d,
-                None => Path::new("."),
-            };
+            let dir = one
+                .parent()
+                .filter(|d| !d.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
             Some((dir, Some(file_name(one))))
         }
         _ => None,
@@ -280,7 +279,8 @@ pub fn sequence_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-fn file_name(p: &Path) -> String {
+/// The last component of `p` ("" for none).
+pub(crate) fn file_name(p: &Path) -> String {
     p.file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default()
@@ -311,19 +311,15 @@ fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
         }
         out
     }
-    let key = |s| {
+    fn key(s: &str) -> Vec<(bool, usize, &str)> {
         chunks(s)
             .into_iter()
-            .map(|(digits, c): (bool, &str)| {
+            .map(|(digits, c)| {
                 let trimmed = if digits { c.trim_start_matches('0') } else { c };
-                (
-                    digits,
-                    trimmed.len() * usize::from(digits),
-                    trimmed.to_string(),
-                )
+                (digits, trimmed.len() * usize::from(digits), trimmed)
             })
-            .collect::<Vec<_>>()
-    };
+            .collect()
+    }
     key(a).cmp(&key(b)).then_with(|| a.cmp(b))
 }
 

@@ -94,14 +94,18 @@ impl Source {
     /// World-space positions of every group, frame-major, groups concatenated in each frame:
     /// the layout of `skinfit bake` and of three.js reference caches.
     pub fn world_frames(&self) -> Vec<[f32; 3]> {
-        let frames = self.clips.iter().map(|c| c.times.len()).sum::<usize>();
         let mut out = Vec::new();
-        for p in 0..frames {
+        for p in 0..self.num_frames() {
             for g in &self.groups {
                 out.extend(g.world_frame(p));
             }
         }
         out
+    }
+
+    /// Frames of all clips together.
+    pub fn num_frames(&self) -> usize {
+        self.clips.iter().map(|c| c.times.len()).sum()
     }
 
     /// Total vertices over all groups.

@@ -100,11 +100,7 @@ pub fn update_rigid(anim: &Animation, s: &mut Skinning, sweeps: usize) -> f64 {
         .map_init(
             || vec![Vector3::zeros(); n],
             |recon, (p, tf)| {
-                let frame = anim.frame(p);
-                let target = |i: usize| {
-                    let v = frame[i];
-                    Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64)
-                };
+                let target = |i: usize| anim.position(p, i);
                 recon.iter_mut().for_each(|x| *x = Vector3::zeros());
                 for (b, t) in tf.iter().enumerate() {
                     // T vᴿ = M a′ + (t + M o)

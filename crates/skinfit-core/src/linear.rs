@@ -61,7 +61,7 @@ pub fn solve(
         let r = IterationRecord::new(anim, sq_error, Phase::Linear, it);
         record(r);
         // with smoothing the objective is not the error alone: the latest state is the answer
-        if r.sq_error < best.0 || smoothing.is_some() {
+        if r.sq_error < best.0 && smoothing.is_none() {
             best = (r.sq_error, s.clone());
         }
         let decrease = if prev > 0.0 {
@@ -75,7 +75,7 @@ pub fn solve(
         } else {
             0
         };
-        let rms = (r.sq_error / (3 * anim.num_vertices() * anim.num_frames()) as f64).sqrt();
+        let rms = r.erms / 100.0;
         if stalled >= opts.patience.max(1) || rms <= RMS_FLOOR * diag {
             break;
         }
@@ -84,12 +84,14 @@ pub fn solve(
             prev = f64::INFINITY;
         }
     }
-    Ok(best.1)
+    // the loop never re-seeds after its last record, so `s` is the latest state
+    Ok(if smoothing.is_some() { s } else { best.1 })
 }
 
 /// If the least used bone carries less than `GHOST` of an average bone's total weight
-/// (Σᵢ w_ib < GHOST·N/B), moves it to the vertex with the largest reconstruction error: that vertex and its nearest rest-pose neighbours (N/(4B), at least
-/// 4) become one-hot on the bone, the bone is dropped (weights renormalised) everywhere else,
+/// (Σᵢ w_ib < GHOST·N/B), moves it to the vertex with the largest reconstruction error:
+/// that vertex and its nearest rest-pose neighbours (N/(4B), at least 4) become one-hot on
+/// the bone, the bone is dropped (weights renormalised) everywhere else,
 /// and the bones are refitted. The next weight update then grows the bone from its seed.
 /// Returns whether it moved a bone.
 pub fn reseed(anim: &Animation, s: &mut Skinning, opts: &FitOptions) -> Result<bool> {

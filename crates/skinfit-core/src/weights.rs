@@ -99,7 +99,7 @@ pub fn update(anim: &Animation, s: &mut Skinning, k: usize, smooth: Option<Smoot
         k,
         rows: row_transforms(s),
         coef: pair_moments(s),
-        old: &s.weights.clone(),
+        old: &s.weights,
         smooth,
     };
     let mut out = Weights::zeros(n, k);

@@ -50,8 +50,9 @@ fn swap_pass(anim: &Animation, s: &mut Skinning) -> usize {
     changed
 }
 
-/// A swap: the vertex's error after it, the pairs kept, the bone brought in and its weight.
-type Candidate = (f64, Vec<(usize, f64)>, usize, f64);
+/// A swap: the vertex's error after it, the slot dropped (if any), the bone brought in and
+/// its weight.
+type Candidate = (f64, Option<usize>, usize, f64);
 
 /// Vertex i's improved (bone, weight) pairs, if a swap lowers its error.
 fn best_swap(anim: &Animation, s: &Skinning, i: usize, k: usize) -> Option<Vec<(usize, f64)>> {
@@ -73,15 +74,19 @@ fn best_swap(anim: &Animation, s: &Skinning, i: usize, k: usize) -> Option<Vec<(
     } else {
         (0..pairs.len()).map(Some).collect()
     };
-    // (error, kept pairs, new bone, its weight)
-    let mut best: Option<Candidate> = None;
-    for drop in drops {
+    // the pairs left after dropping slot `drop`, renormalised
+    let kept_after = |drop: Option<usize>| -> Vec<(usize, f64)> {
         let mut kept = pairs.clone();
         if let Some(d) = drop {
             kept.remove(d);
         }
         let total: f64 = kept.iter().map(|p| p.1).sum();
         kept.iter_mut().for_each(|p| p.1 /= total);
+        kept
+    };
+    let mut best: Option<Candidate> = None;
+    for drop in drops {
+        let kept = kept_after(drop);
         let a: Vec<Vector3<f64>> = (0..frames).map(|p| blend(&kept, p)).collect();
         for b in (0..s.num_bones).filter(|b| pairs.iter().all(|p| p.0 != *b)) {
             let (mut ee, mut ed, mut dd) = (0.0, 0.0, 0.0);
@@ -106,15 +111,18 @@ fn best_swap(anim: &Animation, s: &Skinning, i: usize, k: usize) -> Option<Vec<(
                 None => true,
             };
             if better {
-                best = Some((err, kept.clone(), b, t));
+                best = Some((err, drop, b, t));
             }
         }
     }
-    let (err, kept, b, t) = best?;
+    let (err, drop, b, t) = best?;
     if err >= now * (1.0 - 1e-9) {
         return None;
     }
-    let mut out: Vec<(usize, f64)> = kept.iter().map(|&(c, w)| (c, (1.0 - t) * w)).collect();
+    let mut out: Vec<(usize, f64)> = kept_after(drop)
+        .iter()
+        .map(|&(c, w)| (c, (1.0 - t) * w))
+        .collect();
     out.push((b, t));
     Some(out)
 }
