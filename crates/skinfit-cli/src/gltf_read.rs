@@ -729,6 +729,12 @@ fn read_window(
     let samplings = sample_times(&clips, opts.fps);
     let total_frames = samplings.iter().map(|s| s.times.len()).sum();
     let (clips, samplings) = match &window {
+        Some(w) if w.start >= w.end || w.end > total_frames => {
+            return Err(Error::Internal(format!(
+                "frames {}..{} asked of a sampling of {total_frames} frames",
+                w.start, w.end
+            )))
+        }
         Some(w) => cut_to_window(clips, samplings, w),
         None => (clips, samplings),
     };

@@ -38,3 +38,18 @@ fn windows_read_the_frames_of_the_whole_file() {
         assert_eq!(seen, frames);
     }
 }
+
+#[test]
+fn empty_or_out_of_range_windows_are_errors() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../samples/dembones-bone.glb");
+    let opts = ReadOptions::default();
+    for window in [5..5, 99..101, 200..210] {
+        let got = read_document_frames(GltfFile::load(&path).unwrap(), &opts, window.clone());
+        let err = got.err().unwrap_or_else(|| panic!("{window:?} was read"));
+        assert!(
+            err.to_string()
+                .contains("asked of a sampling of 100 frames"),
+            "{err}"
+        );
+    }
+}
