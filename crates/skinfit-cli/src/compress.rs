@@ -70,6 +70,13 @@ pub fn compress(
         ));
         let given = g.rig.as_ref().map(|r| &r.skinning);
         let opts = clamp_to_rig(&opts, given, &g.name, &mut warnings);
+        if opts.smooth > 0.0 && g.animation.triangles.is_empty() {
+            warnings.push(format!(
+                "{}: --smooth needs the mesh's triangles and it has none (a .pc2 without \
+                 --mesh?): nothing is smoothed",
+                g.name
+            ));
+        }
         let fitted = skinfit_core::fit(&g.animation, &opts, given, &|r| progress.iteration(r))
             .map_err(|e| contextualise(first, e))?;
         let fit_error = measure_fit(&g.animation, &fitted.skinning);

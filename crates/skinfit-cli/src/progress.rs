@@ -41,12 +41,14 @@ impl Progress {
 
     /// A solver iteration ended.
     pub fn iteration(&self, r: &IterationRecord) {
-        let line = format!(
-            "{} iteration {}: ERMS {:.5}",
-            phase_name(r.phase),
-            r.iteration,
-            r.erms
-        );
+        let mut line = format!("{} iteration {}:", phase_name(r.phase), r.iteration);
+        if let Some(f) = r.objective {
+            line += &format!(" f {f:.6e},");
+        }
+        if let Some(d) = r.decrease {
+            line += &format!(" decrease {d:.2e},");
+        }
+        line += &format!(" ERMS {:.5}", r.erms);
         self.bar.set_message(line.clone());
         if self.verbose {
             self.bar.suspend(|| eprintln!("skinfit:   {line}"));

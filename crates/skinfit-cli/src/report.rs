@@ -78,6 +78,12 @@ pub struct HistoryEntry {
     pub phase: &'static str,
     pub iteration: usize,
     pub erms: f64,
+    /// L-BFGS: the objective f.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub objective: Option<f64>,
+    /// The relative decrease the phase's stopping test looks at.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub decrease: Option<f64>,
 }
 
 impl From<&IterationRecord> for HistoryEntry {
@@ -86,6 +92,8 @@ impl From<&IterationRecord> for HistoryEntry {
             phase: phase_name(r.phase),
             iteration: r.iteration,
             erms: r.erms,
+            objective: r.objective,
+            decrease: r.decrease,
         }
     }
 }

@@ -224,3 +224,60 @@ fn bake_and_inspect_run_on_the_samples() {
     let text = String::from_utf8_lossy(&r.stdout);
     assert!(text.contains("754 vertices"), "{text}");
 }
+
+/// `-v` prints every L-BFGS iteration with f, the relative decrease of the stopping test and
+/// the ERMS, and the JSON history carries the same numbers: f never increases over an
+/// L-BFGS step, and the decrease of each step is the one of its f values.
+#[test]
+fn verbose_lbfgs_progress_says_f_and_the_decrease() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, json) = (dir.path().join("o.glb"), dir.path().join("o.json"));
+    let input = samples().join("dembones-bone.glb");
+    let r = skinfit(&[
+        "compress",
+        s(&input),
+        s(&out),
+        "--bones",
+        "6",
+        "--method",
+        "lbfgs",
+        "--lbfgs-iterations",
+        "20",
+        "--report",
+        s(&json),
+        "-v",
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    let lines: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("lbfgs iteration") && l.contains(" f "))
+        .collect();
+    assert!(lines.len() >= 10, "{stderr}");
+    assert!(lines
+        .iter()
+        .all(|l| l.contains("decrease") && l.contains("ERMS")));
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let steps: Vec<(f64, f64)> = report["history"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|h| Some((h["objective"].as_f64()?, h["decrease"].as_f64()?)))
+        .collect();
+    assert!(steps.len() >= 10);
+    // consecutive steps of one round: the decrease is the one of their f values, and f fell
+    // (a new round starts from a new f, so not every pair matches)
+    let mut matched = 0;
+    for pair in steps.windows(2) {
+        let ((f0, _), (f1, d1)) = (pair[0], pair[1]);
+        if ((f0 - f1) / f0.abs().max(f1.abs()).max(1.0) - d1).abs() <= 1e-12 {
+            assert!(f1 < f0, "f rose: {f0} → {f1}");
+            matched += 1;
+        }
+    }
+    assert!(
+        matched * 2 >= steps.len(),
+        "{matched} of {} steps",
+        steps.len()
+    );
+}

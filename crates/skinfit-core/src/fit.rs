@@ -24,6 +24,12 @@ pub struct IterationRecord {
     pub sq_error: f64,
     /// ERMS = 100·√(sq_error / 3NP).
     pub erms: f64,
+    /// L-BFGS iterations: the objective f (the squared error plus the λ penalty).
+    pub objective: Option<f64>,
+    /// The relative decrease the phase's stopping test looks at: linear (Eᵏ⁻¹ − Eᵏ)/Eᵏ⁻¹,
+    /// L-BFGS (fᵏ⁻¹ − fᵏ)/max(|fᵏ⁻¹|, |fᵏ|, 1) (for a slot swap, of the squared error). None
+    /// for a phase's starting point.
+    pub decrease: Option<f64>,
 }
 
 /// A fitted model and how the solvers got there.
@@ -54,8 +60,10 @@ pub fn fit(
     let skinning = match opts.method {
         Method::Linear => linear::solve(anim, start, opts, &mut record)?,
         Method::Lbfgs => lbfgs::solve(anim, start, opts, &mut record)?,
-        // L-BFGS has no smoothness term and would undo it: with --smooth, linear alone
-        Method::Both if opts.smooth > 0.0 => linear::solve(anim, start, opts, &mut record)?,
+        // L-BFGS has no smoothness term and would undo it: when smoothing, linear alone
+        Method::Both if linear::smooths(anim, opts) => {
+            linear::solve(anim, start, opts, &mut record)?
+        }
         Method::Both => {
             let s = linear::solve(anim, start, opts, &mut record)?;
             lbfgs::solve(anim, s, opts, &mut record)?
@@ -165,6 +173,8 @@ impl IterationRecord {
             iteration,
             sq_error,
             erms: 100.0 * (sq_error / count).sqrt(),
+            objective: None,
+            decrease: None,
         }
     }
 }

@@ -29,6 +29,12 @@ pub const GHOST: f64 = 0.2;
 /// cannot show in the file.
 pub const RMS_FLOOR: f64 = 3e-7;
 
+/// Whether the weight updates smooth: `--smooth` is on and the mesh has triangles (the
+/// neighbours smoothing is over).
+pub fn smooths(anim: &Animation, opts: &FitOptions) -> bool {
+    opts.smooth > 0.0 && !anim.triangles.is_empty()
+}
+
 /// Alternates bone and weight updates from `start` until converged (see `FitOptions`) or
 /// below [`RMS_FLOOR`].
 ///
@@ -41,7 +47,7 @@ pub fn solve(
     record: &mut dyn FnMut(IterationRecord),
 ) -> Result<Skinning> {
     let k = opts.max_influences;
-    let adjacency = (opts.smooth > 0.0 && !anim.triangles.is_empty())
+    let adjacency = smooths(anim, opts)
         .then(|| Adjacency::from_triangles(anim.num_vertices(), &anim.triangles));
     let diag = anim.rest_diagonal();
     let smoothing = adjacency.as_ref().map(|a| Smoothing {
@@ -58,17 +64,20 @@ pub fn solve(
     for it in 1..=opts.iterations {
         weights::update(anim, &mut s, k, smoothing);
         let sq_error = bones::update(anim, &mut s, opts.bone_model, RIGID_SWEEPS)?;
-        let r = IterationRecord::new(anim, sq_error, Phase::Linear, it);
+        let decrease = if prev > 0.0 {
+            (prev - sq_error) / prev
+        } else {
+            0.0
+        };
+        let r = IterationRecord {
+            decrease: prev.is_finite().then_some(decrease),
+            ..IterationRecord::new(anim, sq_error, Phase::Linear, it)
+        };
         record(r);
         // with smoothing the objective is not the error alone: the latest state is the answer
         if r.sq_error < best.0 && smoothing.is_none() {
             best = (r.sq_error, s.clone());
         }
-        let decrease = if prev > 0.0 {
-            (prev - r.sq_error) / prev
-        } else {
-            0.0
-        };
         prev = r.sq_error;
         stalled = if decrease < opts.tolerance {
             stalled + 1

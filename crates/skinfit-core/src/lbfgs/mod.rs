@@ -14,7 +14,7 @@
 pub mod objective;
 pub mod pattern;
 
-pub use objective::Objective;
+pub use objective::{Evaluation, Objective};
 
 use crate::animation::Animation;
 use crate::error::{Error, Result};
@@ -61,8 +61,12 @@ pub fn solve(
         if iteration < lb.max_iterations && pattern::swap_slots(anim, &mut best.1) > 0 {
             iteration += 1;
             let r = fit::record(anim, &best.1, Phase::Lbfgs, iteration as usize);
-            record(r);
-            settled = (best.0 - r.sq_error) / best.0.max(r.sq_error).max(1.0) <= lb.ftol;
+            let decrease = relative_decrease(best.0, r.sq_error);
+            record(IterationRecord {
+                decrease: Some(decrease),
+                ..r
+            });
+            settled = decrease <= lb.ftol;
             best.0 = r.sq_error;
         }
         if (converged && settled) || iteration >= lb.max_iterations || idle > MAX_RESTARTS {
@@ -72,7 +76,7 @@ pub fn solve(
         let left = lb.max_iterations - iteration;
         let budget = if settled { left } else { ROUND.min(left) };
         let before = iteration;
-        converged = round(anim, &round_start, opts, budget, &mut |s, r| {
+        converged = round(anim, &round_start, opts, budget, &mut |r, model| {
             iteration += 1;
             let r = IterationRecord {
                 iteration: iteration as usize,
@@ -80,7 +84,7 @@ pub fn solve(
             };
             record(r);
             if r.sq_error < best.0 {
-                best = (r.sq_error, s);
+                best = (r.sq_error, model());
             }
         })?;
         idle = if iteration == before { idle + 1 } else { 0 };
@@ -88,15 +92,23 @@ pub fn solve(
     Ok(best.1)
 }
 
+/// The relative decrease of the stopping test, (a − b)/max(|a|, |b|, 1).
+fn relative_decrease(a: f64, b: f64) -> f64 {
+    (a - b) / a.abs().max(b.abs()).max(1.0)
+}
+
 /// One round of at most `budget` iterations from `start` on its slot pattern, calling
-/// `on_iterate` with each iterate's (renormalised) model and record; returns whether it ended
-/// by the ftol test (or a failed line search) rather than the budget.
+/// `on_iterate` with each iterate's record and a builder of its (renormalised) model; returns
+/// whether it ended by the ftol test (or a failed line search) rather than the budget.
+///
+/// The record's squared error is f's data term at the iterate: the error of the model x
+/// encodes, to rounding (the model's weights are renormalised once more).
 fn round(
     anim: &Animation,
     start: &Skinning,
     opts: &FitOptions,
     budget: u64,
-    on_iterate: &mut dyn FnMut(Skinning, IterationRecord),
+    on_iterate: &mut dyn FnMut(IterationRecord, &dyn Fn() -> Skinning),
 ) -> Result<bool> {
     let mut objective = Objective::new(anim, start, opts)?;
     let mut x = objective.start_params();
@@ -104,11 +116,14 @@ fn round(
     let mut restarts = 0;
     loop {
         let left = budget.saturating_sub(done);
-        let mut each = |obj: &Objective, xk: &[f64]| {
+        let mut each = |obj: &Objective, xk: &[f64], step: Step| {
             done += 1;
-            let s = obj.skinning(xk, &start.weights);
-            let r = fit::record(anim, &s, Phase::Lbfgs, 0);
-            on_iterate(s, r);
+            let r = IterationRecord {
+                objective: Some(step.f),
+                decrease: Some(step.decrease),
+                ..IterationRecord::new(anim, step.data, Phase::Lbfgs, 0)
+            };
+            on_iterate(r, &|| obj.skinning(xk, &start.weights));
         };
         let end = run_segment(
             &objective,
@@ -127,6 +142,15 @@ fn round(
             _ => return Ok(true),
         }
     }
+}
+
+/// What one L-BFGS iteration reached.
+struct Step {
+    /// f at the new iterate, and its data term (the squared error).
+    f: f64,
+    data: f64,
+    /// (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1).
+    decrease: f64,
 }
 
 /// Why one L-BFGS run (between restarts) stopped.
@@ -148,7 +172,7 @@ fn run_segment(
     ftol: f64,
     memory: usize,
     budget: u64,
-    on_iterate: &mut dyn FnMut(&Objective, &[f64]),
+    on_iterate: &mut dyn FnMut(&Objective, &[f64], Step),
 ) -> Result<SegmentEnd> {
     let fail = |e: argmin::core::Error| Error::Solver(format!("L-BFGS: {e}"));
     if budget == 0 {
@@ -178,13 +202,25 @@ fn run_segment(
             });
         }
         state.increment_iter();
-        let f_next = state.get_cost();
         if let Some(p) = state.get_param() {
             x.clone_from(p);
         }
-        on_iterate(objective, x);
+        let (f_next, data) = match &problem.problem {
+            Some(cached) => cached.eval(x, |e| (e.cost(), e.data)),
+            None => (state.get_cost(), objective.evaluate(x).data),
+        };
         // the stopping test of the brief: relative decrease of f over one iteration
-        if (f - f_next) / f.abs().max(f_next.abs()).max(1.0) <= ftol {
+        let decrease = relative_decrease(f, f_next);
+        on_iterate(
+            objective,
+            x,
+            Step {
+                f: f_next,
+                data,
+                decrease,
+            },
+        );
+        if decrease <= ftol {
             return Ok(SegmentEnd::Done);
         }
         f = f_next;
@@ -197,11 +233,9 @@ fn run_segment(
 /// for the last point.
 struct Cached<'o, 'a> {
     objective: &'o Objective<'a>,
-    /// (x, f(x), ∇f(x)) of the last evaluation.
-    last: Mutex<Option<Evaluation>>,
+    /// x and f, ∇f at x of the last evaluation.
+    last: Mutex<Option<(Vec<f64>, Evaluation)>>,
 }
-
-type Evaluation = (Vec<f64>, f64, Vec<f64>);
 
 impl<'o, 'a> Cached<'o, 'a> {
     fn new(objective: &'o Objective<'a>) -> Self {
@@ -211,16 +245,16 @@ impl<'o, 'a> Cached<'o, 'a> {
         }
     }
 
-    fn eval<T>(&self, x: &[f64], pick: impl Fn(f64, &Vec<f64>) -> T) -> T {
+    fn eval<T>(&self, x: &[f64], pick: impl Fn(&Evaluation) -> T) -> T {
         let mut last = self.last.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some((lx, f, g)) = last.as_ref() {
+        if let Some((lx, e)) = last.as_ref() {
             if lx.as_slice() == x {
-                return pick(*f, g);
+                return pick(e);
             }
         }
-        let (f, g) = self.objective.cost_and_gradient(x);
-        let out = pick(f, &g);
-        *last = Some((x.to_vec(), f, g));
+        let e = self.objective.evaluate(x);
+        let out = pick(&e);
+        *last = Some((x.to_vec(), e));
         out
     }
 }
@@ -229,7 +263,7 @@ impl CostFunction for Cached<'_, '_> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, x: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
-        Ok(self.eval(x, |f, _| f))
+        Ok(self.eval(x, Evaluation::cost))
     }
 }
 
@@ -237,7 +271,7 @@ impl Gradient for Cached<'_, '_> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, x: &Vec<f64>) -> std::result::Result<Vec<f64>, argmin::core::Error> {
-        Ok(self.eval(x, |_, g| g.clone()))
+        Ok(self.eval(x, |e| e.gradient.clone()))
     }
 }
 

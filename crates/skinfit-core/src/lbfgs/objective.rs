@@ -41,6 +41,22 @@ const EMPTY_SLOT_SEED: f64 = 1e-2;
 /// Most slots per vertex (the fixed size of the per-vertex scratch arrays).
 const MAX_SLOTS: usize = 8;
 
+/// f and ∇f at one point.
+pub struct Evaluation {
+    /// Σ_p Σ_i ‖v'ᵢᵖ − vᵢᵖ‖², the squared error of the model x encodes.
+    pub data: f64,
+    /// λ Σ_i (Uᵢ − 1)².
+    pub penalty: f64,
+    pub gradient: Vec<f64>,
+}
+
+impl Evaluation {
+    /// f = data + penalty.
+    pub fn cost(&self) -> f64 {
+        self.data + self.penalty
+    }
+}
+
 /// One bone in one frame, evaluated from x: T(vᴿ) = m (vᴿ − c_b) + a = m vᴿ + t.
 #[derive(Clone, Copy)]
 struct Bone {
@@ -377,9 +393,16 @@ impl<'a> Objective<'a> {
         per_frame.iter().sum::<f64>() + self.penalty(&q, 0..self.n)
     }
 
-    /// f(x) and ∇f(x). Bone derivatives are computed in parallel over frames, weight
-    /// derivatives over fixed chunks of [`CHUNK`] vertices; every sum runs in a fixed order.
+    /// f(x) and ∇f(x).
     pub fn cost_and_gradient(&self, x: &[f64]) -> (f64, Vec<f64>) {
+        let e = self.evaluate(x);
+        (e.cost(), e.gradient)
+    }
+
+    /// f(x) in its two parts and ∇f(x). Bone derivatives are computed in parallel over frames,
+    /// weight derivatives over fixed chunks of [`CHUNK`] vertices; every sum runs in a fixed
+    /// order.
+    pub fn evaluate(&self, x: &[f64]) -> Evaluation {
         let (n, k, nb, d) = (self.n, self.k, self.bones, self.dof());
         let q = self.unscale(x);
         let bones = self.eval_bones(&q);
@@ -480,8 +503,11 @@ impl<'a> Objective<'a> {
         // symmetric per-vertex preconditioner for weights)
         grad.iter_mut().zip(&self.sigma).for_each(|(g, s)| *g *= s);
         self.precondition_weights(&mut grad, false);
-        let cost = per_frame.iter().sum::<f64>() + per_chunk.iter().sum::<f64>();
-        (cost, grad)
+        Evaluation {
+            data: per_frame.iter().sum(),
+            penalty: per_chunk.iter().sum(),
+            gradient: grad,
+        }
     }
 
     /// ∇f(x).

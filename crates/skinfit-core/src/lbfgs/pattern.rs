@@ -18,55 +18,69 @@ use crate::skinning::Skinning;
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
-/// Swaps slots where that lowers the error (see the module doc), in passes (at most K) until
-/// none does; returns how many vertex changes were made. Deterministic, parallel over vertices.
+/// Swaps slots where that lowers the error (see the module doc), at most K in a row per vertex,
+/// each from the last, until none does; returns how many swaps were made. Deterministic,
+/// parallel over vertices (which are independent while the bones are fixed).
 pub fn swap_slots(anim: &Animation, s: &mut Skinning) -> usize {
+    let k = s.weights.max_influences;
+    let changes: Vec<(usize, Vec<(usize, f64)>)> = (0..anim.num_vertices())
+        .into_par_iter()
+        .with_min_len(crate::CHUNK)
+        .map(|i| vertex_swaps(anim, s, i, k))
+        .collect();
     let mut total = 0;
-    for _ in 0..s.weights.max_influences {
-        let changed = swap_pass(anim, s);
-        total += changed;
-        if changed == 0 {
-            break;
+    for (i, (count, pairs)) in changes.into_iter().enumerate() {
+        if count > 0 {
+            s.weights.set_vertex(i, &pairs);
+            total += count;
         }
     }
     total
 }
 
-/// One pass of [`swap_slots`]: at most one swap per vertex.
-fn swap_pass(anim: &Animation, s: &mut Skinning) -> usize {
-    let k = s.weights.max_influences;
-    let changes: Vec<Option<Vec<(usize, f64)>>> = (0..anim.num_vertices())
-        .into_par_iter()
-        .with_min_len(crate::CHUNK)
-        .map(|i| best_swap(anim, s, i, k))
+/// Vertex i's swaps: how many, and its (bone, weight) pairs after them (non-zero, by
+/// decreasing weight, as [`crate::skinning::Weights::set_vertex`] keeps them).
+fn vertex_swaps(anim: &Animation, s: &Skinning, i: usize, k: usize) -> (usize, Vec<(usize, f64)>) {
+    let (frames, nb) = (anim.num_frames(), s.num_bones);
+    let rest = &anim.rest[i];
+    // y[b·P + p] = T_bᵖ vᵢᴿ and the targets vᵢᵖ, once for all the candidates
+    let y: Vec<Vector3<f64>> = (0..nb)
+        .flat_map(|b| (0..frames).map(move |p| s.transform(p, b).apply(rest)))
         .collect();
-    let mut changed = 0;
-    for (i, c) in changes.into_iter().enumerate() {
-        if let Some(pairs) = c {
-            s.weights.set_vertex(i, &pairs);
-            changed += 1;
-        }
+    let target: Vec<Vector3<f64>> = (0..frames).map(|p| anim.position(p, i)).collect();
+    let mut pairs: Vec<(usize, f64)> = s.weights.vertex(i).filter(|p| p.1 > 0.0).collect();
+    let mut count = 0;
+    while count < k {
+        let Some(mut next) = best_swap(&y, &target, &pairs, nb, k) else {
+            break;
+        };
+        next.retain(|p| p.1 > 0.0);
+        next.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        pairs = next;
+        count += 1;
     }
-    changed
+    (count, pairs)
 }
 
 /// A swap: the vertex's error after it, the slot dropped (if any), the bone brought in and
 /// its weight.
 type Candidate = (f64, Option<usize>, usize, f64);
 
-/// Vertex i's improved (bone, weight) pairs, if a swap lowers its error.
-fn best_swap(anim: &Animation, s: &Skinning, i: usize, k: usize) -> Option<Vec<(usize, f64)>> {
-    let rest = &anim.rest[i];
-    let frames = anim.num_frames();
-    let pairs: Vec<(usize, f64)> = s.weights.vertex(i).filter(|p| p.1 > 0.0).collect();
+/// The vertex's improved (bone, weight) pairs, if a swap lowers its error; `y` holds each
+/// bone's position of the vertex in each frame (bone-major), `target` the vertex's positions.
+fn best_swap(
+    y: &[Vector3<f64>],
+    target: &[Vector3<f64>],
+    pairs: &[(usize, f64)],
+    bones: usize,
+    k: usize,
+) -> Option<Vec<(usize, f64)>> {
+    let frames = target.len();
     let blend = |pairs: &[(usize, f64)], p: usize| -> Vector3<f64> {
-        pairs
-            .iter()
-            .map(|&(b, w)| w * s.transform(p, b).apply(rest))
-            .sum()
+        pairs.iter().map(|&(b, w)| w * y[b * frames + p]).sum()
     };
     let now: f64 = (0..frames)
-        .map(|p| (blend(&pairs, p) - anim.position(p, i)).norm_squared())
+        .map(|p| (blend(pairs, p) - target[p]).norm_squared())
         .sum();
     // which slot makes room: none while one is free, else each in turn
     let drops: Vec<Option<usize>> = if pairs.len() < k {
@@ -76,7 +90,7 @@ fn best_swap(anim: &Animation, s: &Skinning, i: usize, k: usize) -> Option<Vec<(
     };
     // the pairs left after dropping slot `drop`, renormalised
     let kept_after = |drop: Option<usize>| -> Vec<(usize, f64)> {
-        let mut kept = pairs.clone();
+        let mut kept = pairs.to_vec();
         if let Some(d) = drop {
             kept.remove(d);
         }
@@ -85,14 +99,17 @@ fn best_swap(anim: &Animation, s: &Skinning, i: usize, k: usize) -> Option<Vec<(
         kept
     };
     let mut best: Option<Candidate> = None;
+    let mut a = vec![Vector3::zeros(); frames];
     for drop in drops {
         let kept = kept_after(drop);
-        let a: Vec<Vector3<f64>> = (0..frames).map(|p| blend(&kept, p)).collect();
-        for b in (0..s.num_bones).filter(|b| pairs.iter().all(|p| p.0 != *b)) {
+        for (p, a) in a.iter_mut().enumerate() {
+            *a = blend(&kept, p);
+        }
+        for b in (0..bones).filter(|b| pairs.iter().all(|p| p.0 != *b)) {
             let (mut ee, mut ed, mut dd) = (0.0, 0.0, 0.0);
-            for (p, a) in a.iter().enumerate() {
-                let e = anim.position(p, i) - a;
-                let d = s.transform(p, b).apply(rest) - a;
+            for ((a, v), yb) in a.iter().zip(target).zip(&y[b * frames..(b + 1) * frames]) {
+                let e = v - a;
+                let d = yb - a;
                 ee += e.norm_squared();
                 ed += e.dot(&d);
                 dd += d.norm_squared();

@@ -181,7 +181,17 @@ fn check_descent(model: BoneModel) {
         .iter()
         .map(|r| r.sq_error)
         .fold(f64::INFINITY, f64::min);
-    assert_eq!(end.sq_error, best, "the best iterate is returned");
+    // the records carry f's data term, the returned model is re-measured: equal to rounding
+    assert!(
+        (end.sq_error - best).abs() <= 1e-9 * best,
+        "the best iterate is returned: {} against {best}",
+        end.sq_error
+    );
+    // every L-BFGS record after the start says f and the relative decrease
+    assert!(history[1..].iter().all(|r| r.decrease.is_some()));
+    assert!(history
+        .iter()
+        .any(|r| r.objective.is_some_and(|f| f >= r.sq_error)));
     for i in 0..anim.num_vertices() {
         let w: Vec<f64> = s.weights.vertex(i).map(|p| p.1).collect();
         assert!(w.iter().all(|&v| v >= 0.0), "vertex {i}: {w:?}");
@@ -250,8 +260,10 @@ fn start_of_the_wrong_size_is_an_error() {
 
 #[test]
 fn both_refines_with_lbfgs_unless_smoothing() {
-    let (anim, truth) = exact_lbs(60, 4, 4, 2, BoneModel::Rigid, 41);
-    let phases = |smooth: f64| {
+    let (points, truth) = exact_lbs(60, 4, 4, 2, BoneModel::Rigid, 41);
+    let mut mesh = points.clone();
+    mesh.triangles = (0..20).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect();
+    let phases = |anim: &Animation, smooth: f64| {
         let o = FitOptions {
             init: crate::options::Init::GivenWeights,
             method: crate::options::Method::Both,
@@ -263,9 +275,21 @@ fn both_refines_with_lbfgs_unless_smoothing() {
             },
             ..options(BoneModel::Rigid, 4, 2)
         };
-        let r = crate::fit(&anim, &o, Some(&perturbed(&truth, 0.05, 3, 42)), &|_| {}).unwrap();
+        let r = crate::fit(anim, &o, Some(&perturbed(&truth, 0.05, 3, 42)), &|_| {}).unwrap();
         r.history.iter().filter(|h| h.phase == Phase::Lbfgs).count()
     };
-    assert!(phases(0.0) > 1, "both runs L-BFGS after the linear method");
-    assert_eq!(phases(0.1), 0, "L-BFGS has no smoothness term: skipped");
+    assert!(
+        phases(&mesh, 0.0) > 1,
+        "both runs L-BFGS after the linear method"
+    );
+    assert_eq!(
+        phases(&mesh, 0.1),
+        0,
+        "L-BFGS has no smoothness term: skipped"
+    );
+    // without triangles there are no neighbours to smooth over: L-BFGS runs
+    assert!(
+        phases(&points, 0.1) > 1,
+        "nothing smoothed, L-BFGS not skipped"
+    );
 }
