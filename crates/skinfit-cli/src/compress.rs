@@ -10,7 +10,7 @@ use crate::input;
 use crate::memory;
 use crate::output::{check_output, PendingFile};
 use crate::progress::Progress;
-use crate::report::{Bandwidth, Bytes, GroupReport, HistoryEntry, Report};
+use crate::report::{Bandwidth, Bytes, GroupReport, HistoryEntry, PhaseStop, Report};
 use crate::source::Source;
 use skinfit_core::metrics::{measure_fit, ErrorAccumulator, ErrorReport};
 use skinfit_core::{FitOptions, Init, Skinning};
@@ -87,6 +87,7 @@ pub fn compress(
             vertices: g.animation.num_vertices(),
             bones: fitted.skinning.num_bones,
             fit_error: fit_error.metrics.into(),
+            stopped: PhaseStop::of(&fitted),
             history: entries,
         });
         fits.push(fitted.skinning);
@@ -161,9 +162,6 @@ pub fn compare_sources(input: &Source, written: &Source) -> Result<ErrorReport> 
     Ok(acc.finish())
 }
 
-/// Positions of the written file decoded at a time when measuring it (bytes of f32).
-const MEASURE_BLOCK_BYTES: usize = 32 << 20;
-
 /// [`compare_sources`] of the file `bytes` (to be written at `path`) with `input`, decoding
 /// it a block of frames at a time: only one block of its positions is held at once.
 fn measure_written(
@@ -174,7 +172,7 @@ fn measure_written(
 ) -> Result<ErrorReport> {
     let n = input.num_vertices();
     let frames = input.num_frames();
-    let block = (MEASURE_BLOCK_BYTES / (12 * n.max(1))).max(1);
+    let block = (memory::MEASURE_BLOCK_BYTES / (12 * n.max(1))).max(1);
     let mut acc = ErrorAccumulator::new(n, world_rest_diagonal(input));
     for start in (0..frames).step_by(block) {
         let end = (start + block).min(frames);

@@ -68,6 +68,7 @@ fn summary_table(h: &mut String, r: &Report) {
                 r.method, r.init, r.bone_model, r.iterations
             ),
         ),
+        ("stopped", r.stopped_line()),
         (
             "time",
             format!("{:.2} s on {} threads", r.seconds, r.threads),

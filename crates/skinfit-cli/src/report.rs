@@ -2,7 +2,7 @@
 
 use serde::Serialize;
 use skinfit_core::metrics::ErrorMetrics;
-use skinfit_core::{IterationRecord, Phase};
+use skinfit_core::{FitResult, IterationRecord, Phase, Stop};
 use std::fmt::Write as _;
 
 /// Frames per second and bits per number of the streaming comparison (as in the original work).
@@ -115,7 +115,42 @@ pub struct GroupReport {
     pub bones: usize,
     /// Error of the model as solved, in its fit space.
     pub fit_error: ErrorFigures,
+    /// How each solver phase stopped.
+    pub stopped: Vec<PhaseStop>,
     pub history: Vec<HistoryEntry>,
+}
+
+/// How one solver phase of a group stopped.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct PhaseStop {
+    pub phase: &'static str,
+    /// "converged" (its own stopping test), "iteration cap" or "no progress" (L-BFGS: the
+    /// line search found no lower point).
+    pub by: &'static str,
+    pub iterations: usize,
+}
+
+impl PhaseStop {
+    /// The stops of one fit, with each phase's iteration count from its history.
+    pub fn of(fitted: &FitResult) -> Vec<Self> {
+        fitted
+            .stops
+            .iter()
+            .map(|&(phase, stop)| Self {
+                phase: phase_name(phase),
+                by: match stop {
+                    Stop::Converged => "converged",
+                    Stop::IterationCap => "iteration cap",
+                    Stop::NoProgress => "no progress",
+                },
+                iterations: fitted
+                    .history
+                    .iter()
+                    .filter(|h| h.phase == phase && h.iteration > 0)
+                    .count(),
+            })
+            .collect()
+    }
 }
 
 /// The whole record of a successful run.
@@ -160,6 +195,29 @@ pub struct FailureReport {
 }
 
 impl Report {
+    /// "linear: converged after 26, lbfgs: iteration cap (300)", per group.
+    pub fn stopped_line(&self) -> String {
+        let group = |g: &GroupReport| {
+            let phases: Vec<String> = g
+                .stopped
+                .iter()
+                .map(|s| match s.by {
+                    "iteration cap" => format!("{}: iteration cap ({})", s.phase, s.iterations),
+                    by => format!("{}: {by} after {}", s.phase, s.iterations),
+                })
+                .collect();
+            phases.join(", ")
+        };
+        match self.groups.as_slice() {
+            [g] => group(g),
+            groups => groups
+                .iter()
+                .map(|g| format!("{} — {}", g.name, group(g)))
+                .collect::<Vec<_>>()
+                .join("; "),
+        }
+    }
+
     /// The summary table printed at the end of a run.
     pub fn summary(&self) -> String {
         let mut s = String::new();
@@ -187,6 +245,7 @@ impl Report {
                 "iterations, time",
                 format!("{}, {:.2} s", self.iterations, self.seconds),
             ),
+            ("stopped", self.stopped_line()),
             ("ERMS", format!("{:.4}", e.erms)),
             ("DisPer", format!("{:.4} %", e.disper)),
             ("MaxAvgDist", format!("{:.6}", e.max_avg_dist)),

@@ -227,7 +227,8 @@ fn bake_and_inspect_run_on_the_samples() {
 
 /// `-v` prints every L-BFGS iteration with f, the relative decrease of the stopping test and
 /// the ERMS, and the JSON history carries the same numbers: f never increases over an
-/// L-BFGS step, and the decrease of each step is the one of its f values.
+/// L-BFGS step, and the decrease of each step is the one of its f values. The report says
+/// what stopped the solver.
 #[test]
 fn verbose_lbfgs_progress_says_f_and_the_decrease() {
     let dir = tempfile::tempdir().unwrap();
@@ -280,4 +281,11 @@ fn verbose_lbfgs_progress_says_f_and_the_decrease() {
         "{matched} of {} steps",
         steps.len()
     );
+    // 20 iterations cannot meet ftol 1e-9: the report and the summary say the cap ended it
+    let stopped = &report["groups"][0]["stopped"];
+    assert_eq!(stopped[0]["phase"], "lbfgs");
+    assert_eq!(stopped[0]["by"], "iteration cap");
+    assert_eq!(stopped[0]["iterations"], 20);
+    let summary = String::from_utf8_lossy(&r.stdout);
+    assert!(summary.contains("lbfgs: iteration cap (20)"), "{summary}");
 }

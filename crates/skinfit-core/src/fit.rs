@@ -32,12 +32,27 @@ pub struct IterationRecord {
     pub decrease: Option<f64>,
 }
 
+/// Why a solver phase stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stop {
+    /// By its own test: linear, the relative decrease below `tolerance` for `patience`
+    /// iterations (or the error at [`crate::linear::RMS_FLOOR`]); L-BFGS, the ftol test of a
+    /// round followed by a swap that gains no more than ftol (or a vanishing gradient).
+    Converged,
+    /// At the iteration cap (`iterations`, `lbfgs.max_iterations`).
+    IterationCap,
+    /// L-BFGS only: the line search found no lower point, even after restarts.
+    NoProgress,
+}
+
 /// A fitted model and how the solvers got there.
 #[derive(Debug, Clone)]
 pub struct FitResult {
     pub skinning: Skinning,
     /// One record per iteration, in order.
     pub history: Vec<IterationRecord>,
+    /// How each phase that ran stopped, in order.
+    pub stops: Vec<(Phase, Stop)>,
 }
 
 /// Fits an LBS model to `anim`.
@@ -57,19 +72,29 @@ pub fn fit(
         observe(&r);
         history.push(r);
     };
-    let skinning = match opts.method {
-        Method::Linear => linear::solve(anim, start, opts, &mut record)?,
-        Method::Lbfgs => lbfgs::solve(anim, start, opts, &mut record)?,
+    let mut stops = Vec::new();
+    let linear_only = match opts.method {
+        Method::Linear => true,
+        Method::Lbfgs => false,
         // L-BFGS has no smoothness term and would undo it: when smoothing, linear alone
-        Method::Both if linear::smooths(anim, opts) => {
-            linear::solve(anim, start, opts, &mut record)?
-        }
-        Method::Both => {
-            let s = linear::solve(anim, start, opts, &mut record)?;
-            lbfgs::solve(anim, s, opts, &mut record)?
-        }
+        Method::Both => linear::smooths(anim, opts),
     };
-    Ok(FitResult { skinning, history })
+    let mut skinning = start;
+    if opts.method != Method::Lbfgs {
+        let (s, stop) = linear::solve(anim, skinning, opts, &mut record)?;
+        stops.push((Phase::Linear, stop));
+        skinning = s;
+    }
+    if !linear_only {
+        let (s, stop) = lbfgs::solve(anim, skinning, opts, &mut record)?;
+        stops.push((Phase::Lbfgs, stop));
+        skinning = s;
+    }
+    Ok(FitResult {
+        skinning,
+        history,
+        stops,
+    })
 }
 
 /// Rejects options that cannot work on this animation, naming the option.

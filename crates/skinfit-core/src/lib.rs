@@ -60,7 +60,7 @@ pub mod weights;
 
 pub use animation::{Animation, Clip};
 pub use error::Error;
-pub use fit::{fit, FitResult, IterationRecord, Phase};
+pub use fit::{fit, FitResult, IterationRecord, Phase, Stop};
 pub use metrics::ErrorMetrics;
 pub use options::{BoneModel, FitOptions, Init, LbfgsOptions, Method};
 pub use skinning::{Skinning, Weights};

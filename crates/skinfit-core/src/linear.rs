@@ -12,7 +12,7 @@
 use crate::animation::Animation;
 use crate::bones;
 use crate::error::Result;
-use crate::fit::{record as make_record, IterationRecord, Phase};
+use crate::fit::{record as make_record, IterationRecord, Phase, Stop};
 use crate::options::FitOptions;
 use crate::skinning::Skinning;
 use crate::weights::{self, Adjacency, Smoothing};
@@ -39,13 +39,13 @@ pub fn smooths(anim: &Animation, opts: &FitOptions) -> bool {
 /// below [`RMS_FLOOR`].
 ///
 /// A bone that has (nearly) dropped out is re-seeded where the error is largest ([`reseed`]);
-/// the state of least error is returned (with smoothing, the last state).
+/// the state of least error is returned (with smoothing, the last state), with why it stopped.
 pub fn solve(
     anim: &Animation,
     start: Skinning,
     opts: &FitOptions,
     record: &mut dyn FnMut(IterationRecord),
-) -> Result<Skinning> {
+) -> Result<(Skinning, Stop)> {
     let k = opts.max_influences;
     let adjacency = smooths(anim, opts)
         .then(|| Adjacency::from_triangles(anim.num_vertices(), &anim.triangles));
@@ -61,6 +61,7 @@ pub fn solve(
     let mut reseeds = 0;
     let mut prev = first.sq_error;
     let mut stalled = 0;
+    let mut stop = Stop::IterationCap;
     for it in 1..=opts.iterations {
         weights::update(anim, &mut s, k, smoothing);
         let sq_error = bones::update(anim, &mut s, opts.bone_model, RIGID_SWEEPS)?;
@@ -86,6 +87,7 @@ pub fn solve(
         };
         let rms = r.erms / 100.0;
         if stalled >= opts.patience.max(1) || rms <= RMS_FLOOR * diag {
+            stop = Stop::Converged;
             break;
         }
         if reseeds < RESEEDS && it < opts.iterations && reseed(anim, &mut s, opts)? {
@@ -94,7 +96,7 @@ pub fn solve(
         }
     }
     // the loop never re-seeds after its last record, so `s` is the latest state
-    Ok(if smoothing.is_some() { s } else { best.1 })
+    Ok((if smoothing.is_some() { s } else { best.1 }, stop))
 }
 
 /// If the least used bone carries less than `GHOST` of an average bone's total weight

@@ -18,7 +18,7 @@ pub use objective::{Evaluation, Objective};
 
 use crate::animation::Animation;
 use crate::error::{Error, Result};
-use crate::fit::{self, IterationRecord, Phase};
+use crate::fit::{self, IterationRecord, Phase, Stop};
 use crate::options::FitOptions;
 use crate::skinning::Skinning;
 use argmin::core::{CostFunction, Gradient, IterState, Problem, Solver, State};
@@ -39,13 +39,13 @@ const ROUND: u64 = 25;
 /// [`pattern::swap_slots`] moves vertices to better bones and the round starts from the best
 /// model so far (new pattern, new preconditioner, empty L-BFGS memory). It stops after a round
 /// that met ftol when the swaps that follow lower the error by no more than ftol either, or at
-/// the iteration cap.
+/// the iteration cap (or when the line search keeps failing); says which.
 pub fn solve(
     anim: &Animation,
     start: Skinning,
     opts: &FitOptions,
     record: &mut dyn FnMut(IterationRecord),
-) -> Result<Skinning> {
+) -> Result<(Skinning, Stop)> {
     let first = fit::record(anim, &start, Phase::Lbfgs, 0);
     record(first);
     let mut best = (first.sq_error, start);
@@ -69,8 +69,17 @@ pub fn solve(
             settled = decrease <= lb.ftol;
             best.0 = r.sq_error;
         }
-        if (converged && settled) || iteration >= lb.max_iterations || idle > MAX_RESTARTS {
-            break;
+        let stop = if converged && settled {
+            Some(Stop::Converged)
+        } else if iteration >= lb.max_iterations {
+            Some(Stop::IterationCap)
+        } else if idle > MAX_RESTARTS {
+            Some(Stop::NoProgress)
+        } else {
+            None
+        };
+        if let Some(stop) = stop {
+            return Ok((best.1, stop));
         }
         let round_start = best.1.clone();
         let left = lb.max_iterations - iteration;
@@ -89,7 +98,6 @@ pub fn solve(
         })?;
         idle = if iteration == before { idle + 1 } else { 0 };
     }
-    Ok(best.1)
 }
 
 /// The relative decrease of the stopping test, (a − b)/max(|a|, |b|, 1).

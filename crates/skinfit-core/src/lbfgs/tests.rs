@@ -155,10 +155,17 @@ fn check_descent(model: BoneModel) {
     let (anim, truth) = exact_lbs(150, 6, 6, 3, model, 11);
     let start = perturbed(&truth, 0.05, usize::MAX, 12);
     let mut history = Vec::new();
-    let s = solve(&anim, start, &options(model, 6, 3), &mut |r| {
+    let (s, stop) = solve(&anim, start, &options(model, 6, 3), &mut |r| {
         history.push(r)
     })
     .unwrap();
+    // an exact LBS problem converges well within the cap of 300
+    assert_eq!(
+        stop,
+        Stop::Converged,
+        "{model:?} after {} records",
+        history.len()
+    );
     let first = history[0];
     let end = fit::record(&anim, &s, Phase::Lbfgs, 0);
     assert!(
@@ -233,7 +240,7 @@ fn same_result_with_one_or_two_threads() {
                 let obj = Objective::new(&anim, &start, &opts).unwrap();
                 let cg = obj.cost_and_gradient(&obj.start_params());
                 let mut history = Vec::new();
-                let s = solve(&anim, start.clone(), &opts, &mut |r| history.push(r)).unwrap();
+                let (s, _) = solve(&anim, start.clone(), &opts, &mut |r| history.push(r)).unwrap();
                 (cg, s, history)
             })
     };
@@ -276,7 +283,18 @@ fn both_refines_with_lbfgs_unless_smoothing() {
             ..options(BoneModel::Rigid, 4, 2)
         };
         let r = crate::fit(anim, &o, Some(&perturbed(&truth, 0.05, 3, 42)), &|_| {}).unwrap();
-        r.history.iter().filter(|h| h.phase == Phase::Lbfgs).count()
+        let lbfgs = r.history.iter().filter(|h| h.phase == Phase::Lbfgs).count();
+        // each phase that ran says how it stopped; 5 L-BFGS iterations cannot meet ftol 1e-9
+        let expected: Vec<Phase> = if lbfgs > 0 {
+            vec![Phase::Linear, Phase::Lbfgs]
+        } else {
+            vec![Phase::Linear]
+        };
+        assert_eq!(r.stops.iter().map(|s| s.0).collect::<Vec<_>>(), expected);
+        if lbfgs > 0 {
+            assert_eq!(r.stops[1].1, Stop::IterationCap);
+        }
+        lbfgs
     };
     assert!(
         phases(&mesh, 0.0) > 1,
