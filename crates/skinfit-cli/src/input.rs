@@ -54,13 +54,7 @@ pub fn read_source(paths: &[PathBuf], args: &ReadArgs) -> Result<Source> {
         merge: args.merge,
         max_bytes: Some(args.memory_limit()),
     };
-    if let Some(fps) = args.fps {
-        if !(fps.is_finite() && fps > 0.0) {
-            return Err(Error::Usage(format!(
-                "--fps {fps}: must be a positive number"
-            )));
-        }
-    }
+    // --fps is checked by each reader before it allocates anything
     match kind {
         InputKind::Gltf => gltf_read::read_gltf(first, &opts),
         InputKind::PointCache => {
