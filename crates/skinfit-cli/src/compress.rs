@@ -70,7 +70,7 @@ pub fn compress(
         ));
         let given = g.rig.as_ref().map(|r| &r.skinning);
         let opts = clamp_to_rig(&opts, given, &g.name, &mut warnings);
-        if opts.smooth > 0.0 && g.animation.triangles.is_empty() {
+        if opts.smooth > 0.0 && !skinfit_core::linear::smooths(&g.animation, &opts) {
             warnings.push(format!(
                 "{}: --smooth needs the mesh's triangles and it has none (a .pc2 without \
                  --mesh?): nothing is smoothed",
@@ -157,7 +157,7 @@ pub fn compare_sources(input: &Source, written: &Source) -> Result<ErrorReport> 
     }
     let mut acc = ErrorAccumulator::new(n, world_rest_diagonal(input));
     for p in 0..frames {
-        acc.add_frame(&world_frame(input, p), &world_frame(written, p));
+        acc.add_frame(&input.world_frame(p), &written.world_frame(p));
     }
     Ok(acc.finish())
 }
@@ -187,15 +187,10 @@ fn measure_written(
             )));
         }
         for p in start..end {
-            acc.add_frame(&world_frame(input, p), &world_frame(&written, p - start));
+            acc.add_frame(&input.world_frame(p), &written.world_frame(p - start));
         }
     }
     Ok(acc.finish())
-}
-
-/// Frame p of every group in world space, groups concatenated.
-fn world_frame(src: &Source, p: usize) -> Vec<[f32; 3]> {
-    src.groups.iter().flat_map(|g| g.world_frame(p)).collect()
 }
 
 /// Bounding-box diagonal of the rest poses placed in the world as at frame 0.
@@ -222,7 +217,7 @@ fn fit_error(src: &Source, fits: &[Skinning]) -> ErrorReport {
                 [v.x as f32, v.y as f32, v.z as f32]
             }));
         }
-        acc.add_frame(&world_frame(src, p), &approx);
+        acc.add_frame(&src.world_frame(p), &approx);
     }
     acc.finish()
 }

@@ -18,6 +18,7 @@ use crate::gltf_anim::{load_clips, Clip, Property};
 use crate::gltf_doc::GltfFile;
 use crate::gltf_json::{Root, MODE_TRIANGLES};
 use crate::gltf_scene::{Hierarchy, Pose};
+use crate::input::check_fps;
 use crate::source::{AnimatedGroup, ClipSampling, MeshPart, Rig, SkeletonParent, Source};
 use nalgebra::{Matrix4, Vector3, Vector4};
 use rayon::prelude::*;
@@ -385,13 +386,7 @@ fn select_clips<'c>(all: &'c [Clip], opts: &ReadOptions, path: &Path) -> Result<
 /// How many frames `sample_times` gives each clip, as f64 so that an absurd count can be
 /// refused before anything is allocated.
 fn sample_counts(clips: &[&Clip], fps: Option<f64>) -> Result<Vec<f64>> {
-    if let Some(f) = fps {
-        if !(f.is_finite() && f > 0.0) {
-            return Err(Error::Usage(format!(
-                "--fps must be a positive number, got {f}"
-            )));
-        }
-    }
+    let fps = check_fps(fps)?;
     Ok(clips
         .iter()
         .map(|c| match fps {

@@ -124,7 +124,6 @@ fn bandwidth(h: &mut String, r: &Report) {
     );
 }
 
-/// A line plot of two series over frames, with axes and tick labels.
 /// Two panels over the frames, each on its own scale (the RMS is often a tenth of the
 /// maximum): the coordinate RMS and the largest vertex distance, with the worst frame marked.
 fn frame_plot(rms: &[f64], max: &[f64]) -> String {

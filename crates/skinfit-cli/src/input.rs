@@ -54,7 +54,7 @@ pub fn read_source(paths: &[PathBuf], args: &ReadArgs) -> Result<Source> {
         merge: args.merge,
         max_bytes: Some(args.memory_limit()),
     };
-    // --fps is checked by each reader before it allocates anything
+    // --fps is checked by each reader (`check_fps`) before it allocates anything
     match kind {
         InputKind::Gltf => gltf_read::read_gltf(first, &opts),
         InputKind::PointCache => {
@@ -67,6 +67,16 @@ pub fn read_source(paths: &[PathBuf], args: &ReadArgs) -> Result<Source> {
             meshseq::read_point_cache(first, mesh, args.fps)
         }
         InputKind::ObjSequence => meshseq::read_obj_sequence(paths, args.fps),
+    }
+}
+
+/// `--fps`, if given, as a positive number.
+pub fn check_fps(fps: Option<f64>) -> Result<Option<f64>> {
+    match fps {
+        Some(f) if !(f.is_finite() && f > 0.0) => Err(Error::Usage(format!(
+            "--fps must be a positive number, got {f}"
+        ))),
+        _ => Ok(fps),
     }
 }
 

@@ -9,6 +9,7 @@
 //! OBJ sequences: t_k = k / fps.
 
 use crate::error::{Error, Result};
+use crate::input::check_fps;
 use crate::obj::ObjMesh;
 use crate::source::{AnimatedGroup, ClipSampling, MeshPart, SkeletonParent, Source};
 use nalgebra::{Matrix4, Vector3};
@@ -40,11 +41,6 @@ impl Pc2 {
 /// Reads a PC2 file, checking the header and that the data is complete.
 pub fn read_pc2(path: &Path) -> Result<Pc2> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    parse_pc2(path, &bytes)
-}
-
-/// Parses the bytes of a PC2 file read from `path` (which names it in messages).
-fn parse_pc2(path: &Path, bytes: &[u8]) -> Result<Pc2> {
     let bad = |m: String| Error::input(path, m);
     if bytes.len() < 32 {
         return Err(bad(format!(
@@ -196,20 +192,10 @@ fn source_from(
     })
 }
 
-fn check_fps(fps: Option<f64>) -> Result<f64> {
-    match fps {
-        None => Ok(DEFAULT_FPS),
-        Some(f) if f.is_finite() && f > 0.0 => Ok(f),
-        Some(f) => Err(Error::Usage(format!(
-            "--fps must be a positive number, got {f}"
-        ))),
-    }
-}
-
 /// A PC2 cache on the rest mesh `obj` (which gives the triangles and UVs/normals; its vertex
 /// count must equal the cache's points). Times: see the module doc.
 pub fn read_point_cache(pc2: &Path, obj: &Path, fps: Option<f64>) -> Result<Source> {
-    let fps = check_fps(fps)?;
+    let fps = check_fps(fps)?.unwrap_or(DEFAULT_FPS);
     let cache = read_pc2(pc2)?;
     let mesh = ObjMesh::read(obj)?;
     if mesh.positions.len() != cache.points {
@@ -326,7 +312,7 @@ fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
 /// A sequence of OBJ meshes with equal topology (the first gives the faces), one frame each
 /// at k/fps (default 24).
 pub fn read_obj_sequence(inputs: &[PathBuf], fps: Option<f64>) -> Result<Source> {
-    let fps = check_fps(fps)?;
+    let fps = check_fps(fps)?.unwrap_or(DEFAULT_FPS);
     let files = sequence_files(inputs)?;
     let first = ObjMesh::read(&files[0])?;
     let points = first.positions.len();

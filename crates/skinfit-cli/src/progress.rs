@@ -55,11 +55,6 @@ impl Progress {
         }
     }
 
-    /// Prints a line above the spinner (or plainly when there is none).
-    pub fn println(&self, line: &str) {
-        self.bar.suspend(|| eprintln!("{line}"));
-    }
-
     /// Removes the spinner.
     pub fn finish(&self) {
         self.bar.finish_and_clear();

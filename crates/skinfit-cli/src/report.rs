@@ -124,10 +124,24 @@ pub struct GroupReport {
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct PhaseStop {
     pub phase: &'static str,
-    /// "converged" (its own stopping test), "iteration cap" or "no progress" (L-BFGS: the
-    /// line search found no lower point).
-    pub by: &'static str,
+    /// Written as [`stop_name`] says.
+    #[serde(serialize_with = "serialize_stop")]
+    pub by: Stop,
     pub iterations: usize,
+}
+
+/// "converged" (the phase's own stopping test), "iteration cap" or "no progress" (L-BFGS: the
+/// line search found no lower point).
+pub fn stop_name(stop: Stop) -> &'static str {
+    match stop {
+        Stop::Converged => "converged",
+        Stop::IterationCap => "iteration cap",
+        Stop::NoProgress => "no progress",
+    }
+}
+
+fn serialize_stop<S: serde::Serializer>(stop: &Stop, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(stop_name(*stop))
 }
 
 impl PhaseStop {
@@ -138,11 +152,7 @@ impl PhaseStop {
             .iter()
             .map(|&(phase, stop)| Self {
                 phase: phase_name(phase),
-                by: match stop {
-                    Stop::Converged => "converged",
-                    Stop::IterationCap => "iteration cap",
-                    Stop::NoProgress => "no progress",
-                },
+                by: stop,
                 iterations: fitted
                     .history
                     .iter()
@@ -202,8 +212,8 @@ impl Report {
                 .stopped
                 .iter()
                 .map(|s| match s.by {
-                    "iteration cap" => format!("{}: iteration cap ({})", s.phase, s.iterations),
-                    by => format!("{}: {by} after {}", s.phase, s.iterations),
+                    Stop::IterationCap => format!("{}: iteration cap ({})", s.phase, s.iterations),
+                    by => format!("{}: {} after {}", s.phase, stop_name(by), s.iterations),
                 })
                 .collect();
             phases.join(", ")

@@ -94,13 +94,14 @@ impl Source {
     /// World-space positions of every group, frame-major, groups concatenated in each frame:
     /// the layout of `skinfit bake` and of three.js reference caches.
     pub fn world_frames(&self) -> Vec<[f32; 3]> {
-        let mut out = Vec::new();
-        for p in 0..self.num_frames() {
-            for g in &self.groups {
-                out.extend(g.world_frame(p));
-            }
-        }
-        out
+        (0..self.num_frames())
+            .flat_map(|p| self.world_frame(p))
+            .collect()
+    }
+
+    /// Frame p of every group in world space, groups concatenated.
+    pub fn world_frame(&self, p: usize) -> Vec<[f32; 3]> {
+        self.groups.iter().flat_map(|g| g.world_frame(p)).collect()
     }
 
     /// Frames of all clips together.

@@ -22,6 +22,18 @@ pub fn update(anim: &Animation, s: &mut Skinning, model: BoneModel, sweeps: usiz
     }
 }
 
+/// [`update`] for callers that do not use the error, which costs affine bones a pass over the
+/// data (rigid ones get it on the way).
+pub fn refit(anim: &Animation, s: &mut Skinning, model: BoneModel, sweeps: usize) -> Result<()> {
+    match model {
+        BoneModel::Rigid => {
+            update_rigid(anim, s, sweeps);
+            Ok(())
+        }
+        BoneModel::Affine => update_affine(anim, s),
+    }
+}
+
 /// The non-zero weights of each bone: bone b's (vertex, weight) pairs at
 /// `entries[offsets[b]..offsets[b + 1]]`, vertices increasing.
 struct BoneLists {

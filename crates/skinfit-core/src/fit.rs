@@ -72,20 +72,20 @@ pub fn fit(
         observe(&r);
         history.push(r);
     };
-    let mut stops = Vec::new();
-    let linear_only = match opts.method {
-        Method::Linear => true,
-        Method::Lbfgs => false,
+    let run_lbfgs = match opts.method {
+        Method::Linear => false,
+        Method::Lbfgs => true,
         // L-BFGS has no smoothness term and would undo it: when smoothing, linear alone
-        Method::Both => linear::smooths(anim, opts),
+        Method::Both => !linear::smooths(anim, opts),
     };
+    let mut stops = Vec::new();
     let mut skinning = start;
     if opts.method != Method::Lbfgs {
         let (s, stop) = linear::solve(anim, skinning, opts, &mut record)?;
         stops.push((Phase::Linear, stop));
         skinning = s;
     }
-    if !linear_only {
+    if run_lbfgs {
         let (s, stop) = lbfgs::solve(anim, skinning, opts, &mut record)?;
         stops.push((Phase::Lbfgs, stop));
         skinning = s;

@@ -47,7 +47,7 @@ pub fn initialise(
                 transforms: vec![BoneTransform::IDENTITY; pc * opts.bones],
                 weights: random_weights(n, opts.bones, k, opts.seed),
             };
-            bones::update(anim, &mut s, opts.bone_model, INIT_SWEEPS)?;
+            bones::refit(anim, &mut s, opts.bone_model, INIT_SWEEPS)?;
             Ok(s)
         }
         Init::GivenBones => {
@@ -72,7 +72,7 @@ pub fn initialise(
                 transforms,
                 weights: truncate_weights(&g.weights, k),
             };
-            bones::update(anim, &mut s, opts.bone_model, INIT_SWEEPS)?;
+            bones::refit(anim, &mut s, opts.bone_model, INIT_SWEEPS)?;
             Ok(s)
         }
     }

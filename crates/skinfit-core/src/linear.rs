@@ -57,7 +57,8 @@ pub fn solve(
     let mut s = start;
     let first = make_record(anim, &s, Phase::Linear, 0);
     record(first);
-    let mut best = (first.sq_error, s.clone());
+    // with smoothing the objective is not the error alone: the latest state is the answer
+    let mut best = smoothing.is_none().then(|| (first.sq_error, s.clone()));
     let mut reseeds = 0;
     let mut prev = first.sq_error;
     let mut stalled = 0;
@@ -75,9 +76,8 @@ pub fn solve(
             ..IterationRecord::new(anim, sq_error, Phase::Linear, it)
         };
         record(r);
-        // with smoothing the objective is not the error alone: the latest state is the answer
-        if r.sq_error < best.0 && smoothing.is_none() {
-            best = (r.sq_error, s.clone());
+        if let Some(best) = best.as_mut().filter(|b| r.sq_error < b.0) {
+            *best = (r.sq_error, s.clone());
         }
         prev = r.sq_error;
         stalled = if decrease < opts.tolerance {
@@ -96,7 +96,7 @@ pub fn solve(
         }
     }
     // the loop never re-seeds after its last record, so `s` is the latest state
-    Ok((if smoothing.is_some() { s } else { best.1 }, stop))
+    Ok((best.map_or(s, |b| b.1), stop))
 }
 
 /// If the least used bone carries less than `GHOST` of an average bone's total weight
@@ -162,7 +162,7 @@ pub fn reseed(anim: &Animation, s: &mut Skinning, opts: &FitOptions) -> Result<b
         }
         s.weights.set_vertex(i, &pairs);
     }
-    bones::update(anim, s, opts.bone_model, 4 * RIGID_SWEEPS)?;
+    bones::refit(anim, s, opts.bone_model, 4 * RIGID_SWEEPS)?;
     Ok(true)
 }
 

@@ -49,8 +49,9 @@ impl RigidFit {
         self.sum_aq += (c * a) * q.transpose();
     }
 
-    /// Adds the SSDR term ‖q − w (R a + t)‖² (= w² ‖R a + t − q/w‖² + const).
-    #[inline]
+    /// Adds the SSDR term ‖q − w (R a + t)‖² (= w² ‖R a + t − q/w‖² + const). The tests'
+    /// reference form of [`Self::add_residual`].
+    #[cfg(test)]
     pub fn add_scaled(&mut self, a: &Vector3<f64>, q: &Vector3<f64>, w: f64) {
         let a = a - self.origin;
         self.sum_c += w * w;

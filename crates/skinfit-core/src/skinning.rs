@@ -53,19 +53,26 @@ impl Weights {
     /// (ties by bone), and pads with (0, 0). Panics if more than K pairs are non-zero.
     pub fn set_vertex(&mut self, i: usize, pairs: &[(usize, f64)]) {
         let k = self.max_influences;
-        let mut nz: Vec<(usize, f64)> = pairs.iter().copied().filter(|&(_, w)| w > 0.0).collect();
+        let mut nz = pairs.to_vec();
+        canonical_pairs(&mut nz);
         assert!(
             nz.len() <= k,
             "vertex {i}: {} non-zero weights for {k} slots",
             nz.len()
         );
-        nz.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
         for s in 0..k {
             let (b, w) = nz.get(s).copied().unwrap_or((0, 0.0));
             self.bones[i * k + s] = b as u32;
             self.values[i * k + s] = w;
         }
     }
+}
+
+/// (bone, weight) pairs as [`Weights::set_vertex`] stores them: zero weights dropped, by
+/// decreasing weight (ties: lower bone first).
+pub fn canonical_pairs(pairs: &mut Vec<(usize, f64)>) {
+    pairs.retain(|&(_, w)| w > 0.0);
+    pairs.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
 }
 
 /// An LBS model: B bones with a transform T_bᵖ (rest → frame p) for each of P frames, and

@@ -93,12 +93,14 @@ pub struct Smoothing<'a> {
 pub fn update(anim: &Animation, s: &mut Skinning, k: usize, smooth: Option<Smoothing>) {
     let nb = s.num_bones;
     let n = anim.num_vertices();
+    let rows = row_transforms(s);
+    let coef = pair_moments(&rows, nb, s.num_frames());
     let ctx = Context {
         anim,
         nb,
         k,
-        rows: row_transforms(s),
-        coef: pair_moments(s),
+        rows,
+        coef,
         old: &s.weights,
         smooth,
     };
@@ -135,39 +137,23 @@ fn row_transforms(s: &Skinning) -> Vec<f64> {
     out
 }
 
-/// Every T̃_bᵖ as 12 numbers, the columns of [M | t] in order, frame-major.
-fn flat_transforms(s: &Skinning) -> Vec<[f64; 12]> {
-    s.transforms
-        .iter()
-        .map(|t| {
-            let m = t.m.as_slice();
-            [
-                m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8], t.t.x, t.t.y, t.t.z,
-            ]
-        })
-        .collect()
-}
-
 /// M_bc = Σ_p T̃_bᵖᵀ T̃_cᵖ (4×4, (M)_kl = Σ_p col_k(T̃_bᵖ)·col_l(T̃_cᵖ)), folded so that
-/// r̃ᵀ M_bc r̃ = Σ_{(k,l) ∈ PAIRS} coef[k,l] r̃_k r̃_l. Row-major over (b, c); O(B²P).
-fn pair_moments(s: &Skinning) -> Vec<[f64; 10]> {
-    let nb = s.num_bones;
-    let p_count = s.num_frames();
-    let flat = flat_transforms(s);
-    let rows: Vec<Vec<[f64; 10]>> = (0..nb)
+/// r̃ᵀ M_bc r̃ = Σ_{(k,l) ∈ PAIRS} coef[k,l] r̃_k r̃_l. Row-major over (b, c); O(B²P). `rows`
+/// is [`row_transforms`]' layout: (T̃_bᵖ)_dk at `rows[p·12B + d·4B + 4b + k]`.
+fn pair_moments(rows: &[f64], nb: usize, p_count: usize) -> Vec<[f64; 10]> {
+    let at = |p: usize, b: usize, d: usize, k: usize| rows[p * 12 * nb + d * 4 * nb + 4 * b + k];
+    let per_bone: Vec<Vec<[f64; 10]>> = (0..nb)
         .into_par_iter()
         .map(|b| {
             (0..nb)
                 .map(|c| {
                     let mut m = [[0.0f64; 4]; 4];
                     for p in 0..p_count {
-                        let tb = &flat[p * nb + b];
-                        let tc = &flat[p * nb + c];
                         for (k, mk) in m.iter_mut().enumerate() {
                             for (l, mkl) in mk.iter_mut().enumerate() {
-                                *mkl += tb[3 * k] * tc[3 * l]
-                                    + tb[3 * k + 1] * tc[3 * l + 1]
-                                    + tb[3 * k + 2] * tc[3 * l + 2];
+                                *mkl += at(p, b, 0, k) * at(p, c, 0, l)
+                                    + at(p, b, 1, k) * at(p, c, 1, l)
+                                    + at(p, b, 2, k) * at(p, c, 2, l);
                             }
                         }
                     }
@@ -180,7 +166,7 @@ fn pair_moments(s: &Skinning) -> Vec<[f64; 10]> {
                 .collect()
         })
         .collect();
-    rows.into_iter().flatten().collect()
+    per_bone.into_iter().flatten().collect()
 }
 
 /// Everything the per-vertex solves share.

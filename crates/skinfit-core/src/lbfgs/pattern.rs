@@ -14,7 +14,7 @@
 //! 10⁻⁹ (so rounding never swaps).
 
 use crate::animation::Animation;
-use crate::skinning::Skinning;
+use crate::skinning::{canonical_pairs, Skinning};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
@@ -38,8 +38,9 @@ pub fn swap_slots(anim: &Animation, s: &mut Skinning) -> usize {
     total
 }
 
-/// Vertex i's swaps: how many, and its (bone, weight) pairs after them (non-zero, by
-/// decreasing weight, as [`crate::skinning::Weights::set_vertex`] keeps them).
+/// Vertex i's swaps: how many, and its (bone, weight) pairs after them in the order
+/// [`canonical_pairs`] gives (as the weights hold them, so that each swap starts from what
+/// the previous one stored).
 fn vertex_swaps(anim: &Animation, s: &Skinning, i: usize, k: usize) -> (usize, Vec<(usize, f64)>) {
     let (frames, nb) = (anim.num_frames(), s.num_bones);
     let rest = &anim.rest[i];
@@ -54,8 +55,7 @@ fn vertex_swaps(anim: &Animation, s: &Skinning, i: usize, k: usize) -> (usize, V
         let Some(mut next) = best_swap(&y, &target, &pairs, nb, k) else {
             break;
         };
-        next.retain(|p| p.1 > 0.0);
-        next.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        canonical_pairs(&mut next);
         pairs = next;
         count += 1;
     }
