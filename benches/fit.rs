@@ -6,7 +6,8 @@
 //! Run with `cargo bench --bench fit` (one group: `cargo bench --bench fit -- kernels`).
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
-use skinfit_cli::meshseq::read_point_cache;
+use skinfit_cli::io::meshseq::read_point_cache;
+use skinfit_cli::io::ReadOptions;
 use skinfit_core::{bones, init, linear, weights, Animation, BoneModel, FitOptions};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -33,7 +34,7 @@ fn load(rel: &str) -> Option<Animation> {
         eprintln!("skip: {} or its .obj is absent", pc2.display());
         return None;
     }
-    let source = read_point_cache(&pc2, &obj, None).unwrap();
+    let source = read_point_cache(&pc2, &obj, &ReadOptions::default()).unwrap();
     source.groups.into_iter().next().map(|g| g.animation)
 }
 

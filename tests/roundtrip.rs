@@ -1,11 +1,12 @@
-//! Library-level round trip: read a shipped sample, fit it, write a skinned glTF, decode that
-//! file with skinfit's own reader, and check that the decoded animation reproduces the fitted
-//! model (so the error a report gives for the written file is the model's error).
+//! Library-level round trip through the pipeline a program calls: compress a shipped sample
+//! with `skinfit_cli::compress`, decode the written file with skinfit's own reader, and check
+//! that the error the report gives for the written file is the error of the model as solved
+//! (rigid bones are stored exactly, up to f32).
 
-use skinfit_cli::compress::compare_sources;
-use skinfit_cli::gltf_read::{read_gltf, ReadOptions};
-use skinfit_cli::gltf_write::{write_skinned, Format};
-use skinfit_core::{fit, FitOptions};
+use skinfit_cli::io::gltf::read::read_gltf;
+use skinfit_cli::io::ReadOptions;
+use skinfit_cli::{compress, CompressOptions};
+use skinfit_core::FitOptions;
 use std::path::Path;
 
 fn sample(name: &str) -> std::path::PathBuf {
@@ -14,44 +15,29 @@ fn sample(name: &str) -> std::path::PathBuf {
         .join(name)
 }
 
-fn round_trip(name: &str, opts: &FitOptions, format: Format, ext: &str) {
-    let src = read_gltf(&sample(name), &ReadOptions::default()).unwrap();
-    let fits: Vec<_> = src
-        .groups
-        .iter()
-        .map(|g| {
-            fit(
-                &g.animation,
-                opts,
-                g.rig.as_ref().map(|r| &r.skinning),
-                &|_| {},
-            )
-            .unwrap()
-            .skinning
-        })
-        .collect();
-    let bytes = write_skinned(&src, &fits, format).unwrap();
+fn round_trip(name: &str, fit: &FitOptions, ext: &str) {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join(format!("out.{ext}"));
-    std::fs::write(&path, bytes).unwrap();
+    let opts = CompressOptions {
+        fit: fit.clone(),
+        ..CompressOptions::default()
+    };
+    let done = compress(&[sample(name)], &path, &opts, &()).unwrap();
+    let report = &done.report;
     let written = read_gltf(&path, &ReadOptions::default()).unwrap();
-    assert_eq!(written.num_vertices(), src.num_vertices());
+    assert_eq!(written.num_vertices(), report.vertices);
+    assert_eq!(written.num_frames(), report.frames);
+    assert_eq!(report.bytes.output, std::fs::metadata(&path).unwrap().len());
 
-    // the decoded file against the model as solved, in world space: equal up to f32 storage
-    let mut model = src.clone();
-    for (g, s) in model.groups.iter_mut().zip(&fits) {
-        g.animation.frames = s.deform_all(&g.animation.rest);
-    }
-    let vs_model = compare_sources(&model, &written).unwrap().metrics;
-    let vs_input = compare_sources(&src, &written).unwrap().metrics;
+    // |RMS(file − input) − RMS(model − input)| ≤ RMS(file − model): near 0 when the file
+    // holds the model
+    let (file, model) = (report.error.erms_diag, report.fit_error.erms_diag);
     assert!(
-        vs_model.erms_diag < 1e-3,
-        "{name}: written file differs from the model by {vs_model:?}"
+        (file - model).abs() < 1e-3,
+        "{name}: the written file ({file}) differs from the model ({model})"
     );
-    assert!(
-        vs_input.erms_diag < 10.0,
-        "{name}: fit is poor: {vs_input:?}"
-    );
+    assert!(file < 10.0, "{name}: fit is poor: {:?}", report.error);
+    assert_eq!(done.error_detail.metrics.erms_diag, file);
 }
 
 #[test]
@@ -60,7 +46,7 @@ fn morph_sample_round_trips_as_glb() {
         bones: 8,
         ..FitOptions::default()
     };
-    round_trip("dembones-bone.glb", &opts, Format::Glb, "glb");
+    round_trip("dembones-bone.glb", &opts, "glb");
 }
 
 #[test]
@@ -69,12 +55,7 @@ fn gltf_with_external_buffer_round_trips_as_gltf() {
         bones: 4,
         ..FitOptions::default()
     };
-    round_trip(
-        "AnimatedMorphCube/AnimatedMorphCube.gltf",
-        &opts,
-        Format::Gltf,
-        "gltf",
-    );
+    round_trip("AnimatedMorphCube/AnimatedMorphCube.gltf", &opts, "gltf");
 }
 
 #[test]
@@ -84,5 +65,5 @@ fn skinned_sample_round_trips_with_eight_influences() {
         max_influences: 8,
         ..FitOptions::default()
     };
-    round_trip("RiggedSimple/RiggedSimple.glb", &opts, Format::Glb, "glb");
+    round_trip("RiggedSimple/RiggedSimple.glb", &opts, "glb");
 }

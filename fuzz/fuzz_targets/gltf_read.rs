@@ -3,8 +3,9 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use skinfit_cli::gltf_doc::GltfFile;
-use skinfit_cli::gltf_read::{read_document, ReadOptions};
+use skinfit_cli::io::gltf::doc::GltfFile;
+use skinfit_cli::io::gltf::read::read_document;
+use skinfit_cli::io::ReadOptions;
 use std::path::Path;
 
 /// The memory budget of one read: far below libFuzzer's 2 GiB RSS limit, and small enough

@@ -4,7 +4,8 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use skinfit_cli::meshseq::{read_obj_sequence, read_point_cache};
+use skinfit_cli::io::meshseq::{read_obj_sequence, read_point_cache};
+use skinfit_cli::io::ReadOptions;
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
@@ -33,6 +34,12 @@ fuzz_target!(|data: &[u8]| {
     std::fs::write(&pc2_path, pc2).expect("write pc2");
     std::fs::write(&a_path, a).expect("write obj");
     std::fs::write(&b_path, b).expect("write obj");
-    let _ = read_point_cache(&pc2_path, &a_path, None);
-    let _ = read_obj_sequence(&[a_path, b_path], Some(30.0));
+    let _ = read_point_cache(&pc2_path, &a_path, &ReadOptions::default());
+    let _ = read_obj_sequence(
+        &[a_path, b_path],
+        &ReadOptions {
+            fps: Some(30.0),
+            ..ReadOptions::default()
+        },
+    );
 });

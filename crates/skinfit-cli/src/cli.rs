@@ -1,7 +1,12 @@
-//! The command line: every flag, its default and its meaning, in one place.
+//! The command line: every flag, its default, its meaning and its check, in one place, and
+//! the one translation of flags into the library's plain options ([`CompressOptions`],
+//! [`ReadOptions`]). Nothing else in the crate sees a clap type.
 
+use crate::error::{Error, Result};
+use crate::io::ReadOptions;
+use crate::pipeline::CompressOptions;
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use skinfit_core::{BoneModel, FitOptions, Init, LbfgsOptions, Method};
+use skinfit_core::{BoneModel, FitOptions, Init, LbfgsOptions, Method, MAX_INFLUENCES};
 use std::path::PathBuf;
 
 const EXAMPLES: &str = "\
@@ -40,7 +45,7 @@ pub struct ReadArgs {
     #[arg(long, value_name = "NAME")]
     pub clip: Option<String>,
     /// Sample at k/F seconds instead of at the clip's keyframe times.
-    #[arg(long, allow_negative_numbers = true, value_name = "F")]
+    #[arg(long, allow_negative_numbers = true, value_name = "F", value_parser = positive)]
     pub fps: Option<f64>,
     /// Put all animated meshes on one skeleton (default: one skeleton each).
     #[arg(long)]
@@ -54,11 +59,20 @@ pub struct ReadArgs {
 }
 
 impl ReadArgs {
-    /// The memory limit in bytes: `--max-memory`, or half of the physical memory.
-    pub fn memory_limit(&self) -> u64 {
-        self.max_memory
-            .map(|m| m.saturating_mul(1 << 20))
-            .unwrap_or_else(crate::memory::default_limit)
+    /// The read options these flags ask for; the memory limit is `--max-memory`, or half of
+    /// the physical memory.
+    pub fn read_options(&self) -> ReadOptions {
+        ReadOptions {
+            clip: self.clip.clone(),
+            fps: self.fps,
+            merge: self.merge,
+            mesh: self.mesh.clone(),
+            max_bytes: Some(
+                self.max_memory
+                    .map(|m| m.saturating_mul(1 << 20))
+                    .unwrap_or_else(crate::memory::default_limit),
+            ),
+        }
     }
 }
 
@@ -93,11 +107,11 @@ pub struct CompressArgs {
     #[arg(long, value_name = "DIR")]
     pub out_dir: Option<PathBuf>,
     /// B, the number of bones.
-    #[arg(short = 'b', long, default_value_t = FitOptions::default().bones)]
+    #[arg(short = 'b', long, default_value_t = FitOptions::default().bones, value_parser = at_least_one)]
     pub bones: usize,
     /// K, the most bones per vertex (1..=8; three.js and most engines read only 4)
     /// [default: 4, or B when B < 4].
-    #[arg(short = 'k', long)]
+    #[arg(short = 'k', long, value_parser = influences)]
     pub max_influences: Option<usize>,
     /// Initialisation.
     #[arg(long, value_enum, default_value_t = InitArg::Auto)]
@@ -112,28 +126,28 @@ pub struct CompressArgs {
     #[arg(long, default_value_t = FitOptions::default().iterations)]
     pub iterations: usize,
     /// Stop the linear method when the error's relative decrease stays below this.
-    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().tolerance)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().tolerance, value_parser = positive)]
     pub tolerance: f64,
     /// Iterations in a row below --tolerance before stopping.
     #[arg(long, default_value_t = FitOptions::default().patience)]
     pub patience: usize,
     /// L-BFGS stops when (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ FTOL.
-    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().ftol)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().ftol, value_parser = positive)]
     pub ftol: f64,
     /// λ of the L-BFGS affinity penalty λ Σᵢ (Σ_b w_ib − 1)².
-    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().lambda)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().lambda, value_parser = non_negative)]
     pub lambda: f64,
     /// Most L-BFGS iterations.
     #[arg(long, default_value_t = LbfgsOptions::default().max_iterations)]
     pub lbfgs_iterations: u64,
     /// Weight smoothness over mesh neighbours (0 = off).
-    #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().smooth, value_parser = non_negative)]
     pub smooth: f64,
     /// Seed of every random choice.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = FitOptions::default().seed)]
     pub seed: u64,
     /// Worker threads (default: all cores).
-    #[arg(short = 'j', long)]
+    #[arg(short = 'j', long, value_parser = at_least_one)]
     pub threads: Option<usize>,
     /// Write the report as JSON.
     #[arg(long, value_name = "FILE.json")]
@@ -154,7 +168,66 @@ pub struct CompressArgs {
     pub read: ReadArgs,
 }
 
+/// One input (or one OBJ frame set) of `compress` and where its result goes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Job {
+    pub inputs: Vec<PathBuf>,
+    pub output: PathBuf,
+}
+
 impl CompressArgs {
+    /// The jobs the FILES and `--out-dir` ask for (checked: the directory exists, an output
+    /// is given, `--report-html` has a single job).
+    pub fn jobs(&self) -> Result<Vec<Job>> {
+        let jobs = match &self.out_dir {
+            Some(dir) => {
+                if !dir.is_dir() {
+                    return Err(Error::Usage(format!(
+                        "--out-dir {} is not a directory",
+                        dir.display()
+                    )));
+                }
+                self.files
+                    .iter()
+                    .map(|f| {
+                        let stem = f
+                            .file_stem()
+                            .map(|s| s.to_string_lossy().into_owned())
+                            .unwrap_or_else(|| "out".into());
+                        Job {
+                            inputs: vec![f.clone()],
+                            output: dir.join(format!("{stem}.glb")),
+                        }
+                    })
+                    .collect()
+            }
+            None => match self.files.as_slice() {
+                [] | [_] => {
+                    return Err(Error::Usage(
+                        "compress needs INPUT OUTPUT (or several inputs with --out-dir DIR)".into(),
+                    ))
+                }
+                [inputs @ .., output] => vec![Job {
+                    inputs: inputs.to_vec(),
+                    output: output.clone(),
+                }],
+            },
+        };
+        if jobs.len() > 1 && self.report_html.is_some() {
+            return Err(Error::Usage("--report-html takes a single input".into()));
+        }
+        Ok(jobs)
+    }
+
+    /// The pipeline options these flags ask for.
+    pub fn options(&self) -> CompressOptions {
+        CompressOptions {
+            fit: self.fit_options(),
+            read: self.read.read_options(),
+            force: self.force,
+        }
+    }
+
     /// The solver options these flags ask for.
     pub fn fit_options(&self) -> FitOptions {
         FitOptions {
@@ -210,10 +283,64 @@ pub struct InspectArgs {
     /// Input animation.
     pub input: PathBuf,
     /// Bones to assume for the bandwidth estimate.
-    #[arg(short = 'b', long, default_value_t = FitOptions::default().bones)]
+    #[arg(short = 'b', long, default_value_t = FitOptions::default().bones, value_parser = at_least_one)]
     pub bones: usize,
     #[command(flatten)]
     pub read: ReadArgs,
+}
+
+/// The flag that sets a `FitOptions` field, for messages (core errors name the field).
+pub fn flag_of(field: &str) -> String {
+    match field {
+        "lbfgs.ftol" => "--ftol".into(),
+        "lbfgs.lambda" => "--lambda".into(),
+        "lbfgs.max_iterations" => "--lbfgs-iterations".into(),
+        other => format!("--{}", other.replace('_', "-")),
+    }
+}
+
+/// An error as the command line says it: a core option error names the flag.
+pub fn describe(e: &Error) -> String {
+    match e {
+        Error::Fit(skinfit_core::Error::InvalidOption { name, reason }) => {
+            format!("invalid option {}: {reason}", flag_of(name))
+        }
+        other => other.to_string(),
+    }
+}
+
+fn at_least_one(s: &str) -> std::result::Result<usize, String> {
+    match s.parse::<usize>().map_err(|e| e.to_string())? {
+        0 => Err("must be at least 1".into()),
+        n => Ok(n),
+    }
+}
+
+fn influences(s: &str) -> std::result::Result<usize, String> {
+    let k = s.parse::<usize>().map_err(|e| e.to_string())?;
+    if (1..=MAX_INFLUENCES).contains(&k) {
+        Ok(k)
+    } else {
+        Err(format!("{k} is not in 1..={MAX_INFLUENCES}"))
+    }
+}
+
+fn positive(s: &str) -> std::result::Result<f64, String> {
+    let x = s.parse::<f64>().map_err(|e| e.to_string())?;
+    if x.is_finite() && x > 0.0 {
+        Ok(x)
+    } else {
+        Err("must be a positive number".into())
+    }
+}
+
+fn non_negative(s: &str) -> std::result::Result<f64, String> {
+    let x = s.parse::<f64>().map_err(|e| e.to_string())?;
+    if x.is_finite() && x >= 0.0 {
+        Ok(x)
+    } else {
+        Err("must be a non-negative number".into())
+    }
 }
 
 #[cfg(test)]

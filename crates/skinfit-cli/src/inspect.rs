@@ -1,41 +1,40 @@
 //! `skinfit inspect`: what an input holds and what `compress` would make of it.
 
-use crate::cli::InspectArgs;
-use crate::error::{Error, Result};
-use crate::gltf_accessor::Accessors;
-use crate::gltf_scene::Hierarchy;
-use crate::input::{self, InputKind};
-use crate::meshseq;
-use crate::obj::ObjMesh;
+use crate::error::Result;
+use crate::io::gltf::accessor::Accessors;
+use crate::io::gltf::scene::Hierarchy;
+use crate::io::meshseq;
+use crate::io::obj::ObjMesh;
+use crate::io::source::{SkeletonParent, Source};
+use crate::io::{self, InputKind, ReadOptions};
 use crate::report::Bandwidth;
-use crate::source::{SkeletonParent, Source};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
+use std::path::Path;
 
-/// The inspection text for `args.input`.
-pub fn inspect(args: &InspectArgs) -> Result<String> {
-    if args.bones == 0 {
-        return Err(Error::Usage("--bones must be at least 1".into()));
-    }
-    let paths = std::slice::from_ref(&args.input);
-    let src = input::read_source(paths, &args.read)?;
+/// The inspection text for `input` read with `opts`; the bandwidth is estimated for `bones`
+/// bones a skeleton.
+pub fn inspect(input: &Path, opts: &ReadOptions, bones: usize) -> Result<String> {
+    let paths = &[input.to_path_buf()];
+    let src = io::read_source(paths, opts)?;
     let mut s = String::new();
-    let _ = writeln!(s, "{}", args.input.display());
-    let kind = input::input_kind(&args.input)?;
+    let _ = writeln!(s, "{}", input.display());
+    let kind = io::input_kind(input)?;
     match kind {
         InputKind::Gltf => document_summary(&src, &mut s)?,
         InputKind::PointCache => {
-            let cache = meshseq::read_pc2(&args.input)?;
+            // the header only: the data was read into `src`
+            let cache = meshseq::read_pc2_header(input)?;
             let _ = writeln!(
                 s,
                 "point cache: {} × {}, start frame {}, sample rate {}",
                 count(cache.points, "point", "points"),
-                count(cache.samples(), "sample", "samples"),
+                count(cache.samples, "sample", "samples"),
                 cache.start_frame,
                 cache.sample_rate
             );
-            if let Some(mesh) = &args.read.mesh {
+            if let Some(mesh) = &opts.mesh {
                 let obj = ObjMesh::read(mesh)?;
                 let _ = writeln!(s, "rest mesh {}: {}", mesh.display(), obj_summary(&obj));
             }
@@ -56,7 +55,7 @@ pub fn inspect(args: &InspectArgs) -> Result<String> {
             );
         }
     }
-    conversion_summary(&src, kind, args.bones, &mut s);
+    conversion_summary(&src, kind, bones, &mut s);
     Ok(s)
 }
 

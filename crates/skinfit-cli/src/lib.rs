@@ -1,29 +1,20 @@
-//! The skinfit command's library half: file formats (glTF, PC2, OBJ), reports and commands,
-//! around `skinfit-core`, which does the math.
+//! skinfit as a library: file formats ([`io`]), the compress pipeline a program can call
+//! ([`pipeline`]), `bake` and `inspect`, and the reports; around `skinfit-core`, which does
+//! the math. The command line ([`cli`], [`run`]) is a thin layer over these. See
+//! docs/architecture.md for the layout.
 
 pub mod bake;
 pub mod cli;
-pub mod compress;
 pub mod error;
-pub mod gltf_accessor;
-pub mod gltf_anim;
-pub mod gltf_compact;
-pub mod gltf_doc;
-pub mod gltf_joints;
-pub mod gltf_json;
-pub mod gltf_read;
-pub mod gltf_scene;
-pub mod gltf_write;
-pub mod html;
-pub mod input;
+pub(crate) mod html;
 pub mod inspect;
-pub mod memory;
-pub mod meshseq;
-pub mod obj;
-pub mod output;
-pub mod progress;
+pub mod io;
+pub(crate) mod memory;
+pub(crate) mod output;
+pub mod pipeline;
+pub(crate) mod progress;
 pub mod report;
 pub mod run;
-pub mod source;
 
 pub use error::{Error, Result};
+pub use pipeline::{compress, CompressOptions, Compressed, Observer};

@@ -3,7 +3,7 @@
 use clap::Parser;
 
 fn main() {
-    skinfit_cli::output::install_interrupt_handler();
+    skinfit_cli::run::install_interrupt_handler();
     let cli = match skinfit_cli::cli::Cli::try_parse() {
         Ok(cli) => cli,
         // --help and --version print and exit 0

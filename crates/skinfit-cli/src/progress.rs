@@ -1,6 +1,7 @@
 //! Progress on stderr: a spinner with the current phase and error, drawn only when stderr is a
 //! terminal; `-q` silences it, `-v` also prints every iteration as a line.
 
+use crate::pipeline::Observer;
 use crate::report::phase_name;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use skinfit_core::IterationRecord;
@@ -31,16 +32,21 @@ impl Progress {
         }
     }
 
-    /// A new phase (reading, fitting, writing …).
-    pub fn phase(&self, what: &str) {
+    /// Removes the spinner.
+    pub fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+impl Observer for Progress {
+    fn phase(&self, what: &str) {
         self.bar.set_message(what.to_string());
         if self.verbose {
             self.bar.suspend(|| eprintln!("skinfit: {what}"));
         }
     }
 
-    /// A solver iteration ended.
-    pub fn iteration(&self, r: &IterationRecord) {
+    fn iteration(&self, r: &IterationRecord) {
         let mut line = format!("{} iteration {}:", phase_name(r.phase), r.iteration);
         if let Some(f) = r.objective {
             line += &format!(" f {f:.6e},");
@@ -53,10 +59,5 @@ impl Progress {
         if self.verbose {
             self.bar.suspend(|| eprintln!("skinfit:   {line}"));
         }
-    }
-
-    /// Removes the spinner.
-    pub fn finish(&self) {
-        self.bar.finish_and_clear();
     }
 }

@@ -101,7 +101,6 @@ impl From<&IterationRecord> for HistoryEntry {
 /// The name of a solver phase in reports.
 pub fn phase_name(p: Phase) -> &'static str {
     match p {
-        Phase::Init => "init",
         Phase::Linear => "linear",
         Phase::Lbfgs => "lbfgs",
     }
@@ -301,7 +300,7 @@ mod tests {
 
     #[test]
     fn bandwidth_matches_the_worked_example() {
-        // 5,006 vertices and 52 bones at 24 fps, 64-bit values (the brief's figures)
+        // 5,006 vertices and 52 bones at 24 fps, 64-bit values (the worked example of the method)
         let b = Bandwidth::new(5006, 52);
         assert_eq!(b.mesh_bits_per_second, 23_067_648);
         assert_eq!(b.skin_bits_per_second, 958_464);

@@ -2,9 +2,10 @@
 //! ../shared/data/reference: max error ≤ 1e-5 × the bounding-box diagonal of frame 0.
 //! Runs only where ../shared exists (skips with a message otherwise).
 
-use skinfit_cli::gltf_doc::GltfFile;
-use skinfit_cli::gltf_read::{read_gltf, ReadOptions};
-use skinfit_cli::meshseq::read_pc2;
+use skinfit_cli::io::gltf::doc::GltfFile;
+use skinfit_cli::io::gltf::read::read_gltf;
+use skinfit_cli::io::meshseq::read_pc2;
+use skinfit_cli::io::ReadOptions;
 use std::path::{Path, PathBuf};
 
 const MODELS: &[(&str, &str)] = &[
@@ -46,7 +47,7 @@ fn bake_matches_three_js() {
     for (model, ext) in MODELS {
         let file = data.join(format!("gltf/{model}/{model}.{ext}"));
         let reference =
-            read_pc2(&data.join(format!("reference/{model}.three.pc2"))).expect("reference");
+            read_pc2(&data.join(format!("reference/{model}.three.pc2")), None).expect("reference");
         let opts = ReadOptions {
             clip: first_clip(&file),
             ..Default::default()
@@ -110,10 +111,13 @@ fn point_cache_matches_glb() {
         let dir = data.join("meshseq");
         let glb =
             read_gltf(&dir.join(format!("{name}.glb")), &ReadOptions::default()).expect("glb");
-        let pc2 = skinfit_cli::meshseq::read_point_cache(
+        let pc2 = skinfit_cli::io::meshseq::read_point_cache(
             &dir.join(format!("{name}.pc2")),
             &dir.join(format!("{name}.obj")),
-            Some(30.0),
+            &ReadOptions {
+                fps: Some(30.0),
+                ..ReadOptions::default()
+            },
         )
         .expect("pc2");
         let (a, b) = (glb.world_frames(), pc2.world_frames());

@@ -2,134 +2,15 @@
 //! sparse and quantized accessors, buffer sources, and malformed input (errors, no panics).
 
 use serde_json::{json, Value};
-use skinfit_cli::gltf_accessor::Accessors;
-use skinfit_cli::gltf_doc::GltfFile;
-use skinfit_cli::gltf_read::{read_gltf, ReadOptions};
-use skinfit_cli::source::SkeletonParent;
-use std::path::{Path, PathBuf};
+use skinfit_cli::io::gltf::accessor::Accessors;
+use skinfit_cli::io::gltf::doc::GltfFile;
+use skinfit_cli::io::gltf::read::read_gltf;
+use skinfit_cli::io::source::SkeletonParent;
+use skinfit_cli::io::ReadOptions;
+use std::path::Path;
 
-/// A glTF document under construction: JSON plus one binary buffer.
-struct Doc {
-    json: Value,
-    bin: Vec<u8>,
-}
-
-impl Doc {
-    fn new() -> Self {
-        Doc {
-            json: json!({"asset": {"version": "2.0"}, "accessors": [], "bufferViews": [], "scene": 0}),
-            bin: Vec::new(),
-        }
-    }
-
-    fn push(&mut self, key: &str, v: Value) -> usize {
-        let a = self.json[key].as_array_mut().unwrap();
-        a.push(v);
-        a.len() - 1
-    }
-
-    /// A buffer view over `bytes` (4-byte aligned).
-    fn view(&mut self, bytes: &[u8], stride: Option<usize>) -> usize {
-        while !self.bin.len().is_multiple_of(4) {
-            self.bin.push(0);
-        }
-        let off = self.bin.len();
-        self.bin.extend_from_slice(bytes);
-        let mut v = json!({"buffer": 0, "byteOffset": off, "byteLength": bytes.len()});
-        if let Some(s) = stride {
-            v["byteStride"] = json!(s);
-        }
-        self.push("bufferViews", v)
-    }
-
-    fn accessor(
-        &mut self,
-        bytes: &[u8],
-        ctype: u32,
-        kind: &str,
-        count: usize,
-        normalized: bool,
-    ) -> usize {
-        let view = self.view(bytes, None);
-        self.push(
-            "accessors",
-            json!({"bufferView": view, "componentType": ctype, "type": kind, "count": count, "normalized": normalized}),
-        )
-    }
-
-    fn floats(&mut self, data: &[f32], kind: &str) -> usize {
-        let comps = match kind {
-            "SCALAR" => 1,
-            "VEC2" => 2,
-            "VEC3" => 3,
-            "VEC4" => 4,
-            _ => 16,
-        };
-        let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
-        self.accessor(&bytes, 5126, kind, data.len() / comps, false)
-    }
-
-    fn indices(&mut self, data: &[u16]) -> usize {
-        let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
-        self.accessor(&bytes, 5123, "SCALAR", data.len(), false)
-    }
-
-    fn finish_json(&self) -> Value {
-        let mut j = self.json.clone();
-        j["buffers"] = json!([{"byteLength": self.bin.len()}]);
-        j
-    }
-
-    fn glb(&self) -> Vec<u8> {
-        let mut js = serde_json::to_vec(&self.finish_json()).unwrap();
-        while !js.len().is_multiple_of(4) {
-            js.push(b' ');
-        }
-        let mut bin = self.bin.clone();
-        while !bin.len().is_multiple_of(4) {
-            bin.push(0);
-        }
-        let total = 12 + 8 + js.len() + 8 + bin.len();
-        let mut out = Vec::new();
-        out.extend_from_slice(b"glTF");
-        out.extend_from_slice(&2u32.to_le_bytes());
-        out.extend_from_slice(&(total as u32).to_le_bytes());
-        out.extend_from_slice(&(js.len() as u32).to_le_bytes());
-        out.extend_from_slice(b"JSON");
-        out.extend_from_slice(&js);
-        out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
-        out.extend_from_slice(b"BIN\0");
-        out.extend_from_slice(&bin);
-        out
-    }
-
-    fn write_glb(&self, dir: &Path, name: &str) -> PathBuf {
-        let p = dir.join(name);
-        std::fs::write(&p, self.glb()).unwrap();
-        p
-    }
-
-    /// A .gltf whose buffer is a base64 data URI.
-    fn write_data_uri(&self, dir: &Path, name: &str) -> PathBuf {
-        use base64::Engine;
-        let mut j = self.finish_json();
-        let b64 = base64::engine::general_purpose::STANDARD.encode(&self.bin);
-        j["buffers"][0]["uri"] = json!(format!("data:application/octet-stream;base64,{b64}"));
-        let p = dir.join(name);
-        std::fs::write(&p, serde_json::to_vec(&j).unwrap()).unwrap();
-        p
-    }
-
-    /// A .gltf with its buffer in an external file `bin_name` (URI percent-encoded).
-    fn write_external(&self, dir: &Path, name: &str, bin_name: &str) -> PathBuf {
-        let mut j = self.finish_json();
-        j["buffers"][0]["uri"] = json!(bin_name.replace(' ', "%20"));
-        std::fs::write(dir.join(bin_name), &self.bin).unwrap();
-        let p = dir.join(name);
-        std::fs::write(&p, serde_json::to_vec(&j).unwrap()).unwrap();
-        p
-    }
-}
+mod common;
+use common::Gltf as Doc;
 
 const TRI: [f32; 9] = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
 
@@ -137,11 +18,11 @@ const TRI: [f32; 9] = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
 /// child of node 0 (translated by (0, 0, 5)), weights animated by `interp` with keys at
 /// 0, 1, 2 s: (0,0), (1,0.5), (0,1) (CUBICSPLINE: those values with tangents `tangent`).
 fn morph_doc(interp: &str, tangent: f32) -> Doc {
-    let mut d = Doc::new();
+    let mut d = Doc::default();
     let pos = d.floats(&TRI, "VEC3");
     let t0 = d.floats(&[1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0], "VEC3");
     let t1 = d.floats(&[0.0, 2.0, 0.0, 0.0, 2.0, 0.0, 0.0, 2.0, 0.0], "VEC3");
-    let idx = d.indices(&[0, 1, 2]);
+    let idx = d.indices_u16(&[0, 1, 2]);
     let keys = d.floats(&[0.0, 1.0, 2.0], "SCALAR");
     let vals: Vec<f32> = [[0.0, 0.0], [1.0, 0.5], [0.0, 1.0]]
         .iter()
@@ -265,22 +146,15 @@ fn morph_group_is_local_with_node_parent() {
 /// The mesh node 0 has a translation, which skinning ignores. Vertex 0 at (2,0,0) is fully
 /// on joint 1, vertex 1 at (0,0,0) on joint 0, vertex 2 at (1,1,0) half and half.
 fn skin_doc(interp: &str) -> Doc {
-    let mut d = Doc::new();
+    let mut d = Doc::default();
     let pos = d.floats(&[2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0], "VEC3");
-    let joints = d.accessor(
-        &[1, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0],
-        5121,
-        "VEC4",
-        3,
-        false,
-    );
+    let joints = d.accessor(&[1, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0], 5121, "VEC4", 3);
     // Weights as normalized u8 (KHR_mesh_quantization style): 255 = 1, 128+127.
-    let weights = d.accessor(
+    let weights = d.accessor_normalized(
         &[255, 0, 0, 0, 255, 0, 0, 0, 128, 127, 0, 0],
         5121,
         "VEC4",
         3,
-        true,
     );
     let mut ibm = vec![0f32; 32];
     for j in 0..2 {
@@ -371,15 +245,15 @@ fn skinned_rotation_linear_step_cubic() {
 #[test]
 fn sparse_and_quantized_accessors() {
     let dir = tempfile::tempdir().unwrap();
-    let mut d = Doc::new();
+    let mut d = Doc::default();
     // i8 normalized VEC3 with byteStride 4: (−128 → −1, 127 → 1, 0).
     let v = d.view(&[0x80, 0x7f, 0x00, 0xee, 0x40, 0xc0, 0x00, 0xee], Some(4));
     let a_i8 = d.push("accessors", json!({"bufferView": v, "componentType": 5120, "normalized": true, "type": "VEC3", "count": 2}));
-    let a_u16n = d.accessor(&[0xff, 0xff, 0x00, 0x00], 5123, "VEC2", 1, true);
-    let a_i16n = d.accessor(&[0x00, 0x80, 0xff, 0x7f], 5122, "VEC2", 1, true);
-    let a_u32 = d.accessor(&70000u32.to_le_bytes(), 5125, "SCALAR", 1, false);
+    let a_u16n = d.accessor_normalized(&[0xff, 0xff, 0x00, 0x00], 5123, "VEC2", 1);
+    let a_i16n = d.accessor_normalized(&[0x00, 0x80, 0xff, 0x7f], 5122, "VEC2", 1);
+    let a_u32 = d.accessor(&70000u32.to_le_bytes(), 5125, "SCALAR", 1);
     // MAT2 of i8: each column padded to 4 bytes.
-    let a_mat2 = d.accessor(&[1, 2, 0, 0, 3, 4, 0, 0], 5120, "MAT2", 1, false);
+    let a_mat2 = d.accessor(&[1, 2, 0, 0, 3, 4, 0, 0], 5120, "MAT2", 1);
     // Sparse without bufferView: zeros with element 2 = (7, 8, 9).
     let si = d.view(&2u16.to_le_bytes(), None);
     let sv = d.view(
@@ -420,7 +294,7 @@ fn sparse_and_quantized_accessors() {
 #[test]
 fn sparse_morph_target_and_quantized_weights() {
     let dir = tempfile::tempdir().unwrap();
-    let mut d = Doc::new();
+    let mut d = Doc::default();
     let pos = d.floats(&TRI, "VEC3");
     let si = d.view(&[1u8], None);
     let sv = d.view(
@@ -433,7 +307,7 @@ fn sparse_morph_target_and_quantized_weights() {
     let target = d.push("accessors", json!({"componentType": 5126, "type": "VEC3", "count": 3,
         "sparse": {"count": 1, "indices": {"bufferView": si, "componentType": 5121}, "values": {"bufferView": sv}}}));
     let keys = d.floats(&[0.0, 1.0], "SCALAR");
-    let out = d.accessor(&[0, 255], 5121, "SCALAR", 2, true);
+    let out = d.accessor_normalized(&[0, 255], 5121, "SCALAR", 2);
     d.json["meshes"] = json!([{"primitives": [{"attributes": {"POSITION": pos}, "targets": [{"POSITION": target}]}]}]);
     d.json["nodes"] = json!([{"mesh": 0}]);
     d.json["scenes"] = json!([{"nodes": [0]}]);
@@ -554,7 +428,7 @@ fn malformed_documents_are_errors() {
     assert!(fails(&d, dir).contains("exceeds buffer 0"));
 
     let mut d = morph_doc("LINEAR", 0.0);
-    let idx = d.indices(&[0, 1, 3]);
+    let idx = d.indices_u16(&[0, 1, 3]);
     d.json["meshes"][0]["primitives"][0]["indices"] = json!(idx);
     assert!(fails(&d, dir).contains("not below 3"));
 
@@ -617,7 +491,7 @@ fn malformed_documents_are_errors() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("gone.bin"), "{e}");
-    let mut j = good.finish_json();
+    let mut j = good.json_with_buffer(None);
     j["buffers"][0]["uri"] = json!("data:application/octet-stream;base64,@@@@");
     assert!(write("b64.gltf", &serde_json::to_vec(&j).unwrap()).contains("base64"));
 }
@@ -732,9 +606,9 @@ fn corrupted_numbers_never_panic() {
 /// key 1 (−1,0,0); scale 1 → 3 by `scale_interp` (CUBICSPLINE: zero tangents); rotation
 /// LINEAR identity → 90° about z as normalized i16 (KHR_mesh_quantization animation output).
 fn trs_doc(scale_interp: &str) -> Doc {
-    let mut d = Doc::new();
+    let mut d = Doc::default();
     let pos = d.floats(&[1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0], "VEC3");
-    let joints = d.accessor(&[0; 12], 5121, "VEC4", 3, false);
+    let joints = d.accessor(&[0; 12], 5121, "VEC4", 3);
     let weights = d.floats(&[[1.0, 0.0, 0.0, 0.0]; 3].concat(), "VEC4");
     let keys = d.floats(&[0.0, 2.0], "SCALAR");
     let z = [0.0f32; 3];
@@ -752,7 +626,7 @@ fn trs_doc(scale_interp: &str) -> Doc {
         .iter()
         .flat_map(|v| v.to_le_bytes())
         .collect();
-    let rot = d.accessor(&rot, 5122, "VEC4", 2, true);
+    let rot = d.accessor_normalized(&rot, 5122, "VEC4", 2);
     d.json["extensionsUsed"] = json!(["KHR_mesh_quantization"]);
     d.json["meshes"] = json!([{"primitives": [{"attributes": {"POSITION": pos, "JOINTS_0": joints, "WEIGHTS_0": weights}}]}]);
     d.json["skins"] = json!([{"joints": [1]}]);
@@ -820,7 +694,7 @@ fn translation_scale_rotation_in_every_mode() {
 #[test]
 fn quantized_mesh_positions_and_targets() {
     let dir = tempfile::tempdir().unwrap();
-    let mut d = Doc::new();
+    let mut d = Doc::default();
     let mut pos = Vec::new();
     for v in [[0u16, 0, 0], [100, 0, 0], [0, 200, 0]] {
         pos.extend(v.iter().flat_map(|c| c.to_le_bytes()));
@@ -874,9 +748,12 @@ fn input_size_counts_external_files() {
     d.json["images"] = json!([{"uri": "tex%201.png"}, {"uri": "tex%201.png"}]);
     std::fs::write(dir.path().join("tex 1.png"), [0u8; 1000]).unwrap();
     let gltf = d.write_external(dir.path(), "m.gltf", "m.bin");
-    let args = skinfit_cli::cli::ReadArgs::default();
     let want = std::fs::metadata(&gltf).unwrap().len() + d.bin.len() as u64 + 1000;
-    assert_eq!(skinfit_cli::input::input_bytes(&[gltf], &args), want);
+    let src = read_gltf(&gltf, &ReadOptions::default()).unwrap();
+    assert_eq!(
+        skinfit_cli::io::input_bytes(&[gltf], &ReadOptions::default(), &src),
+        want
+    );
 }
 
 /// `inspect` says what becomes of every instance: fitted (by group), static, or outside the
@@ -895,16 +772,12 @@ fn inspect_names_each_instance_and_scene() {
         .as_array_mut()
         .unwrap()
         .push(json!({"sampler": 0, "target": {"node": 2, "path": "weights"}}));
-    let args = skinfit_cli::cli::InspectArgs {
-        input: d.write_glb(dir.path(), "inst.glb"),
-        bones: 2,
-        read: Default::default(),
-    };
-    let text = skinfit_cli::inspect::inspect(&args).unwrap();
+    let input = d.write_glb(dir.path(), "inst.glb");
+    let text = skinfit_cli::inspect::inspect(&input, &ReadOptions::default(), 2).unwrap();
     // compress warns of the same.
-    let src = read_gltf(&args.input, &ReadOptions::default()).unwrap();
+    let src = read_gltf(&input, &ReadOptions::default()).unwrap();
     assert_eq!(
-        skinfit_cli::gltf_read::scene_notes(&src),
+        skinfit_cli::io::gltf::read::scene_notes(&src),
         [
             "only the default scene (0) is fitted; the other 1 scene(s) are written as they are",
             "node 3 shows mesh 0 without animation: it keeps the original mesh",

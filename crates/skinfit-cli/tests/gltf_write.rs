@@ -5,11 +5,13 @@
 
 use nalgebra::{Matrix3, Matrix4, Quaternion, Rotation3, Unit, UnitQuaternion, Vector3, Vector4};
 use serde_json::{json, Value};
-use skinfit_cli::gltf_doc::GltfFile;
-use skinfit_cli::gltf_write::{write_skinned, Format};
-use skinfit_cli::source::{AnimatedGroup, ClipSampling, MeshPart, Rig, SkeletonParent, Source};
+use skinfit_cli::io::gltf::write::{write_skinned, Format};
+use skinfit_cli::io::source::{AnimatedGroup, ClipSampling, MeshPart, Rig, SkeletonParent, Source};
 use skinfit_core::{Animation, BoneTransform, Clip, Skinning, Weights};
 use std::path::{Path, PathBuf};
+
+mod common;
+use common::Gltf;
 
 /// A 1×1 PNG.
 const PNG: &[u8] = &[
@@ -23,74 +25,6 @@ const PNG: &[u8] = &[
 const COLUMNS: usize = 6;
 const N: usize = 2 * COLUMNS;
 const TIMES: [f64; 4] = [0.0, 0.5, 1.0, 1.25];
-
-/// Appends little-endian f32s to `bin` as a new buffer view + accessor; returns the accessor.
-struct DocBuilder {
-    json: Value,
-    bin: Vec<u8>,
-}
-
-impl DocBuilder {
-    fn new(json: Value) -> Self {
-        let mut json = json;
-        json["bufferViews"] = json!([]);
-        json["accessors"] = json!([]);
-        Self {
-            json,
-            bin: Vec::new(),
-        }
-    }
-
-    fn accessor(&mut self, bytes: &[u8], component: u32, ty: &str, count: usize) -> usize {
-        self.bin.resize(self.bin.len().div_ceil(4) * 4, 0);
-        let views = self.json["bufferViews"].as_array_mut().unwrap();
-        views.push(json!({"buffer": 0, "byteOffset": self.bin.len(), "byteLength": bytes.len()}));
-        let view = views.len() - 1;
-        self.bin.extend_from_slice(bytes);
-        let accs = self.json["accessors"].as_array_mut().unwrap();
-        accs.push(
-            json!({"bufferView": view, "componentType": component, "count": count, "type": ty}),
-        );
-        accs.len() - 1
-    }
-
-    fn floats(&mut self, v: &[f32], ty: &str, width: usize, bounds: bool) -> usize {
-        let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
-        let a = self.accessor(&bytes, 5126, ty, v.len() / width);
-        if bounds {
-            let lo: Vec<f32> = (0..width)
-                .map(|c| {
-                    v.iter()
-                        .skip(c)
-                        .step_by(width)
-                        .copied()
-                        .fold(f32::INFINITY, f32::min)
-                })
-                .collect();
-            let hi: Vec<f32> = (0..width)
-                .map(|c| {
-                    v.iter()
-                        .skip(c)
-                        .step_by(width)
-                        .copied()
-                        .fold(f32::NEG_INFINITY, f32::max)
-                })
-                .collect();
-            self.json["accessors"][a]["min"] = json!(lo);
-            self.json["accessors"][a]["max"] = json!(hi);
-        }
-        a
-    }
-
-    fn finish(mut self, dir: &Path, name: &str) -> GltfFile {
-        self.json["buffers"] = json!([{"byteLength": self.bin.len()}]);
-        GltfFile {
-            json: self.json,
-            buffers: vec![self.bin],
-            path: dir.join(name),
-        }
-    }
-}
 
 /// The bar's rest vertices: two rows of `COLUMNS` along x.
 fn bar_rest() -> Vec<Vector3<f64>> {
@@ -154,7 +88,7 @@ fn morph_source(dir: &Path, fit: &Skinning) -> Source {
     let rest = bar_rest();
     let frames = bake(fit, &rest);
     let p = TIMES.len();
-    let mut d = DocBuilder::new(json!({
+    let mut d = Gltf::new(json!({
         "asset": {"version": "2.0", "generator": "hand"},
         "scene": 0,
         "scenes": [{"name": "main", "nodes": [1, 2]}],
@@ -170,13 +104,13 @@ fn morph_source(dir: &Path, fit: &Skinning) -> Source {
         "images": [{"uri": "tex.png"}],
     }));
     let base: Vec<f32> = frames[..N].iter().flatten().copied().collect();
-    let pos = d.floats(&base, "VEC3", 3, true);
-    let normal = d.floats(&[0.0, 0.0, 1.0].repeat(N), "VEC3", 3, false);
+    let pos = d.floats_with_bounds(&base, "VEC3");
+    let normal = d.floats(&[0.0, 0.0, 1.0].repeat(N), "VEC3");
     let uv: Vec<f32> = bar_rest()
         .iter()
         .flat_map(|v| [v.x as f32 / 5.0, v.y as f32])
         .collect();
-    let uv = d.floats(&uv, "VEC2", 2, false);
+    let uv = d.floats(&uv, "VEC2");
     let idx: Vec<u8> = bar_triangles()
         .iter()
         .flatten()
@@ -189,15 +123,15 @@ fn morph_source(dir: &Path, fit: &Skinning) -> Source {
                 .flat_map(|i| (0..3).map(move |c| (i, c)))
                 .map(|(i, c)| frames[f * N + i][c] - frames[i][c])
                 .collect();
-            json!({"POSITION": d.floats(&delta, "VEC3", 3, true)})
+            json!({"POSITION": d.floats_with_bounds(&delta, "VEC3")})
         })
         .collect();
     let times: Vec<f32> = TIMES.iter().map(|&t| t as f32).collect();
-    let input = d.floats(&times, "SCALAR", 1, true);
+    let input = d.floats_with_bounds(&times, "SCALAR");
     let keys: Vec<f32> = (0..p * p)
         .map(|k| if k / p == k % p { 1.0 } else { 0.0 })
         .collect();
-    let output = d.floats(&keys, "SCALAR", 1, false);
+    let output = d.floats(&keys, "SCALAR");
     d.json["meshes"] = json!([{
         "name": "barmesh",
         "weights": vec![0.0; p],
@@ -212,7 +146,7 @@ fn morph_source(dir: &Path, fit: &Skinning) -> Source {
         "samplers": [{"input": input, "output": output, "interpolation": "LINEAR"}],
         "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}]
     }]);
-    let doc = d.finish(dir, "bar.gltf");
+    let doc = d.into_file(dir, "bar.gltf");
     let root_world =
         node_local(&doc.json["nodes"][1], None) * node_local(&doc.json["nodes"][0], None);
     let clips = vec![Clip {
@@ -251,7 +185,7 @@ fn skinned_source(dir: &Path, fit: &Skinning) -> Source {
     let rest = bar_rest();
     let frames = bake(fit, &rest);
     let p = TIMES.len();
-    let mut d = DocBuilder::new(json!({
+    let mut d = Gltf::new(json!({
         "asset": {"version": "2.0"},
         "scenes": [{"nodes": [0]}],
         "nodes": [
@@ -267,7 +201,7 @@ fn skinned_source(dir: &Path, fit: &Skinning) -> Source {
         .iter()
         .flat_map(|v| [v.x as f32, v.y as f32, v.z as f32])
         .collect();
-    let pos = d.floats(&base, "VEC3", 3, true);
+    let pos = d.floats_with_bounds(&base, "VEC3");
     let idx: Vec<u8> = bar_triangles()
         .iter()
         .flatten()
@@ -278,7 +212,7 @@ fn skinned_source(dir: &Path, fit: &Skinning) -> Source {
         .flat_map(|i| [if i % COLUMNS < 3 { 0 } else { 1 }, 0, 0, 0])
         .collect();
     let joints = d.accessor(&joints, 5121, "VEC4", N);
-    let weights = d.floats(&[1.0, 0.0, 0.0, 0.0].repeat(N), "VEC4", 4, false);
+    let weights = d.floats(&[1.0, 0.0, 0.0, 0.0].repeat(N), "VEC4");
     let ibm: Vec<f32> = [1.0f32, 4.0]
         .iter()
         .flat_map(|&x| {
@@ -287,14 +221,14 @@ fn skinned_source(dir: &Path, fit: &Skinning) -> Source {
             ]
         })
         .collect();
-    let ibm = d.floats(&ibm, "MAT4", 16, false);
+    let ibm = d.floats(&ibm, "MAT4");
     let times: Vec<f32> = TIMES.iter().map(|&t| t as f32).collect();
-    let input = d.floats(&times, "SCALAR", 1, true);
+    let input = d.floats_with_bounds(&times, "SCALAR");
     let rots: Vec<f32> = (0..p)
         .flat_map(|k| [0.0, 0.0, (k as f32 * 0.1).sin(), (k as f32 * 0.1).cos()])
         .collect();
-    let hip = d.floats(&rots, "VEC4", 4, false);
-    let knee = d.floats(&rots, "VEC4", 4, false);
+    let hip = d.floats(&rots, "VEC4");
+    let knee = d.floats(&rots, "VEC4");
     d.json["meshes"] = json!([{"primitives": [{"attributes": {"POSITION": pos, "JOINTS_0": joints, "WEIGHTS_0": weights}, "indices": indices}]}]);
     d.json["skins"] = json!([{"inverseBindMatrices": ibm, "joints": [2, 3], "skeleton": 2}]);
     d.json["animations"] = json!([{
@@ -308,7 +242,7 @@ fn skinned_source(dir: &Path, fit: &Skinning) -> Source {
             {"sampler": 1, "target": {"node": 3, "path": "rotation"}}
         ]
     }]);
-    let doc = d.finish(dir, "skinned.gltf");
+    let doc = d.into_file(dir, "skinned.gltf");
     let clips = vec![Clip {
         name: "walk".into(),
         start: 0,

@@ -12,89 +12,14 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::Instant;
 
-/// A glTF document under construction: JSON plus one binary buffer.
-#[derive(Clone)]
-struct Gltf {
-    json: Value,
-    bin: Vec<u8>,
-}
-
-impl Gltf {
-    fn new() -> Self {
-        Gltf {
-            json: json!({"asset": {"version": "2.0"}, "accessors": [], "bufferViews": [],
-                "scene": 0, "scenes": [{"nodes": [0]}]}),
-            bin: Vec::new(),
-        }
-    }
-
-    /// An accessor of `count` elements over `bytes` (in a new 4-byte aligned buffer view).
-    fn accessor(&mut self, bytes: &[u8], ctype: u32, kind: &str, count: usize) -> usize {
-        while !self.bin.len().is_multiple_of(4) {
-            self.bin.push(0);
-        }
-        let views = self.json["bufferViews"].as_array_mut().unwrap();
-        views.push(json!({"buffer": 0, "byteOffset": self.bin.len(), "byteLength": bytes.len()}));
-        let view = views.len() - 1;
-        self.bin.extend_from_slice(bytes);
-        let accessors = self.json["accessors"].as_array_mut().unwrap();
-        accessors.push(
-            json!({"bufferView": view, "componentType": ctype, "type": kind, "count": count}),
-        );
-        accessors.len() - 1
-    }
-
-    fn floats(&mut self, data: &[f32], kind: &str) -> usize {
-        let comps = if kind == "VEC3" { 3 } else { 1 };
-        let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
-        self.accessor(&bytes, 5126, kind, data.len() / comps)
-    }
-
-    fn indices(&mut self, data: &[u32]) -> usize {
-        let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
-        self.accessor(&bytes, 5125, "SCALAR", data.len())
-    }
-
-    fn with_buffer(&self, uri: Option<String>) -> Value {
-        let mut j = self.json.clone();
-        j["buffers"] = json!([{"byteLength": self.bin.len()}]);
-        if let Some(u) = uri {
-            j["buffers"][0]["uri"] = json!(u);
-        }
-        j
-    }
-
-    fn glb(&self) -> Vec<u8> {
-        let mut js = serde_json::to_vec(&self.with_buffer(None)).unwrap();
-        while !js.len().is_multiple_of(4) {
-            js.push(b' ');
-        }
-        let mut bin = self.bin.clone();
-        while !bin.len().is_multiple_of(4) {
-            bin.push(0);
-        }
-        let mut out = b"glTF".to_vec();
-        out.extend_from_slice(&2u32.to_le_bytes());
-        out.extend_from_slice(&((12 + 8 + js.len() + 8 + bin.len()) as u32).to_le_bytes());
-        out.extend_from_slice(&(js.len() as u32).to_le_bytes());
-        out.extend_from_slice(b"JSON");
-        out.extend_from_slice(&js);
-        out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
-        out.extend_from_slice(b"BIN\0");
-        out.extend_from_slice(&bin);
-        out
-    }
-
-    /// A .gltf with the buffer as the given URI.
-    fn gltf(&self, uri: &str) -> Vec<u8> {
-        serde_json::to_vec(&self.with_buffer(Some(uri.into()))).unwrap()
-    }
-}
+mod common;
+use common::Gltf;
 
 /// An n×n grid in z = 0 with two morph targets (a bump along z, a shear along x) whose
 /// weights are animated over `keys` evenly spaced key times in [0, duration].
 fn morph_grid(n: usize, keys: usize, duration: f32) -> Gltf {
-    let mut d = Gltf::new();
+    let mut d =
+        Gltf::new(json!({"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}]}));
     let mut pos = Vec::new();
     let (mut bump, mut shear) = (Vec::new(), Vec::new());
     for y in 0..n {
@@ -116,7 +41,7 @@ fn morph_grid(n: usize, keys: usize, duration: f32) -> Gltf {
     let pos = d.floats(&pos, "VEC3");
     let t0 = d.floats(&bump, "VEC3");
     let t1 = d.floats(&shear, "VEC3");
-    let idx = d.indices(&tri);
+    let idx = d.indices_u32(&tri);
     let times: Vec<f32> = (0..keys)
         .map(|k| duration * k as f32 / (keys - 1).max(1) as f32)
         .collect();
@@ -365,11 +290,11 @@ fn gltf_cases() -> Vec<Case> {
             d.json["accessors"][0]["bufferView"] = json!(99)
         }),
         glb_case("index_oob.glb", "not below 25", |d| {
-            let i = d.indices(&[0, 1, 25]);
+            let i = d.indices_u32(&[0, 1, 25]);
             d.json["meshes"][0]["primitives"][0]["indices"] = json!(i);
         }),
         glb_case("partial_triangle.glb", "do not make whole triangles", |d| {
-            let i = d.indices(&[0, 1, 2, 3]);
+            let i = d.indices_u32(&[0, 1, 2, 3]);
             d.json["meshes"][0]["primitives"][0]["indices"] = json!(i);
         }),
         glb_case("target_count.glb", "has 3 elements, POSITION has 25", |d| {

@@ -1,9 +1,10 @@
 //! PC2 and OBJ readers on small files made here.
 
-use skinfit_cli::gltf_accessor::Accessors;
-use skinfit_cli::meshseq::{read_obj_sequence, read_pc2, read_point_cache, write_pc2};
-use skinfit_cli::obj::ObjMesh;
-use skinfit_cli::source::SkeletonParent;
+use skinfit_cli::io::gltf::accessor::Accessors;
+use skinfit_cli::io::meshseq::{read_obj_sequence, read_pc2, read_point_cache, write_pc2};
+use skinfit_cli::io::obj::ObjMesh;
+use skinfit_cli::io::source::SkeletonParent;
+use skinfit_cli::io::ReadOptions;
 use std::path::{Path, PathBuf};
 
 const QUAD: &str = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n";
@@ -28,7 +29,7 @@ fn pc2_round_trip_and_bad_files() {
     let p = dir.path().join("a.pc2");
     let frames = quad_frames(3);
     write_pc2(&p, &frames, 4, 2.0, 0.5).unwrap();
-    let c = read_pc2(&p).unwrap();
+    let c = read_pc2(&p, None).unwrap();
     assert_eq!(
         (c.points, c.samples(), c.start_frame, c.sample_rate),
         (4, 3, 2.0, 0.5)
@@ -39,7 +40,7 @@ fn pc2_round_trip_and_bad_files() {
     let bad = |name: &str, b: &[u8]| {
         let q = dir.path().join(name);
         std::fs::write(&q, b).unwrap();
-        read_pc2(&q).unwrap_err().to_string()
+        read_pc2(&q, None).unwrap_err().to_string()
     };
     assert!(bad("short.pc2", &bytes[..bytes.len() - 4]).contains("need"));
     assert!(bad("hdr.pc2", &bytes[..20]).contains("header"));
@@ -65,7 +66,7 @@ fn point_cache_on_obj() {
     std::fs::write(&obj, QUAD).unwrap();
     let pc2 = dir.path().join("quad.pc2");
     write_pc2(&pc2, &quad_frames(4), 4, 0.0, 1.0).unwrap();
-    let s = read_point_cache(&pc2, &obj, Some(30.0)).unwrap();
+    let s = read_point_cache(&pc2, &obj, &fps(30.0)).unwrap();
     let g = &s.groups[0];
     assert_eq!(g.parent, SkeletonParent::Node(0));
     assert_eq!(g.animation.triangles, vec![[0, 1, 2], [0, 2, 3]]);
@@ -83,11 +84,11 @@ fn point_cache_on_obj() {
         .unwrap();
     assert_eq!(pos.values[3..6], [1.0, 0.0, 0.0]);
     // default fps 24
-    let d = read_point_cache(&pc2, &obj, None).unwrap();
+    let d = read_point_cache(&pc2, &obj, &ReadOptions::default()).unwrap();
     assert_eq!(d.clips[0].times[1], 1.0 / 24.0);
     // mismatched vertex count
     write_pc2(&pc2, &quad_frames(2)[..6], 3, 0.0, 1.0).unwrap();
-    assert!(read_point_cache(&pc2, &obj, None)
+    assert!(read_point_cache(&pc2, &obj, &ReadOptions::default())
         .unwrap_err()
         .to_string()
         .contains("3 points"));
@@ -123,7 +124,7 @@ fn obj_corners_split_on_uv_and_normal() {
     std::fs::write(&obj, text).unwrap();
     let pc2 = dir.path().join("t.pc2");
     write_pc2(&pc2, &quad_frames(2), 4, 0.0, 1.0).unwrap();
-    let s = read_point_cache(&pc2, &obj, None).unwrap();
+    let s = read_point_cache(&pc2, &obj, &ReadOptions::default()).unwrap();
     assert_eq!(s.groups[0].animation.frame(1)[4], [0.0, 0.0, 0.5]);
 }
 
@@ -147,20 +148,24 @@ fn write_seq(dir: &Path, frames: usize, odd_one: Option<usize>) -> Vec<PathBuf> 
 fn obj_sequence() {
     let dir = tempfile::tempdir().unwrap();
     let files = write_seq(dir.path(), 3, None);
-    let s = read_obj_sequence(&[dir.path().to_path_buf()], Some(10.0)).unwrap();
+    let s = read_obj_sequence(&[dir.path().to_path_buf()], &fps(10.0)).unwrap();
     assert_eq!(s.clips[0].times, vec![0.0, 0.1, 0.2]);
     assert_eq!(s.groups[0].animation.frame(2)[0], [0.0, 0.0, 2.0]);
     assert_eq!(
-        read_obj_sequence(&files, None).unwrap().world_frames(),
+        read_obj_sequence(&files, &ReadOptions::default())
+            .unwrap()
+            .world_frames(),
         s.world_frames()
     );
 
     let other = tempfile::tempdir().unwrap();
     let files = write_seq(other.path(), 3, Some(1));
-    let e = read_obj_sequence(&files, None).unwrap_err().to_string();
+    let e = read_obj_sequence(&files, &ReadOptions::default())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("f001.obj") && e.contains("topology"), "{e}");
     let empty = tempfile::tempdir().unwrap();
-    assert!(read_obj_sequence(&[empty.path().to_path_buf()], None).is_err());
+    assert!(read_obj_sequence(&[empty.path().to_path_buf()], &ReadOptions::default()).is_err());
 }
 
 /// Frames f1, f2, f10 (z = frame number) plus files a sequence must skip.
@@ -172,7 +177,7 @@ fn write_numbered(dir: &Path) {
     std::fs::write(dir.join("notes.txt"), "not a frame").unwrap();
 }
 
-fn first_z(s: &skinfit_cli::source::Source) -> Vec<f32> {
+fn first_z(s: &skinfit_cli::io::source::Source) -> Vec<f32> {
     let a = &s.groups[0].animation;
     (0..a.num_frames()).map(|p| a.frame(p)[0][2]).collect()
 }
@@ -181,7 +186,7 @@ fn first_z(s: &skinfit_cli::source::Source) -> Vec<f32> {
 fn obj_sequence_from_directory_and_glob_in_natural_order() {
     let dir = tempfile::tempdir().unwrap();
     write_numbered(dir.path());
-    let from_dir = read_obj_sequence(&[dir.path().to_path_buf()], None).unwrap();
+    let from_dir = read_obj_sequence(&[dir.path().to_path_buf()], &ReadOptions::default()).unwrap();
     assert_eq!(first_z(&from_dir), vec![1.0, 2.0, 10.0]);
 
     // A glob the shell left unexpanded; g1.obj has other topology and must not match.
@@ -190,13 +195,13 @@ fn obj_sequence_from_directory_and_glob_in_natural_order() {
         "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n",
     )
     .unwrap();
-    let glob = read_obj_sequence(&[dir.path().join("f*.obj")], None).unwrap();
+    let glob = read_obj_sequence(&[dir.path().join("f*.obj")], &ReadOptions::default()).unwrap();
     assert_eq!(first_z(&glob), vec![1.0, 2.0, 10.0]);
-    let one = read_obj_sequence(&[dir.path().join("f?.obj")], None).unwrap();
+    let one = read_obj_sequence(&[dir.path().join("f?.obj")], &ReadOptions::default()).unwrap();
     assert_eq!(first_z(&one), vec![1.0, 2.0]);
     // The directory now holds g1.obj too: its topology differs, which is an error.
-    assert!(read_obj_sequence(&[dir.path().to_path_buf()], None).is_err());
-    let e = read_obj_sequence(&[dir.path().join("h*.obj")], None)
+    assert!(read_obj_sequence(&[dir.path().to_path_buf()], &ReadOptions::default()).is_err());
+    let e = read_obj_sequence(&[dir.path().join("h*.obj")], &ReadOptions::default())
         .unwrap_err()
         .to_string();
     assert!(e.contains("h*.obj") && e.contains("matches no file"), "{e}");
@@ -206,7 +211,15 @@ fn obj_sequence_from_directory_and_glob_in_natural_order() {
         .map(|k| dir.path().join(format!("f{k}.obj")))
         .collect();
     assert_eq!(
-        first_z(&read_obj_sequence(&listed, None).unwrap()),
+        first_z(&read_obj_sequence(&listed, &ReadOptions::default()).unwrap()),
         vec![2.0, 1.0]
     );
+}
+
+/// Read options that sample at `fps`.
+fn fps(fps: f64) -> ReadOptions {
+    ReadOptions {
+        fps: Some(fps),
+        ..ReadOptions::default()
+    }
 }

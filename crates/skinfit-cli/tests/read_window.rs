@@ -1,7 +1,8 @@
 //! `read_document_frames`: a window of the sampling reads the same frames as the whole file.
 
-use skinfit_cli::gltf_doc::GltfFile;
-use skinfit_cli::gltf_read::{read_document_frames, read_gltf, ReadOptions};
+use skinfit_cli::io::gltf::doc::GltfFile;
+use skinfit_cli::io::gltf::read::{read_document_frames, read_gltf};
+use skinfit_cli::io::ReadOptions;
 use std::path::Path;
 
 #[test]

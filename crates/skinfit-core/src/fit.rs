@@ -2,14 +2,13 @@
 
 use crate::animation::Animation;
 use crate::error::{Error, Result};
-use crate::options::{FitOptions, Init, Method};
-use crate::skinning::Skinning;
+use crate::options::{BoneModel, FitOptions, Init, Method};
+use crate::skinning::{Skinning, MAX_INFLUENCES};
 use crate::{init, lbfgs, linear};
 
 /// Which solver produced an iteration record.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Phase {
-    Init,
     Linear,
     Lbfgs,
 }
@@ -65,6 +64,7 @@ pub fn fit(
     given: Option<&Skinning>,
     observe: &(dyn Fn(&IterationRecord) + Sync),
 ) -> Result<FitResult> {
+    let opts = &opts.clamped_to_rig(given);
     check_options(anim, opts, given)?;
     let start = init::initialise(anim, opts, given)?;
     let mut history = Vec::new();
@@ -97,18 +97,48 @@ pub fn fit(
     })
 }
 
+/// Bytes a fit of `vertices` × `frames` holds at its peak, from its sizes, to refuse a job
+/// before it allocates: the input frames (f32), the per-frame bone transforms (f64, 12
+/// numbers a bone, two copies), the solvers' per-vertex state (about 64 bytes a vertex and
+/// bone for Gram matrices and weights) and, for L-BFGS, its history: 2·m vectors of the
+/// N·K + 6·P·B parameters (12 for affine bones), plus 4 more (x, ∇f, the search direction,
+/// the best model).
+pub fn estimated_bytes(vertices: usize, frames: usize, opts: &FitOptions) -> u64 {
+    let (n, p, b, k) = (
+        vertices as u64,
+        frames as u64,
+        opts.bones as u64,
+        opts.max_influences as u64,
+    );
+    let input = n * p * 12;
+    let bones = p * b * 96 * 2;
+    let per_vertex = n * (b * 64 + k * 16 + 64);
+    let lbfgs = match opts.method {
+        Method::Linear => 0,
+        Method::Lbfgs | Method::Both => {
+            let dof = match opts.bone_model {
+                BoneModel::Rigid => 6,
+                BoneModel::Affine => 12,
+            };
+            (2 * opts.lbfgs.memory as u64 + 4) * (n * k + p * b * dof) * 8
+        }
+    };
+    input + bones + per_vertex + lbfgs
+}
+
 /// Rejects options that cannot work on this animation, naming the option.
 fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) -> Result<()> {
     let n = anim.num_vertices();
     let bad = |name, reason: String| Err(Error::InvalidOption { name, reason });
-    let bones = match (opts.init, given) {
-        (Init::GivenBones | Init::GivenWeights, None) => return Err(Error::MissingRig(
-            "--init given-bones/given-weights needs a skinned input; this animation has no skin"
-                .into(),
-        )),
-        (Init::GivenBones | Init::GivenWeights, Some(g)) => g.num_bones,
-        _ => opts.bones,
-    };
+    let bones =
+        match (opts.init, given) {
+            (Init::GivenBones | Init::GivenWeights, None) => return Err(Error::MissingRig(
+                "init GivenBones/GivenWeights needs a skinned input; this animation has no skin"
+                    .into(),
+            )),
+            (Init::GivenBones | Init::GivenWeights, Some(g)) => g.num_bones,
+            _ => opts.bones,
+        };
     if bones == 0 {
         return bad("bones", "must be at least 1".into());
     }
@@ -118,15 +148,15 @@ fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) 
             format!("{bones} bones for {n} vertices: at most one bone per vertex"),
         );
     }
-    if opts.max_influences == 0 || opts.max_influences > 8 {
+    if opts.max_influences == 0 || opts.max_influences > MAX_INFLUENCES {
         return bad(
-            "max-influences",
-            format!("{} is not in 1..=8", opts.max_influences),
+            "max_influences",
+            format!("{} is not in 1..={MAX_INFLUENCES}", opts.max_influences),
         );
     }
     if opts.max_influences > bones {
         return bad(
-            "max-influences",
+            "max_influences",
             format!("{} influences but only {bones} bones", opts.max_influences),
         );
     }
@@ -138,13 +168,13 @@ fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) 
     }
     if !(opts.lbfgs.ftol.is_finite() && opts.lbfgs.ftol > 0.0) {
         return bad(
-            "ftol",
+            "lbfgs.ftol",
             format!("{} must be a positive number", opts.lbfgs.ftol),
         );
     }
     if !(opts.lbfgs.lambda.is_finite() && opts.lbfgs.lambda >= 0.0) {
         return bad(
-            "lambda",
+            "lbfgs.lambda",
             format!("{} must be a non-negative number", opts.lbfgs.lambda),
         );
     }

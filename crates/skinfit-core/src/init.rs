@@ -25,7 +25,8 @@ const SWAP_ATTEMPTS: usize = 10;
 /// Gauss–Seidel sweeps when rigid bones are solved from scratch.
 const INIT_SWEEPS: usize = 10;
 
-/// The starting model for `opts.init`.
+/// The starting model for `opts.init`; `given` (the input's rig) has the animation's vertices
+/// and frames, as [`crate::fit`] checks.
 pub fn initialise(
     anim: &Animation,
     opts: &FitOptions,
@@ -62,14 +63,9 @@ pub fn initialise(
         }
         Init::GivenWeights => {
             let g = need_rig()?;
-            let transforms = if g.transforms.len() == pc * g.num_bones {
-                g.transforms.clone()
-            } else {
-                vec![BoneTransform::IDENTITY; pc * g.num_bones]
-            };
             let mut s = Skinning {
                 num_bones: g.num_bones,
-                transforms,
+                transforms: g.transforms.clone(),
                 weights: truncate_weights(&g.weights, k),
             };
             bones::refit(anim, &mut s, opts.bone_model, INIT_SWEEPS)?;
@@ -86,7 +82,7 @@ pub fn truncate_weights(w: &Weights, k: usize) -> Weights {
     for i in 0..n {
         pairs.clear();
         pairs.extend(w.vertex(i).filter(|&(_, x)| x > 0.0));
-        pairs.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        pairs.sort_by(crate::skinning::canonical_order);
         pairs.truncate(k);
         let sum: f64 = pairs.iter().map(|p| p.1).sum();
         if sum > 0.0 {

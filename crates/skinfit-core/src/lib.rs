@@ -63,7 +63,7 @@ pub use error::Error;
 pub use fit::{fit, FitResult, IterationRecord, Phase, Stop};
 pub use metrics::ErrorMetrics;
 pub use options::{BoneModel, FitOptions, Init, LbfgsOptions, Method};
-pub use skinning::{Skinning, Weights};
+pub use skinning::{Skinning, Weights, MAX_INFLUENCES};
 pub use transform::BoneTransform;
 
 /// Vertices per parallel work item. Reductions sum fixed-size chunks in order, so results do

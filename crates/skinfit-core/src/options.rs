@@ -1,5 +1,7 @@
 //! Solver parameters: one plain struct, shared by the library and the command line.
 
+use crate::skinning::Skinning;
+
 /// How the first bones and weights are chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Init {
@@ -108,5 +110,18 @@ impl Default for FitOptions {
             smooth: 0.0,
             lbfgs: LbfgsOptions::default(),
         }
+    }
+}
+
+impl FitOptions {
+    /// The options a fit on the rig `given` runs with: with [`Init::GivenBones`] or
+    /// [`Init::GivenWeights`] the rig fixes B, so K is at most the rig's joints (the caller
+    /// chose K for a B it did not choose). Otherwise the options as they are.
+    pub fn clamped_to_rig(&self, given: Option<&Skinning>) -> FitOptions {
+        let mut o = self.clone();
+        if let (Init::GivenBones | Init::GivenWeights, Some(r)) = (o.init, given) {
+            o.max_influences = o.max_influences.min(r.num_bones);
+        }
+        o
     }
 }

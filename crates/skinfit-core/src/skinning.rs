@@ -3,6 +3,10 @@
 use crate::transform::BoneTransform;
 use nalgebra::Vector3;
 
+/// The most influences (K) a vertex may have: what glTF's two JOINTS/WEIGHTS sets hold, and
+/// the fixed size of the solvers' per-vertex scratch arrays.
+pub const MAX_INFLUENCES: usize = 8;
+
 /// Sparse weights: each vertex has exactly `max_influences` slots (bone, weight); unused
 /// slots hold weight 0 and bone 0. Non-zero slots come first, in decreasing weight.
 #[derive(Debug, Clone, PartialEq)]
@@ -68,11 +72,17 @@ impl Weights {
     }
 }
 
-/// (bone, weight) pairs as [`Weights::set_vertex`] stores them: zero weights dropped, by
-/// decreasing weight (ties: lower bone first).
+/// (bone, weight) pairs as [`Weights::set_vertex`] stores them: zero weights dropped, in
+/// [`canonical_order`].
 pub fn canonical_pairs(pairs: &mut Vec<(usize, f64)>) {
     pairs.retain(|&(_, w)| w > 0.0);
-    pairs.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    pairs.sort_by(canonical_order);
+}
+
+/// The canonical order of a vertex's (bone, weight) pairs: by decreasing weight, ties by
+/// lower bone first.
+pub fn canonical_order<B: Ord>(a: &(B, f64), b: &(B, f64)) -> std::cmp::Ordering {
+    b.1.total_cmp(&a.1).then(a.0.cmp(&b.0))
 }
 
 /// An LBS model: B bones with a transform T_bᵖ (rest → frame p) for each of P frames, and
@@ -87,6 +97,38 @@ pub struct Skinning {
 }
 
 impl Skinning {
+    /// Checks that this is a well-formed model of `vertices` vertices over `frames` frames:
+    /// B ≥ 1, P·B transforms, all finite; N·K weight slots with 1 ≤ K ≤ [`MAX_INFLUENCES`],
+    /// bones below B, weights finite and ≥ 0. A writer that calls this can trust the model.
+    pub fn validate(&self, vertices: usize, frames: usize) -> Result<(), String> {
+        let (b, w) = (self.num_bones, &self.weights);
+        let k = w.max_influences;
+        if b == 0 || self.transforms.len() != b * frames {
+            return Err(format!(
+                "{} transforms for {b} bones × {frames} frames",
+                self.transforms.len()
+            ));
+        }
+        if !(1..=MAX_INFLUENCES).contains(&k) {
+            return Err(format!(
+                "{k} influences per vertex, not in 1..={MAX_INFLUENCES}"
+            ));
+        }
+        if w.bones.len() != vertices * k || w.values.len() != vertices * k {
+            return Err("weights for another mesh".into());
+        }
+        if let Some(i) = w.bones.iter().position(|&j| j as usize >= b) {
+            return Err(format!("vertex {} uses bone {} of {b}", i / k, w.bones[i]));
+        }
+        let finite = |t: &BoneTransform| t.m.iter().chain(t.t.iter()).all(|x| x.is_finite());
+        if !self.transforms.iter().all(finite)
+            || !w.values.iter().all(|x| x.is_finite() && *x >= 0.0)
+        {
+            return Err("non-finite transforms or weights".into());
+        }
+        Ok(())
+    }
+
     /// P, the number of frames.
     pub fn num_frames(&self) -> usize {
         self.transforms.len() / self.num_bones.max(1)

@@ -31,14 +31,6 @@ impl BoneTransform {
         self.m * x + self.t
     }
 
-    /// (self ∘ other)(x) = self(other(x)).
-    pub fn compose(&self, other: &Self) -> Self {
-        Self {
-            m: self.m * other.m,
-            t: self.m * other.t + self.t,
-        }
-    }
-
     /// The inverse map, or `None` when `m` is singular.
     pub fn inverse(&self) -> Option<Self> {
         let mi = self.m.try_inverse()?;
@@ -47,23 +39,18 @@ impl BoneTransform {
             t: -(mi * self.t),
         })
     }
+}
 
-    /// Row-major 3×4 [m | t], the 12 numbers a frame streams per bone.
-    pub fn to_rows(&self) -> [f64; 12] {
-        let m = &self.m;
-        [
-            m[(0, 0)],
-            m[(0, 1)],
-            m[(0, 2)],
-            self.t.x,
-            m[(1, 0)],
-            m[(1, 1)],
-            m[(1, 2)],
-            self.t.y,
-            m[(2, 0)],
-            m[(2, 1)],
-            m[(2, 2)],
-            self.t.z,
-        ]
+/// The rotation nearest to `m` in the Frobenius norm: U·diag(1, 1, det(UVᵀ))·Vᵀ from the SVD
+/// m = UΣVᵀ (the sign flip on the smallest singular value). The identity if the SVD fails.
+pub fn nearest_rotation(m: &Matrix3<f64>) -> Matrix3<f64> {
+    let svd = m.svd(true, true);
+    let (Some(mut u), Some(vt)) = (svd.u, svd.v_t) else {
+        return Matrix3::identity();
+    };
+    if (u * vt).determinant() < 0.0 {
+        let c = -u.column(2);
+        u.set_column(2, &c);
     }
+    u * vt
 }

@@ -281,8 +281,7 @@ impl Context<'_> {
         sc.pairs.clear();
         sc.pairs.extend(sc.qp.support());
         if sc.pairs.len() > self.k {
-            sc.pairs
-                .sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+            sc.pairs.sort_by(crate::skinning::canonical_order);
             sc.pairs.truncate(self.k);
             sc.keep.clear();
             sc.keep.extend(sc.pairs.iter().map(|&(b, _)| b));
@@ -298,7 +297,7 @@ impl Context<'_> {
 /// Writes (bone, weight) pairs into K slots the way [`Weights::set_vertex`] does: decreasing
 /// weight (ties by bone), padded with (0, 0).
 fn write_slots(pairs: &mut [(usize, f64)], out_b: &mut [u32], out_w: &mut [f64]) {
-    pairs.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    pairs.sort_by(crate::skinning::canonical_order);
     for (s, (ob, ow)) in out_b.iter_mut().zip(out_w.iter_mut()).enumerate() {
         let (b, w) = pairs.get(s).copied().unwrap_or((0, 0.0));
         *ob = b as u32;

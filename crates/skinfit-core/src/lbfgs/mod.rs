@@ -217,7 +217,7 @@ fn run_segment(
             Some(cached) => cached.eval(x, |e| (e.cost(), e.data)),
             None => (state.get_cost(), objective.evaluate(x).data),
         };
-        // the stopping test of the brief: relative decrease of f over one iteration
+        // the stopping test: relative decrease of f over one iteration (ftol)
         let decrease = relative_decrease(f, f_next);
         on_iterate(
             objective,

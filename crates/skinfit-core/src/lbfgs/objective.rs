@@ -11,8 +11,8 @@
 //!
 //! - Weights: w = u²/U, so w ≥ 0 and Σ_k w_ik = 1 for every x and the line search never meets
 //!   a constraint; f's data term is exactly the error of the model that gets written. The raw
-//!   weights ŵ = u² are free in scale (u → cu leaves w alone): the penalty, the brief's
-//!   λ (Σŵ − 1)², fixes that scale without moving the optimum. A slot at u = 0 has zero
+//!   weights ŵ = u² are free in scale (u → cu leaves w alone): the affinity penalty
+//!   λ (Σŵ − 1)² fixes that scale without moving the optimum. A slot at u = 0 has zero
 //!   gradient, so slots that start empty are seeded at u = 10⁻² (w ≈ 10⁻⁴) to let them grow.
 //! - Bone b turns about its own centre c_b (the w²-weighted centroid of its vertices at the
 //!   start): T(vᴿ) = M (vᴿ − c_b) + a, i.e. t = a − M c_b. Turning about c_b instead of the origin
@@ -39,7 +39,7 @@ use rayon::prelude::*;
 /// u of a slot that starts at zero weight (w = u² = 10⁻⁴).
 const EMPTY_SLOT_SEED: f64 = 1e-2;
 /// Most slots per vertex (the fixed size of the per-vertex scratch arrays).
-const MAX_SLOTS: usize = 8;
+const MAX_SLOTS: usize = crate::MAX_INFLUENCES;
 
 /// f and ∇f at one point.
 pub struct Evaluation {
@@ -171,7 +171,7 @@ impl<'a> Objective<'a> {
         for (j, tr) in start.transforms.iter().enumerate() {
             let c = centres[j % bones];
             let m = match opts.bone_model {
-                BoneModel::Rigid => nearest_rotation(&tr.m),
+                BoneModel::Rigid => crate::transform::nearest_rotation(&tr.m),
                 BoneModel::Affine => tr.m,
             };
             match opts.bone_model {
@@ -683,17 +683,4 @@ fn left_jacobian(w: &Vector3<f64>) -> Matrix3<f64> {
     };
     let s = w.cross_matrix();
     Matrix3::identity() + a * s + b * s * s
-}
-
-/// The rotation nearest to `m` in the Frobenius norm (U·diag(1, 1, ±1)·Vᵀ from the SVD).
-fn nearest_rotation(m: &Matrix3<f64>) -> Matrix3<f64> {
-    let svd = m.svd(true, true);
-    let (Some(mut u), Some(vt)) = (svd.u, svd.v_t) else {
-        return Matrix3::identity();
-    };
-    if (u * vt).determinant() < 0.0 {
-        let c = -u.column(2);
-        u.set_column(2, &c);
-    }
-    u * vt
 }

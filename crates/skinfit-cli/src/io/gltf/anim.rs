@@ -3,7 +3,7 @@
 //! times before the first / after the last key clamped to the end values.
 
 use crate::error::{Error, Result};
-use crate::gltf_accessor::Accessors;
+use crate::io::gltf::accessor::Accessors;
 use std::path::Path;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

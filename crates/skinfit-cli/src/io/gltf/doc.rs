@@ -2,7 +2,7 @@
 //! files) and decoding accessors, with errors that name the accessor.
 
 use crate::error::{Error, Result};
-use crate::gltf_json::Root;
+use crate::io::gltf::json::Root;
 use base64::Engine;
 use serde::Deserialize;
 use std::io::Read;

@@ -1,7 +1,7 @@
 //! What a reader hands to the fit and the writer: the animated meshes of one input file, each
 //! as a core `Animation`, plus the document they came from.
 
-use crate::gltf_doc::GltfFile;
+use crate::io::gltf::doc::GltfFile;
 use nalgebra::Matrix4;
 use skinfit_core::{Animation, Skinning};
 

@@ -5,8 +5,8 @@
 //! of 1024 bytes".
 
 use crate::error::{Error, Result};
-use crate::gltf_doc::GltfFile;
-use crate::gltf_json::{Accessor, Root};
+use crate::io::gltf::doc::GltfFile;
+use crate::io::gltf::json::{Accessor, Root};
 
 /// Most values (count × components) accepted for one accessor, checked before allocating
 /// (2²⁶ f64 are 512 MiB).

@@ -8,6 +8,7 @@
 
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
+use skinfit_core::transform::nearest_rotation;
 use skinfit_core::{BoneTransform, Skinning};
 
 /// ‖MᵀM − I‖_max below this for every transform (and det M > 0) means rigid bones.
@@ -126,13 +127,9 @@ fn is_rotation_transform(t: &BoneTransform) -> bool {
     e.amax() < RIGID_TOLERANCE && t.m.determinant() > 0.0
 }
 
-/// The rotation closest to `m` in Frobenius norm: U·diag(1, 1, det(UVᵀ))·Vᵀ from m = UΣVᵀ.
-pub fn closest_rotation(m: &Matrix3<f64>) -> Rotation3<f64> {
-    let svd = m.svd(true, true);
-    let (u, vt) = (svd.u.unwrap(), svd.v_t.unwrap());
-    let d = (u * vt).determinant().signum();
-    let fix = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, if d < 0.0 { -1.0 } else { 1.0 }));
-    Rotation3::from_matrix_unchecked(u * fix * vt)
+/// The rotation closest to `m` in Frobenius norm ([`nearest_rotation`]).
+fn closest_rotation(m: &Matrix3<f64>) -> Rotation3<f64> {
+    Rotation3::from_matrix_unchecked(nearest_rotation(m))
 }
 
 /// The R·diag(s) closest to M on the bone's vertices: minimises

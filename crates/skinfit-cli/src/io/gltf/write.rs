@@ -10,25 +10,24 @@
 //! - every clip gets a translation + rotation (+ scale for affine bones) channel per joint,
 //!   replacing the morph weights channels (and, for skinned input, the old skeleton).
 //!
-//! The joint math is in [`crate::gltf_joints`], the clean-up and packing in
-//! [`crate::gltf_compact`].
+//! The joint math is in [`crate::io::gltf::joints`], the clean-up and packing in
+//! [`crate::io::gltf::pack`].
 
 use crate::error::{Error, Result};
-use crate::gltf_compact::{array, array_mut, index, pack};
-use crate::gltf_joints::SkeletonPose;
-use crate::source::{AnimatedGroup, SkeletonParent, Source};
+use crate::io::gltf::joints::SkeletonPose;
+use crate::io::gltf::pack::{array, array_mut, index, pack};
+use crate::io::source::{AnimatedGroup, SkeletonParent, Source};
 use serde_json::{json, Map, Value};
+use skinfit_core::skinning::canonical_order;
 use skinfit_core::Skinning;
 use std::collections::{BTreeMap, BTreeSet};
 
-pub use crate::gltf_compact::Format;
+pub use crate::io::gltf::pack::Format;
 
 const FLOAT: u32 = 5126;
 const UNSIGNED_BYTE: u32 = 5121;
 const UNSIGNED_SHORT: u32 = 5123;
 const ARRAY_BUFFER: u32 = 34962;
-/// Influences per vertex glTF viewers are asked to read (JOINTS_0..1 / WEIGHTS_0..1).
-const MAX_INFLUENCES: usize = 8;
 
 /// The whole output file for `src` skinned by `fits` (`fits[g]` for `src.groups[g]`).
 pub fn write_skinned(src: &Source, fits: &[Skinning], format: Format) -> Result<Vec<u8>> {
@@ -84,54 +83,15 @@ fn check(src: &Source, fits: &[Skinning]) -> Result<()> {
     let frames: usize = src.num_frames();
     for (g, (group, fit)) in src.groups.iter().zip(fits).enumerate() {
         let n = group.animation.num_vertices();
-        let k = fit.weights.max_influences;
         let name = &group.name;
-        if fit.num_bones == 0 || fit.transforms.len() != fit.num_bones * frames {
-            return internal(format!(
-                "group {g} ({name}): {} transforms for {} bones × {frames} frames",
-                fit.transforms.len(),
-                fit.num_bones
-            ));
-        }
-        if fit.weights.num_vertices() != n || fit.weights.bones.len() != fit.weights.values.len() {
-            return internal(format!("group {g} ({name}): weights for another mesh"));
-        }
-        if k > MAX_INFLUENCES {
-            return Err(Error::Usage(format!(
-                "glTF output takes at most {MAX_INFLUENCES} influences per vertex, the fit has {k}"
-            )));
+        if let Err(problem) = fit.validate(n, frames) {
+            return internal(format!("group {g} ({name}): {problem}"));
         }
         if fit.num_bones > 65536 {
             return Err(Error::Usage(format!(
                 "glTF output takes at most 65536 bones, the fit has {}",
                 fit.num_bones
             )));
-        }
-        if let Some(i) = fit
-            .weights
-            .bones
-            .iter()
-            .position(|&b| b as usize >= fit.num_bones)
-        {
-            return internal(format!(
-                "group {g} ({name}): vertex {} uses bone {} of {}",
-                i / k,
-                fit.weights.bones[i],
-                fit.num_bones
-            ));
-        }
-        let finite =
-            |t: &skinfit_core::BoneTransform| t.m.iter().chain(t.t.iter()).all(|x| x.is_finite());
-        if !fit.transforms.iter().all(finite)
-            || !fit
-                .weights
-                .values
-                .iter()
-                .all(|w| w.is_finite() && *w >= 0.0)
-        {
-            return internal(format!(
-                "group {g} ({name}): non-finite transforms or weights"
-            ));
         }
         for part in &group.parts {
             if part.offset + part.count > n {
@@ -714,7 +674,7 @@ fn vertex_influences(
                 }
             }
         }
-        pairs.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        pairs.sort_by(canonical_order);
         let total: f64 = pairs.iter().map(|p| p.1).sum();
         if pairs.is_empty() || total <= 0.0 {
             return Err(i);

@@ -9,12 +9,12 @@
 //! OBJ sequences: t_k = k / fps.
 
 use crate::error::{Error, Result};
-use crate::input::check_fps;
-use crate::obj::ObjMesh;
-use crate::source::{AnimatedGroup, ClipSampling, MeshPart, SkeletonParent, Source};
+use crate::io::obj::ObjMesh;
+use crate::io::source::{AnimatedGroup, ClipSampling, MeshPart, SkeletonParent, Source};
+use crate::io::ReadOptions;
 use nalgebra::{Matrix4, Vector3};
 use skinfit_core::{Animation, Clip};
-use std::io::Write;
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 const PC2_MAGIC: &[u8; 12] = b"POINTCACHE2\0";
@@ -38,9 +38,48 @@ impl Pc2 {
     }
 }
 
-/// Reads a PC2 file, checking the header and that the data is complete.
-pub fn read_pc2(path: &Path) -> Result<Pc2> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+/// What a PC2 file's 32-byte header says.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pc2Header {
+    pub points: usize,
+    pub samples: usize,
+    pub start_frame: f32,
+    pub sample_rate: f32,
+}
+
+/// Bytes reading `samples` frames of `points` positions holds at its peak: 12 bytes a
+/// position for each of the file's data (PC2) or the frames as read (OBJ), the decoded f32
+/// positions, and their copy in the `Animation`'s vertex order.
+pub fn sequence_bytes(points: usize, samples: usize) -> u64 {
+    3 * 12 * points as u64 * samples as u64
+}
+
+/// Refuses, before it is read, a sequence that would take more than `max_bytes`.
+fn check_size(path: &Path, points: usize, samples: usize, max_bytes: Option<u64>) -> Result<()> {
+    let need = sequence_bytes(points, samples);
+    match max_bytes {
+        Some(limit) if need > limit => Err(Error::input(
+            path,
+            format!(
+                "{points} points × {samples} frames need about {} MiB, more than the memory \
+                 limit of {} MiB",
+                need.div_ceil(1 << 20),
+                limit >> 20
+            ),
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// Reads and checks the header of a PC2 file, and that the file holds all its data.
+pub fn read_pc2_header(path: &Path) -> Result<Pc2Header> {
+    let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    let mut bytes = Vec::with_capacity(32);
+    Read::by_ref(&mut file)
+        .take(32)
+        .read_to_end(&mut bytes)
+        .map_err(|e| Error::io(path, e))?;
     let bad = |m: String| Error::input(path, m);
     if bytes.len() < 32 {
         return Err(bad(format!(
@@ -69,13 +108,30 @@ pub fn read_pc2(path: &Path) -> Result<Pc2> {
         )));
     }
     let expected = 32 + points as u128 * samples as u128 * 12;
-    if (bytes.len() as u128) < expected {
+    if (len as u128) < expected {
         return Err(bad(format!(
-            "{points} points × {samples} samples need {expected} bytes, the file has {}",
-            bytes.len()
+            "{points} points × {samples} samples need {expected} bytes, the file has {len}"
         )));
     }
-    let frames = bytes[32..expected as usize]
+    Ok(Pc2Header {
+        points: points as usize,
+        samples: samples as usize,
+        start_frame: f32_at(20),
+        sample_rate: f32_at(24),
+    })
+}
+
+/// Reads a PC2 file, checking the header and that the data is complete; refuses, before
+/// reading the data, a cache that would take more than `max_bytes` ([`sequence_bytes`]).
+pub fn read_pc2(path: &Path, max_bytes: Option<u64>) -> Result<Pc2> {
+    let header = read_pc2_header(path)?;
+    check_size(path, header.points, header.samples, max_bytes)?;
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let end = 32 + header.points * header.samples * 12;
+    if bytes.len() < end {
+        return Err(Error::input(path, "the file shrank while it was read"));
+    }
+    let frames = bytes[32..end]
         .chunks_exact(12)
         .map(|c| {
             let f = |o: usize| f32::from_le_bytes([c[o], c[o + 1], c[o + 2], c[o + 3]]);
@@ -84,9 +140,9 @@ pub fn read_pc2(path: &Path) -> Result<Pc2> {
         .collect();
     Ok(Pc2 {
         frames,
-        points: points as usize,
-        start_frame: f32_at(20),
-        sample_rate: f32_at(24),
+        points: header.points,
+        start_frame: header.start_frame,
+        sample_rate: header.sample_rate,
     })
 }
 
@@ -194,30 +250,30 @@ fn source_from(
 
 /// A PC2 cache on the rest mesh `obj` (which gives the triangles and UVs/normals; its vertex
 /// count must equal the cache's points). Times: see the module doc.
-pub fn read_point_cache(pc2: &Path, obj: &Path, fps: Option<f64>) -> Result<Source> {
-    let fps = check_fps(fps)?.unwrap_or(DEFAULT_FPS);
-    let cache = read_pc2(pc2)?;
+pub fn read_point_cache(pc2: &Path, obj: &Path, opts: &ReadOptions) -> Result<Source> {
+    opts.check()?;
+    let fps = opts.fps.unwrap_or(DEFAULT_FPS);
+    let cache = read_pc2(pc2, opts.max_bytes)?;
     let mesh = ObjMesh::read(obj)?;
-    if mesh.positions.len() != cache.points {
+    let (points, samples) = (cache.points, cache.samples());
+    if mesh.positions.len() != points {
         return Err(Error::input(
             pc2,
             format!(
-                "{} points, but {} has {} vertices",
-                cache.points,
+                "{points} points, but {} has {} vertices",
                 obj.display(),
                 mesh.positions.len()
             ),
         ));
     }
-    let step = if cache.sample_rate.is_finite() && cache.sample_rate > 0.0 {
-        cache.sample_rate as f64
+    let rate = cache.sample_rate;
+    let step = if rate.is_finite() && rate > 0.0 {
+        rate as f64
     } else {
         1.0
     };
-    let times = (0..cache.samples())
-        .map(|k| k as f64 * step / fps)
-        .collect();
-    source_from(pc2, &mesh, &cache.frames, cache.points, times)
+    let times = (0..samples).map(|k| k as f64 * step / fps).collect();
+    source_from(pc2, &mesh, &cache.frames, points, times)
 }
 
 /// The OBJ files of a sequence: several `inputs` as given; for a single directory, its .obj
@@ -311,11 +367,13 @@ fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
 
 /// A sequence of OBJ meshes with equal topology (the first gives the faces), one frame each
 /// at k/fps (default 24).
-pub fn read_obj_sequence(inputs: &[PathBuf], fps: Option<f64>) -> Result<Source> {
-    let fps = check_fps(fps)?.unwrap_or(DEFAULT_FPS);
+pub fn read_obj_sequence(inputs: &[PathBuf], opts: &ReadOptions) -> Result<Source> {
+    opts.check()?;
+    let fps = opts.fps.unwrap_or(DEFAULT_FPS);
     let files = sequence_files(inputs)?;
     let first = ObjMesh::read(&files[0])?;
     let points = first.positions.len();
+    check_size(&files[0], points, files.len(), opts.max_bytes)?;
     let mut positions: Vec<[f32; 3]> = Vec::with_capacity(points * files.len());
     positions.extend(first.positions.iter().map(|v| v.map(|c| c as f32)));
     for f in &files[1..] {

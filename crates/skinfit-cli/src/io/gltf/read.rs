@@ -13,39 +13,23 @@
 //! - Meshes with neither (or not animated) pass through untouched and are not groups.
 
 use crate::error::{Error, Result};
-use crate::gltf_accessor::Accessors;
-use crate::gltf_anim::{load_clips, Clip, Property};
-use crate::gltf_doc::GltfFile;
-use crate::gltf_json::{Root, MODE_TRIANGLES};
-use crate::gltf_scene::{Hierarchy, Pose};
-use crate::input::check_fps;
-use crate::source::{AnimatedGroup, ClipSampling, MeshPart, Rig, SkeletonParent, Source};
+use crate::io::gltf::accessor::Accessors;
+use crate::io::gltf::anim::{load_clips, Clip, Property};
+use crate::io::gltf::doc::GltfFile;
+use crate::io::gltf::json::{Root, MODE_TRIANGLES};
+use crate::io::gltf::scene::{Hierarchy, Pose};
+use crate::io::source::{AnimatedGroup, ClipSampling, MeshPart, Rig, SkeletonParent, Source};
+use crate::io::ReadOptions;
 use nalgebra::{Matrix4, Vector3, Vector4};
 use rayon::prelude::*;
-use skinfit_core::{Animation, BoneTransform, Clip as CoreClip, Skinning, Weights};
+use skinfit_core::skinning::canonical_order;
+use skinfit_core::{Animation, BoneTransform, Clip as CoreClip, Skinning, Weights, MAX_INFLUENCES};
 use std::ops::Range;
 use std::path::Path;
 
-/// Most skin influences kept per vertex (the strongest, renormalised).
-pub const MAX_INFLUENCES: usize = 8;
 /// Largest P·N (frames × vertices over all groups) a read may produce (checked before
 /// sampling: 2²⁹ positions are 6 GiB of f32).
 pub const MAX_VERTEX_FRAMES: usize = 1 << 29;
-
-/// What to read from an animated glTF.
-#[derive(Debug, Clone, Default)]
-pub struct ReadOptions {
-    /// Read only the animation with this name (default: all, frames concatenated).
-    pub clip: Option<String>,
-    /// Sample at k/fps, k = 0 ..= floor(duration·fps) (default: the union of key times).
-    pub fps: Option<f64>,
-    /// Fit every animated mesh together in world space, as one group.
-    pub merge: bool,
-    /// Refuse, before allocating, an accessor or a sampling that would take more than this
-    /// many bytes (e.g. `--max-memory`); the fixed caps `MAX_VALUES` and `MAX_VERTEX_FRAMES`
-    /// apply regardless.
-    pub max_bytes: Option<u64>,
-}
 
 /// Bytes a read holds per sampled vertex position: the per-frame f32 output, its copy into
 /// the `Animation`, and the f64 deformation scratch of the frames in flight.
@@ -101,7 +85,7 @@ fn mesh_targets(root: &Root, path: &Path) -> Result<Vec<usize>> {
         .collect()
 }
 
-fn to_vec3(d: &crate::gltf_accessor::AccessorData) -> Vec<Vector3<f64>> {
+fn to_vec3(d: &crate::io::gltf::accessor::AccessorData) -> Vec<Vector3<f64>> {
     d.values
         .chunks_exact(3)
         .map(|c| Vector3::new(c[0], c[1], c[2]))
@@ -192,7 +176,7 @@ fn read_mesh(acc: &Accessors, mi: usize, joints: Option<usize>) -> Result<Vec<Pr
 /// `normalizeSkinWeights`).
 fn read_influences(
     acc: &Accessors,
-    p: &crate::gltf_json::Primitive,
+    p: &crate::io::gltf::json::Primitive,
     n: usize,
     num_joints: usize,
     of: &dyn Fn(&str) -> String,
@@ -246,7 +230,7 @@ fn read_influences(
                 }
             }
         }
-        pairs.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        pairs.sort_by(canonical_order);
         pairs.truncate(MAX_INFLUENCES);
         let sum: f64 = pairs.iter().map(|p| p.1).sum();
         if sum > 0.0 {
@@ -385,18 +369,17 @@ fn select_clips<'c>(all: &'c [Clip], opts: &ReadOptions, path: &Path) -> Result<
 
 /// How many frames `sample_times` gives each clip, as f64 so that an absurd count can be
 /// refused before anything is allocated.
-fn sample_counts(clips: &[&Clip], fps: Option<f64>) -> Result<Vec<f64>> {
-    let fps = check_fps(fps)?;
-    Ok(clips
+fn sample_counts(clips: &[&Clip], fps: Option<f64>) -> Vec<f64> {
+    clips
         .iter()
         .map(|c| match fps {
             Some(f) => c.fps_count(f),
             None => c.key_times().len() as f64,
         })
-        .collect())
+        .collect()
 }
 
-/// Sample times of each clip: key times, or k/fps (`sample_counts` checked first).
+/// Sample times of each clip: key times, or k/fps (`ReadOptions::check` checked `fps` first).
 fn sample_times(clips: &[&Clip], fps: Option<f64>) -> Vec<ClipSampling> {
     clips
         .iter()
@@ -635,7 +618,13 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
 
 /// Samples the animated meshes of a loaded document (see the module doc for which).
 pub fn read_document(doc: GltfFile, opts: &ReadOptions) -> Result<Source> {
-    Ok(read_window(doc, opts, None)?.0)
+    let mut read = None;
+    sample_document(&doc, opts, Windows::All, &mut |groups, clips| {
+        read = Some((groups, clips));
+        Ok(())
+    })?;
+    let (groups, clips) = read.ok_or_else(|| Error::Internal("nothing sampled".into()))?;
+    Ok(Source { doc, groups, clips })
 }
 
 /// As [`read_document`], but only the frames `window` of the sampling (the frames of all
@@ -647,7 +636,33 @@ pub fn read_document_frames(
     opts: &ReadOptions,
     window: Range<usize>,
 ) -> Result<(Source, usize)> {
-    read_window(doc, opts, Some(window))
+    let mut read = None;
+    let total = sample_document(&doc, opts, Windows::One(window), &mut |groups, clips| {
+        read = Some((groups, clips));
+        Ok(())
+    })?;
+    let (groups, clips) = read.ok_or_else(|| Error::Internal("nothing sampled".into()))?;
+    Ok((Source { doc, groups, clips }, total))
+}
+
+/// Samples `doc` `block` frames at a time (the last block may be shorter), handing each
+/// block's groups and clip samplings to `visit` as [`read_document_frames`] would read them;
+/// the document is parsed and its meshes decoded once. Returns the number of frames of the
+/// whole sampling.
+pub fn read_document_blocks(
+    doc: &GltfFile,
+    opts: &ReadOptions,
+    block: usize,
+    visit: &mut dyn FnMut(Vec<AnimatedGroup>, Vec<ClipSampling>) -> Result<()>,
+) -> Result<usize> {
+    sample_document(doc, opts, Windows::Blocks(block.max(1)), visit)
+}
+
+/// Which frames of the sampling [`sample_document`] hands on.
+enum Windows {
+    All,
+    One(Range<usize>),
+    Blocks(usize),
 }
 
 /// The clips and their samplings cut to the frames in `w`; clips left without frames are dropped.
@@ -672,15 +687,18 @@ fn cut_to_window<'c>(
     (kept_clips, kept)
 }
 
-fn read_window(
-    doc: GltfFile,
+/// Reads `doc` once (its JSON, scene, clips and meshes) and samples the frames `windows`
+/// asks for, handing each window's groups to `visit`; returns the frames of the whole sampling.
+fn sample_document(
+    doc: &GltfFile,
     opts: &ReadOptions,
-    window: Option<Range<usize>>,
-) -> Result<(Source, usize)> {
-    let path_buf = doc.path.clone();
-    let path = path_buf.as_path();
+    windows: Windows,
+    visit: &mut dyn FnMut(Vec<AnimatedGroup>, Vec<ClipSampling>) -> Result<()>,
+) -> Result<usize> {
+    opts.check()?;
+    let path = doc.path.as_path();
     let root = doc.root()?;
-    let mut acc = Accessors::new(&doc, &root);
+    let mut acc = Accessors::new(doc, &root);
     if let Some(bytes) = opts.max_bytes {
         acc.max_values = acc.max_values.min(bytes / 8);
     }
@@ -699,7 +717,7 @@ fn read_window(
     };
     let all_clips = load_clips(&acc, path, node_targets)?;
     let clips = select_clips(&all_clips, opts, path)?;
-    let counts = sample_counts(&clips, opts.fps)?;
+    let counts = sample_counts(&clips, opts.fps);
     let instances = find_instances(&acc, &hierarchy, &clips, &targets)?;
     let geometry: Vec<Vec<Prim>> = instances
         .iter()
@@ -723,26 +741,62 @@ fn read_window(
     )?;
     let samplings = sample_times(&clips, opts.fps);
     let total_frames = samplings.iter().map(|s| s.times.len()).sum();
-    let (clips, samplings) = match &window {
-        Some(w) if w.start >= w.end || w.end > total_frames => {
-            return Err(Error::Internal(format!(
-                "frames {}..{} asked of a sampling of {total_frames} frames",
-                w.start, w.end
-            )))
-        }
-        Some(w) => cut_to_window(clips, samplings, w),
-        None => (clips, samplings),
+    let rest_pose = Pose::rest(&root, path, node_targets)?;
+    let sample = |clips: Vec<&Clip>, samplings: Vec<ClipSampling>| {
+        sample_window(
+            path, opts, &hierarchy, &rest_pose, &instances, &geometry, clips, samplings,
+        )
     };
+    match windows {
+        Windows::All => {
+            let groups = sample(clips.clone(), samplings.clone())?;
+            visit(groups, samplings)?;
+        }
+        Windows::One(w) => {
+            if w.start >= w.end || w.end > total_frames {
+                return Err(Error::Internal(format!(
+                    "frames {}..{} asked of a sampling of {total_frames} frames",
+                    w.start, w.end
+                )));
+            }
+            let (clips, samplings) = cut_to_window(clips, samplings, &w);
+            let groups = sample(clips, samplings.clone())?;
+            visit(groups, samplings)?;
+        }
+        Windows::Blocks(block) => {
+            for start in (0..total_frames).step_by(block) {
+                let w = start..(start + block).min(total_frames);
+                let (clips, samplings) = cut_to_window(clips.clone(), samplings.clone(), &w);
+                let groups = sample(clips, samplings.clone())?;
+                visit(groups, samplings)?;
+            }
+        }
+    }
+    Ok(total_frames)
+}
+
+/// The groups of the instances over the frames of `samplings` (clips[c] sampled at
+/// samplings[c].times), merged or moved to world space as `opts.merge` asks.
+#[allow(clippy::too_many_arguments)]
+fn sample_window(
+    path: &Path,
+    opts: &ReadOptions,
+    hierarchy: &Hierarchy,
+    rest_pose: &Pose,
+    instances: &[Instance],
+    geometry: &[Vec<Prim>],
+    clips: Vec<&Clip>,
+    samplings: Vec<ClipSampling>,
+) -> Result<Vec<AnimatedGroup>> {
     let frame_list: Vec<(usize, f64)> = samplings
         .iter()
         .enumerate()
         .flat_map(|(c, s)| s.times.iter().map(move |&t| (c, t)))
         .collect();
-    let rest_pose = Pose::rest(&root, path, node_targets)?;
     // frames[p][g]: group g's pose at frame p (frames are independent: parallel, deterministic).
     let frames: Vec<Vec<GroupFrame>> = frame_list
         .par_iter()
-        .map(|&(c, t)| sample_frame(&rest_pose, &hierarchy, clips[c], t, &instances))
+        .map(|&(c, t)| sample_frame(rest_pose, hierarchy, clips[c], t, instances))
         .collect();
 
     let mut start = 0;
@@ -760,42 +814,23 @@ fn read_window(
         .collect();
     let groups: Vec<AnimatedGroup> = instances
         .iter()
-        .zip(&geometry)
+        .zip(geometry)
         .enumerate()
         .map(|(g, (inst, prims))| {
-            build_group(
-                path,
-                g,
-                inst,
-                prims,
-                &rest_pose,
-                &frames,
-                core_clips.clone(),
-            )
+            build_group(path, g, inst, prims, rest_pose, &frames, core_clips.clone())
         })
         .collect::<Result<_>>()?;
-    let groups = if opts.merge && groups.len() > 1 {
+    if opts.merge && groups.len() > 1 {
         let skins: Vec<Option<usize>> = instances
             .iter()
             .map(|i| i.skin.as_ref().map(|s| s.index))
             .collect();
-        vec![merge_groups(path, groups, &skins)?]
+        Ok(vec![merge_groups(path, groups, &skins)?])
     } else if opts.merge {
-        groups
-            .into_iter()
-            .map(|g| into_world(path, g))
-            .collect::<Result<_>>()?
+        groups.into_iter().map(|g| into_world(path, g)).collect()
     } else {
-        groups
-    };
-    Ok((
-        Source {
-            doc,
-            groups,
-            clips: samplings,
-        },
-        total_frames,
-    ))
+        Ok(groups)
+    }
 }
 
 /// A group re-expressed in world space (`SkeletonParent::World`, identity `to_world`).

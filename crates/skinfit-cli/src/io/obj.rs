@@ -6,7 +6,7 @@
 //! OBJ position, so a point cache over the OBJ positions maps onto the vertices.
 
 use crate::error::{Error, Result};
-use crate::gltf_doc::GltfFile;
+use crate::io::gltf::doc::GltfFile;
 use serde_json::json;
 use std::collections::HashMap;
 use std::path::Path;

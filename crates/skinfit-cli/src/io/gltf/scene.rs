@@ -2,8 +2,8 @@
 //! morph weights, and world matrices (world = parent world × local, M = T·R·S).
 
 use crate::error::{Error, Result};
-use crate::gltf_anim::{Clip, Property};
-use crate::gltf_json::Root;
+use crate::io::gltf::anim::{Clip, Property};
+use crate::io::gltf::json::Root;
 use nalgebra::Matrix4;
 use std::path::Path;
 

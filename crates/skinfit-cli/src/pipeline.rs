@@ -1,0 +1,286 @@
+//! The compress pipeline as a library function: read → fit every animated group → write →
+//! decode the written file again and measure its error → rename it into place → report.
+//!
+//! [`compress`] is what the `skinfit compress` command runs for each input, and what a
+//! program (an asset pipeline's build step, a test) calls with plain options:
+//!
+//! ```no_run
+//! use skinfit_cli::{compress, CompressOptions};
+//! use std::path::{Path, PathBuf};
+//!
+//! let mut opts = CompressOptions::default();
+//! opts.fit.bones = 20;
+//! let done = compress(&[PathBuf::from("horse.glb")], Path::new("horse-skinned.glb"), &opts, &())?;
+//! println!("{}", done.report.summary());
+//! # Ok::<(), skinfit_cli::Error>(())
+//! ```
+
+use crate::error::{Error, Result};
+use crate::io::gltf::doc::GltfFile;
+use crate::io::gltf::read;
+use crate::io::gltf::write::{self, Format};
+use crate::io::source::Source;
+use crate::io::{self, ReadOptions};
+use crate::memory;
+use crate::output::{check_output, PendingFile};
+use crate::report::{Bandwidth, Bytes, GroupReport, HistoryEntry, PhaseStop, Report};
+use skinfit_core::metrics::{measure_fit, ErrorAccumulator, ErrorReport};
+use skinfit_core::{FitOptions, IterationRecord, Skinning};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Everything a compress job is asked to do, as plain data (the command line builds it in
+/// `cli.rs`; a program fills it in itself).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CompressOptions {
+    /// The solver options (B, K, method, …).
+    pub fit: FitOptions,
+    /// How the input is read; `read.max_bytes` also bounds the fit's memory estimate.
+    pub read: ReadOptions,
+    /// Overwrite an existing output.
+    pub force: bool,
+}
+
+/// Sees a job's progress: each phase as it starts and each solver iteration as it ends.
+/// `&()` is the observer that ignores everything.
+pub trait Observer: Sync {
+    /// A new phase (reading, fitting, writing, …), in words.
+    fn phase(&self, _what: &str) {}
+    /// A solver iteration ended.
+    fn iteration(&self, _record: &IterationRecord) {}
+}
+
+impl Observer for () {}
+
+/// The outcome of one input: the report, plus the per-frame and per-vertex error of the
+/// written file (for plots).
+#[derive(Debug, Clone)]
+pub struct Compressed {
+    pub report: Report,
+    pub error_detail: ErrorReport,
+}
+
+/// Compresses `inputs` (one input; several only for OBJ frames) into `output` (.glb or
+/// .gltf), which is written whole or not at all. The input is never written.
+pub fn compress(
+    inputs: &[PathBuf],
+    output: &Path,
+    opts: &CompressOptions,
+    observer: &dyn Observer,
+) -> Result<Compressed> {
+    let started = Instant::now();
+    let first = inputs
+        .first()
+        .ok_or_else(|| Error::Usage("no input given".into()))?;
+    check_output(first, output, opts.force)?;
+    let format = Format::from_path(output)?;
+    let fit_opts = &opts.fit;
+    let mut warnings = Vec::new();
+    if fit_opts.max_influences > 4 {
+        warnings.push(format!(
+            "{} influences are written as JOINTS_0/WEIGHTS_0 + JOINTS_1/WEIGHTS_1; three.js and many engines read only the first 4",
+            fit_opts.max_influences
+        ));
+    }
+
+    observer.phase(&format!("reading {}", first.display()));
+    let src = io::read_source(inputs, &opts.read)?;
+    warnings.extend(read::scene_notes(&src));
+    let frames = src.num_frames();
+    if let Some(limit) = opts.read.max_bytes {
+        memory::check(
+            &format!(
+                "{} ({} vertices × {frames} frames)",
+                first.display(),
+                src.num_vertices()
+            ),
+            memory::estimate_compress(src.num_vertices(), frames, fit_opts),
+            limit,
+        )?;
+    }
+
+    let mut fits = Vec::with_capacity(src.groups.len());
+    let mut groups = Vec::with_capacity(src.groups.len());
+    let mut history = Vec::new();
+    for g in &src.groups {
+        observer.phase(&format!(
+            "fitting {} ({} vertices)",
+            g.name,
+            g.animation.num_vertices()
+        ));
+        let given = g.rig.as_ref().map(|r| &r.skinning);
+        let group_opts = fit_opts.clamped_to_rig(given);
+        if group_opts.max_influences < fit_opts.max_influences {
+            warnings.push(format!(
+                "{}: its skin has {b} joints, so at most {b} influences per vertex",
+                g.name,
+                b = group_opts.max_influences
+            ));
+        }
+        if group_opts.smooth > 0.0 && !skinfit_core::linear::smooths(&g.animation, &group_opts) {
+            warnings.push(format!(
+                "{}: --smooth needs the mesh's triangles and it has none (a .pc2 without \
+                 --mesh?): nothing is smoothed",
+                g.name
+            ));
+        }
+        let fitted =
+            skinfit_core::fit(&g.animation, &group_opts, given, &|r| observer.iteration(r))
+                .map_err(|e| contextualise(first, e))?;
+        let fit_error = measure_fit(&g.animation, &fitted.skinning);
+        let entries: Vec<HistoryEntry> = fitted.history.iter().map(HistoryEntry::from).collect();
+        history.extend(entries.iter().cloned());
+        groups.push(GroupReport {
+            name: g.name.clone(),
+            vertices: g.animation.num_vertices(),
+            bones: fitted.skinning.num_bones,
+            fit_error: fit_error.metrics.into(),
+            stopped: PhaseStop::of(&fitted),
+            history: entries,
+        });
+        fits.push(fitted.skinning);
+    }
+
+    // The file is measured from its bytes before it is written, so that it is on disk only
+    // for the moment of writing and renaming.
+    let bytes = write::write_skinned(&src, &fits, format)?;
+    observer.phase("measuring the written file");
+    let read_opts = ReadOptions {
+        fps: opts.read.fps,
+        ..ReadOptions::default()
+    };
+    let error_detail = measure_written(output, &bytes, &read_opts, &src)?;
+    observer.phase(&format!("writing {}", output.display()));
+    PendingFile::write(output, &bytes)?.commit(opts.force)?;
+
+    let bones: usize = fits.iter().map(|s| s.num_bones).sum();
+    let report = Report {
+        status: "ok",
+        input: first.display().to_string(),
+        output: output.display().to_string(),
+        vertices: src.num_vertices(),
+        frames,
+        bones,
+        max_influences: fits
+            .iter()
+            .map(|s| s.weights.max_influences)
+            .max()
+            .unwrap_or(fit_opts.max_influences),
+        method: format!("{:?}", fit_opts.method).to_lowercase(),
+        init: init_name(fit_opts),
+        bone_model: format!("{:?}", fit_opts.bone_model).to_lowercase(),
+        iterations: history.iter().filter(|h| h.iteration > 0).count(),
+        seconds: started.elapsed().as_secs_f64(),
+        error: error_detail.metrics.into(),
+        fit_error: fit_error(&src, &fits).metrics.into(),
+        bandwidth: Bandwidth::new(src.num_vertices(), bones),
+        bytes: Bytes {
+            input: io::input_bytes(inputs, &opts.read, &src),
+            output: bytes.len() as u64,
+        },
+        seed: fit_opts.seed,
+        threads: rayon::current_num_threads(),
+        groups,
+        history,
+        warnings,
+    };
+    Ok(Compressed {
+        report,
+        error_detail,
+    })
+}
+
+/// Compares what a viewer shows of the file `bytes` (to be written at `path`) with `input`,
+/// frame by frame in world space, the scale being the world-space rest-pose diagonal of the
+/// input; decodes it a block of frames at a time: only one block of positions is held at once.
+fn measure_written(
+    path: &Path,
+    bytes: &[u8],
+    opts: &ReadOptions,
+    input: &Source,
+) -> Result<ErrorReport> {
+    let n = input.num_vertices();
+    let frames = input.num_frames();
+    let block = (memory::MEASURE_BLOCK_BYTES / (12 * n.max(1))).max(1);
+    let mut acc = ErrorAccumulator::new(n, world_rest_diagonal(input));
+    let mut start = 0;
+    let mismatch = |vertices: usize, total: usize| {
+        Error::Internal(format!(
+            "the written file reads back as {vertices} vertices × {total} frames, the input has {n} × {frames}"
+        ))
+    };
+    let doc = GltfFile::from_bytes(path, bytes).map_err(unreadable)?;
+    let total = read::read_document_blocks(&doc, opts, block, &mut |groups, clips| {
+        let got: usize = clips.iter().map(|c| c.times.len()).sum();
+        let vertices: usize = groups.iter().map(|g| g.animation.num_vertices()).sum();
+        if start + got > frames || vertices != n {
+            return Err(mismatch(vertices, start + got));
+        }
+        for p in 0..got {
+            let written: Vec<[f32; 3]> = groups.iter().flat_map(|g| g.world_frame(p)).collect();
+            acc.add_frame(&input.world_frame(start + p), &written);
+        }
+        start += got;
+        Ok(())
+    })
+    .map_err(unreadable)?;
+    if total != frames || start != frames {
+        return Err(mismatch(n, total));
+    }
+    Ok(acc.finish())
+}
+
+/// An error reading back the written file: a bug.
+fn unreadable(e: Error) -> Error {
+    match e {
+        Error::Internal(_) => e,
+        other => Error::Internal(format!("the written file does not read back: {other}")),
+    }
+}
+
+/// Bounding-box diagonal of the rest poses placed in the world as at frame 0.
+fn world_rest_diagonal(src: &Source) -> f64 {
+    skinfit_core::animation::bounding_diagonal(src.groups.iter().flat_map(|g| {
+        let m = g.to_world[0];
+        g.animation
+            .rest
+            .iter()
+            .map(move |r| (m * r.push(1.0)).xyz())
+    }))
+}
+
+/// The error of the fitted models as solved, in world space like `measure_written`.
+fn fit_error(src: &Source, fits: &[Skinning]) -> ErrorReport {
+    let frames = src.num_frames();
+    let mut acc = ErrorAccumulator::new(src.num_vertices(), world_rest_diagonal(src));
+    for p in 0..frames {
+        let mut approx = Vec::with_capacity(src.num_vertices());
+        for (g, s) in src.groups.iter().zip(fits) {
+            let m = g.to_world[p];
+            approx.extend(g.animation.rest.iter().enumerate().map(|(i, r)| {
+                let v = m * s.deform_vertex(p, i, r).push(1.0);
+                [v.x as f32, v.y as f32, v.z as f32]
+            }));
+        }
+        acc.add_frame(&src.world_frame(p), &approx);
+    }
+    acc.finish()
+}
+
+fn init_name(opts: &FitOptions) -> String {
+    match opts.init {
+        skinfit_core::Init::Auto => "auto",
+        skinfit_core::Init::RandomWeights => "random-weights",
+        skinfit_core::Init::GivenBones => "given-bones",
+        skinfit_core::Init::GivenWeights => "given-weights",
+    }
+    .into()
+}
+
+/// Core errors about options keep their form; others name the input.
+fn contextualise(file: &Path, e: skinfit_core::Error) -> Error {
+    match e {
+        skinfit_core::Error::InvalidOption { .. } => Error::Fit(e),
+        other => Error::input(file, other.to_string()),
+    }
+}
