@@ -1,0 +1,153 @@
+"""Builds the Blender rig of a skinfit result: an armature with one bone per joint, the
+mesh with one vertex group per bone and an Armature modifier, and an action with the bone keys.
+
+Bone math (all in armature space, which is the source object's local space):
+the Armature modifier moves a vertex by Σ_j w_j P_j R_j⁻¹, with R_j the bone's rest matrix
+(`bone.matrix_local`) and P_j its posed matrix, P_j = P_parent (R_parent⁻¹ R_j) L_j for a bone
+with a parent (P_j = R_j L_j for a root), L_j the pose bone's local loc/rot/scale. skinfit's
+file moves it by Σ_j w_j S_j with S_j = G_j IBM_j. So P_j = S_j R_j, and
+L_j = (R_parent⁻¹ R_j)⁻¹ P_parent⁻¹ P_j (L_j = R_j⁻¹ P_j for a root), whatever R_j is.
+R_j is the joint's bind pose inv(IBM_j) without scale, so that a bone sits where its joint does.
+"""
+
+import bpy
+from mathutils import Matrix
+
+# Blender's enum value for keyframe_points.foreach_set("interpolation", …)
+_LINEAR = 1
+
+
+def _rest_matrix(inverse_bind):
+    """inv(IBM) with its scale removed (Blender bones have none)."""
+    loc, rot, _ = inverse_bind.inverted_safe().decompose()
+    return Matrix.Translation(loc) @ rot.to_matrix().to_4x4()
+
+
+def _fcurve(action, owner, path, index, group):
+    """An F-curve of `action` for `owner`; Blender 4.4+ keeps F-curves in action slots."""
+    if hasattr(action, "fcurve_ensure_for_datablock"):
+        return action.fcurve_ensure_for_datablock(owner, path, index=index, group_name=group)
+    return action.fcurves.new(path, index=index, action_group=group)
+
+
+def _keys(fcurve, frames, values):
+    points = fcurve.keyframe_points
+    points.add(len(frames))
+    flat = [x for pair in zip(frames, values) for x in pair]
+    points.foreach_set("co", flat)
+    points.foreach_set("interpolation", [_LINEAR] * len(frames))
+    fcurve.update()
+
+
+def _edit_bones(context, armature_object, skinned, bone_length):
+    """Creates the bones in edit mode; returns their names, joint by joint."""
+    view_layer = context.view_layer
+    previous = view_layer.objects.active
+    view_layer.objects.active = armature_object
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        bones = armature_object.data.edit_bones
+        edit = []
+        for name, ibm in zip(skinned.joint_names, skinned.inverse_bind):
+            bone = bones.new(name)
+            bone.head = (0.0, 0.0, 0.0)
+            bone.tail = (0.0, bone_length, 0.0)
+            bone.matrix = _rest_matrix(ibm)
+            edit.append(bone)
+        for bone, parent in zip(edit, skinned.joint_parents):
+            if parent >= 0:
+                bone.parent = edit[parent]
+                bone.use_connect = False
+        names = [b.name for b in edit]
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+        view_layer.objects.active = previous
+    return names
+
+
+def build(context, source, mesh, skinned, frame_of, name):
+    """The rig for `skinned` (a glb.SkinnedMesh) on `mesh` (a new mesh datablock holding the
+    rest pose), placed where `source` is. `frame_of(t)` maps a key time to a scene frame.
+    Returns (armature object, mesh object, action); on failure removes what it created."""
+    created = []
+    try:
+        collection = source.users_collection[0] if source.users_collection else context.scene.collection
+        arm_data = bpy.data.armatures.new(f"{name}_rig")
+        created.append(arm_data)
+        arm = bpy.data.objects.new(f"{name}_rig", arm_data)
+        created.append(arm)
+        collection.objects.link(arm)
+        arm.matrix_world = source.matrix_world.copy()
+        arm.show_in_front = True
+
+        obj = bpy.data.objects.new(f"{name}_skinned", mesh)
+        created.append(obj)
+        collection.objects.link(obj)
+        obj.parent = arm
+        obj.matrix_parent_inverse = Matrix.Identity(4)
+        obj.matrix_basis = Matrix.Identity(4)
+        if mesh.shape_keys:
+            obj.shape_key_clear()
+
+        xs = [p[c] for p in skinned.rest for c in range(3)]
+        lo = [min(xs[c::3]) for c in range(3)]
+        hi = [max(xs[c::3]) for c in range(3)]
+        diag = sum((h - l) ** 2 for h, l in zip(hi, lo)) ** 0.5 or 1.0
+        names = _edit_bones(context, arm, skinned, 0.05 * diag)
+
+        groups = [obj.vertex_groups.new(name=n) for n in names]
+        for i, influences in enumerate(skinned.influences):
+            for j, w in influences:
+                groups[j].add([i], w, "REPLACE")
+        modifier = obj.modifiers.new("skinfit", "ARMATURE")
+        modifier.object = arm
+
+        action = bpy.data.actions.new(f"{name}_skinfit")
+        created.append(action)
+        arm.animation_data_create()
+        arm.animation_data.action = action
+        rest = [arm_data.bones[n].matrix_local.copy() for n in names]
+        rest_inv = [r.inverted() for r in rest]
+        # the rest of each bone relative to its parent's, inverted: (R_parent⁻¹ R_j)⁻¹
+        offset_inv = [
+            (rest_inv[p] @ rest[j]).inverted() if p >= 0 else rest_inv[j]
+            for j, p in enumerate(skinned.joint_parents)
+        ]
+        frames = [frame_of(t) for t in skinned.times]
+        tracks = [([], [], []) for _ in names]
+        for k in range(len(skinned.times)):
+            posed = [skinned.skin_matrix(k, j) @ rest[j] for j in range(len(names))]
+            for j, p in enumerate(skinned.joint_parents):
+                local = offset_inv[j] @ (posed[p].inverted() @ posed[j] if p >= 0 else posed[j])
+                loc, rot, scale = local.decompose()
+                rotations = tracks[j][1]
+                if rotations and rotations[-1].dot(rot) < 0:
+                    rot.negate()  # the nearer of ±q, so that keys interpolate the short way
+                tracks[j][0].append(loc)
+                rotations.append(rot)
+                tracks[j][2].append(scale)
+        for n, (locs, rots, scales) in zip(names, tracks):
+            base = f'pose.bones["{bpy.utils.escape_identifier(n)}"]'
+            for c in range(3):
+                _keys(_fcurve(action, arm, base + ".location", c, n), frames, [v[c] for v in locs])
+            for c in range(4):
+                _keys(
+                    _fcurve(action, arm, base + ".rotation_quaternion", c, n),
+                    frames,
+                    [q[c] for q in rots],
+                )
+            if any(abs(s[c] - 1.0) > 1e-6 for s in scales for c in range(3)):
+                for c in range(3):
+                    _keys(_fcurve(action, arm, base + ".scale", c, n), frames, [s[c] for s in scales])
+        return arm, obj, action
+    except BaseException:
+        for block in reversed(created):
+            collection_of = {
+                bpy.types.Object: bpy.data.objects,
+                bpy.types.Armature: bpy.data.armatures,
+                bpy.types.Action: bpy.data.actions,
+            }
+            for kind, store in collection_of.items():
+                if isinstance(block, kind):
+                    store.remove(block)
+        raise

@@ -1,0 +1,151 @@
+"""Runs `skinfit compress` as a child process and follows its progress.
+
+skinfit with `-v` prints each phase (`skinfit: fitting …`) and every solver iteration
+(`skinfit:   linear iteration 3: decrease 1.7e-1, ERMS 1.34`) on stderr; a failure ends with
+one line `skinfit: error: …` and exit status 2 (bad input) or 1 (internal).
+"""
+
+import os
+import re
+import shutil
+import subprocess
+import threading
+
+_ITERATION = re.compile(r"^skinfit:\s+(linear|lbfgs)\s+iteration\s+(\d+):.*ERMS\s+([0-9.eE+-]+)")
+
+
+class BinaryError(Exception):
+    """The skinfit binary cannot be found or run."""
+
+
+def find_binary(setting):
+    """The absolute path of the skinfit binary: `setting` when given, else `skinfit` on PATH."""
+    if not setting:
+        found = shutil.which("skinfit")
+        if not found:
+            raise BinaryError(
+                "skinfit binary not found on PATH: set its path in the add-on's preferences"
+            )
+        return found
+    path = os.path.abspath(os.path.expanduser(setting))
+    if not os.path.isfile(path):
+        raise BinaryError(f"skinfit binary not found: '{path}' does not exist")
+    if not os.access(path, os.X_OK):
+        raise BinaryError(f"skinfit binary '{path}' is not executable")
+    return path
+
+
+def compress_args(binary, pc2, obj, glb, report, options):
+    """The command line for `options` (a mapping with the operator's settings)."""
+    bones = options["bones"]
+    args = [
+        binary, "compress", pc2, glb,
+        "--mesh", obj,
+        "--report", report,
+        "--bones", str(bones),
+        "--max-influences", str(min(options["max_influences"], bones)),
+        "--method", options["method"],
+        "--iterations", str(options["iterations"]),
+        "--lbfgs-iterations", str(options["lbfgs_iterations"]),
+        "--seed", str(options["seed"]),
+        "--fps", repr(float(options["fps"])),
+        "--force", "-v",
+    ]
+    if options["smooth"] > 0:
+        args += ["--smooth", repr(float(options["smooth"]))]
+    return args
+
+
+class Job:
+    """A running `skinfit compress`, its output collected by two reader threads."""
+
+    def __init__(self, args, options):
+        self.args = args
+        budget = {"linear": options["iterations"], "lbfgs": options["lbfgs_iterations"]}
+        self._budget = budget
+        self._phases = ["linear", "lbfgs"] if options["method"] == "both" else [options["method"]]
+        if options["method"] == "both" and options["smooth"] > 0:
+            self._phases = ["linear"]  # --smooth is linear only: skinfit skips L-BFGS
+        self.stdout, self.stderr = [], []
+        self.phase, self.iteration, self.erms = None, 0, None
+        try:
+            self.process = subprocess.Popen(
+                args,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+                errors="replace",
+            )
+        except OSError as e:
+            raise BinaryError(f"cannot run skinfit '{args[0]}': {e.strerror or e}") from e
+        self._threads = [
+            threading.Thread(target=self._read, args=(self.process.stdout, self.stdout), daemon=True),
+            threading.Thread(target=self._read, args=(self.process.stderr, self.stderr), daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+
+    def _read(self, stream, lines):
+        for line in stream:
+            line = line.rstrip("\n")
+            lines.append(line)
+            m = _ITERATION.match(line)
+            if m:
+                self.phase = m.group(1)
+                self.iteration = int(m.group(2))
+                self.erms = float(m.group(3))
+            elif line.startswith("skinfit: ") and not line.startswith("skinfit:  "):
+                self.status = line[len("skinfit: "):]
+
+    status = "starting"
+
+    def poll(self):
+        """The exit status, or None while running (output fully read once it is not None)."""
+        rc = self.process.poll()
+        if rc is not None:
+            for t in self._threads:
+                t.join()
+        return rc
+
+    def wait(self, timeout=None):
+        self.process.wait(timeout)
+        return self.poll()
+
+    def fraction(self):
+        """A rough share of the work done: iterations against their caps, phase by phase."""
+        if self.phase is None:
+            return 0.0
+        total = sum(self._budget[p] for p in self._phases)
+        done = 0
+        for p in self._phases:
+            if p == self.phase:
+                done += min(self.iteration, self._budget[p])
+                break
+            done += self._budget[p]
+        return min(0.99, done / max(total, 1))
+
+    def text(self):
+        """One line for the status bar."""
+        if self.phase is not None and self.status.startswith("fitting"):
+            return f"skinfit: {self.phase} iteration {self.iteration}, ERMS {self.erms:.4f}  (Esc to cancel)"
+        return f"skinfit: {self.status}  (Esc to cancel)"
+
+    def error_message(self):
+        """skinfit's one-line message (or the end of its output) for a failed run."""
+        for line in reversed(self.stderr):
+            if line.startswith("skinfit: error: "):
+                return line[len("skinfit: error: "):]
+        tail = [l for l in self.stderr if l.strip()][-3:]
+        rc = self.process.returncode
+        return f"skinfit exited with status {rc}" + (": " + " | ".join(tail) if tail else "")
+
+    def cancel(self):
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(5)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self.poll()
