@@ -26,7 +26,10 @@ def _rest_matrix(inverse_bind):
 def _fcurve(action, owner, path, index, group):
     """An F-curve of `action` for `owner`; Blender 4.4+ keeps F-curves in action slots."""
     if hasattr(action, "fcurve_ensure_for_datablock"):
-        return action.fcurve_ensure_for_datablock(owner, path, index=index, group_name=group)
+        try:
+            return action.fcurve_ensure_for_datablock(owner, path, index=index, group_name=group)
+        except TypeError:  # 4.4 and 4.5 take no group name
+            return action.fcurve_ensure_for_datablock(owner, path, index=index)
     return action.fcurves.new(path, index=index, action_group=group)
 
 
