@@ -94,17 +94,19 @@ class SkinfitSettings(bpy.types.PropertyGroup):
     __annotations__ = _option_properties(skip_save=False)
 
 
-def _draw_options(layout, data):
+def _draw_options(layout, data, scene):
     col = layout.column()
     col.prop(data, "bones")
     col.prop(data, "max_influences")
     col.prop(data, "method")
     col.prop(data, "smooth")
     col.prop(data, "use_scene_range")
-    sub = col.column(align=True)
-    sub.enabled = not data.use_scene_range
-    sub.prop(data, "frame_start")
-    sub.prop(data, "frame_end")
+    if data.use_scene_range:
+        col.label(text=f"Frames {scene.frame_start}–{scene.frame_end}")
+    else:
+        sub = col.column(align=True)
+        sub.prop(data, "frame_start")
+        sub.prop(data, "frame_end")
     col.separator()
     col.prop(data, "iterations")
     col.prop(data, "lbfgs_iterations")
@@ -138,7 +140,7 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
         return True
 
     def draw(self, context):
-        _draw_options(self.layout, self)
+        _draw_options(self.layout, self, context.scene)
 
     # -- entry points -------------------------------------------------------------------
 
@@ -153,7 +155,9 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
         if self.dialog:
             # confirmed in the dialog: run in the background like a click in the sidebar
             values = {k: getattr(self, k) for k in _OPTIONS}
-            return bpy.ops.object.skinfit_convert("INVOKE_DEFAULT", **values)
+            result = bpy.ops.object.skinfit_convert("INVOKE_DEFAULT", **values)
+            # the run that carries on (and makes the undo step) is that one
+            return {"FINISHED"} if result == {"FINISHED"} else {"CANCELLED"}
         return self._start(context, modal=False)
 
     def modal(self, context, event):
@@ -288,6 +292,8 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
             obj = bpy.data.objects.get(self._object_name)
             if obj is None:
                 raise SkinfitError(f"'{self._object_name}' was removed while skinfit ran")
+            if context.mode != "OBJECT":  # the user may have switched while skinfit ran
+                bpy.ops.object.mode_set(mode="OBJECT")
             mesh = _rest_mesh(context, obj, self._start_frame)
             _check_rest(mesh, skinned)
             start, fps = self._start_frame, self._fps
@@ -379,16 +385,25 @@ class VIEW3D_PT_skinfit(bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         obj = context.active_object
-        _draw_options(layout, context.scene.skinfit)
+        _draw_options(layout, context.scene.skinfit, context.scene)
         row = layout.row()
         row.scale_y = 1.4
         row.enabled = obj is not None and obj.type == "MESH"
         row.operator(OBJECT_OT_skinfit_convert.bl_idname, icon="ARMATURE_DATA")
         if obj is not None and "skinfit_erms" in obj:
             box = layout.box()
-            box.label(text=f"From '{obj.get('skinfit_source', '')}': {obj['skinfit_bones']} bones, {obj['skinfit_frames']} frames")
-            box.label(text=f"ERMS {obj['skinfit_erms']:.4g}   DisPer {obj['skinfit_disper']:.4g} %")
-            box.label(text=f"max {obj['skinfit_max']:.4g}   RMS/diag {obj['skinfit_erms_diag']:.4g} ‰")
+            box.label(text=f"From '{obj.get('skinfit_source', '')}'")
+            rows = (
+                ("Bones, frames", f"{obj['skinfit_bones']}, {obj['skinfit_frames']}"),
+                ("ERMS", f"{obj['skinfit_erms']:.4g}"),
+                ("DisPer", f"{obj['skinfit_disper']:.4g} %"),
+                ("Max error", f"{obj['skinfit_max']:.4g}"),
+                ("RMS / diagonal", f"{obj['skinfit_erms_diag']:.4g} ‰"),
+            )
+            for name, value in rows:
+                split = box.split(factor=0.55)
+                split.label(text=name)
+                split.label(text=value)
 
 
 def _menu(self, context):

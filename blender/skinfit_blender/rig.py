@@ -91,12 +91,13 @@ def build(context, source, mesh, skinned, frame_of, name):
         obj.matrix_basis = Matrix.Identity(4)
         if mesh.shape_keys:
             obj.shape_key_clear()
+        obj.vertex_groups.clear()  # the source's own groups (names are kept on the mesh)
 
         xs = [p[c] for p in skinned.rest for c in range(3)]
         lo = [min(xs[c::3]) for c in range(3)]
         hi = [max(xs[c::3]) for c in range(3)]
         diag = sum((h - l) ** 2 for h, l in zip(hi, lo)) ** 0.5 or 1.0
-        names = _edit_bones(context, arm, skinned, 0.05 * diag)
+        names = _edit_bones(context, arm, skinned, 0.1 * diag)
 
         groups = [obj.vertex_groups.new(name=n) for n in names]
         for i, influences in enumerate(skinned.influences):
