@@ -23,6 +23,7 @@ for name in ("--obj", "--pc2", "--binary", "--dir", "--png"):
     parser.add_argument(name)
 parser.add_argument("--zip", required=True)
 parser.add_argument("--bones", type=int, default=20)
+parser.add_argument("--running", action="store_true", help="shoot the whole window while a conversion runs")
 A = parser.parse_args(argv)
 
 
@@ -108,20 +109,34 @@ def shoot():
         bpy.data.objects["horse_rig"].select_set(True)
 
     def tab():
-        if hasattr(bpy.types.Region, "active_panel_category"):
-            return None
-        click_sidebar_tab()
-        return None
+        if "active_panel_category" not in bpy.types.Region.bl_rna.properties:
+            click_sidebar_tab()
+
+    def run():
+        window, area, region = view3d()
+        with bpy.context.temp_override(window=window, area=area, region=region):
+            bpy.ops.object.skinfit_convert("INVOKE_DEFAULT")
 
     def shot():
         window, area, region = view3d()
         with bpy.context.temp_override(window=window, area=area, region=region):
-            bpy.ops.screen.screenshot_area(filepath=A.png)
+            if A.running:
+                bpy.ops.screen.screenshot(filepath=A.png)
+            else:
+                bpy.ops.screen.screenshot_area(filepath=A.png)
         print("wrote", A.png, flush=True)
+        if A.running:  # Esc: the add-on stops skinfit
+            for value in ("PRESS", "RELEASE"):
+                window.event_simulate(type="ESC", value=value)
+
+    def quit():
         bpy.ops.wm.quit_blender()
 
     bpy.app.timers.register(tab, first_interval=1.0)
-    bpy.app.timers.register(shot, first_interval=3.0)
+    if A.running:
+        bpy.app.timers.register(run, first_interval=2.0)
+    bpy.app.timers.register(shot, first_interval=8.0 if A.running else 3.0)
+    bpy.app.timers.register(quit, first_interval=10.0 if A.running else 4.0)
 
 
 if A.mode == "build":

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The README's screenshots (docs/blender-panel.png, docs/blender-converted.png): Blender's UI
+# The README's screenshots (docs/blender-panel.png, -running.png, -converted.png): Blender's UI
 # under Xvfb on horse-gallop from ../shared/data/meshseq. Usage: blender/screenshots.sh [SKINFIT]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -17,3 +17,6 @@ for scene in panel converted; do
         --python blender/screenshots.py -- shoot --zip "$work/skinfit_blender.zip" \
         --png "$PWD/docs/blender-$scene.png" | grep -E "^(wrote|Error)"
 done
+xvfb-run -a -s "-screen 0 1600x1000x24" blender --enable-event-simulate "$work/panel.blend" \
+    --python blender/screenshots.py -- shoot --zip "$work/skinfit_blender.zip" --binary "$binary" \
+    --running --png "$PWD/docs/blender-running.png" | grep -E "^(wrote|Error|Info)"

@@ -34,7 +34,7 @@ def main():
         bpy.data.objects.remove(o)
 
     with open(a.pc2, "rb") as f:
-        _, _, points, start, rate, samples = struct.unpack("<12siiffi", f.read(32))
+        _, _, points, start, _rate, samples = struct.unpack("<12siiffi", f.read(32))
         frames = [struct.unpack(f"<{3 * points}f", f.read(12 * points)) for _ in range(samples)]
     # no axis conversion: Blender sees the file's coordinates, as the command line does
     if hasattr(bpy.ops.wm, "obj_import"):
@@ -78,8 +78,10 @@ def main():
     conv = bpy.data.objects[f"{obj.name}_skinned"]
     measured = erms(frames, conv)
     print(f"RESULT vertices {points} frames {samples} bones {a.bones} method {a.method}")
-    print(f"RESULT skinfit_erms {conv['skinfit_erms']:.6f} skinfit_erms_diag {conv['skinfit_erms_diag']:.6f} "
-          f"skinfit_disper {conv['skinfit_disper']:.6f}")
+    print(
+        f"RESULT skinfit_erms {conv['skinfit_erms']:.6f} skinfit_erms_diag {conv['skinfit_erms_diag']:.6f} "
+        f"skinfit_disper {conv['skinfit_disper']:.6f}"
+    )
     print(f"RESULT blender_erms {measured:.6f}")
     print(f"RESULT operator_seconds {seconds:.2f}")
 

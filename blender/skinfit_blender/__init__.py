@@ -36,8 +36,16 @@ _METHODS = [
 ]
 # the options the command line takes, with its defaults
 _OPTIONS = (
-    "bones", "max_influences", "method", "smooth", "use_scene_range", "frame_start",
-    "frame_end", "iterations", "lbfgs_iterations", "seed",
+    "bones",
+    "max_influences",
+    "method",
+    "smooth",
+    "use_scene_range",
+    "frame_start",
+    "frame_end",
+    "iterations",
+    "lbfgs_iterations",
+    "seed",
 )
 # the error figures of skinfit's report kept on the converted objects
 _FIGURES = ("erms", "disper", "max_avg_dist", "max", "rms", "erms_diag")
@@ -47,28 +55,47 @@ def _option_properties(skip_save):
     """Annotations for the conversion options (shared by the operator and the scene settings)."""
     opts = {"options": {"SKIP_SAVE"}} if skip_save else {}
     return {
-        "bones": IntProperty(name="Bones", description="Number of bones (--bones)", default=16, min=1, soft_max=200, **opts),
+        "bones": IntProperty(
+            name="Bones", description="Number of bones (--bones)", default=16, min=1, soft_max=200, **opts
+        ),
         "max_influences": IntProperty(
             name="Influences",
             description="Bones per vertex (--max-influences); most engines read 4",
-            default=4, min=1, max=8, **opts,
+            default=4,
+            min=1,
+            max=8,
+            **opts,
         ),
         "method": EnumProperty(name="Method", items=_METHODS, default="both", **opts),
         "smooth": FloatProperty(
             name="Smoothness",
             description="Laplacian weight smoothness over mesh neighbours (--smooth; linear method only)",
-            default=0.0, min=0.0, soft_max=1.0, precision=4, **opts,
+            default=0.0,
+            min=0.0,
+            soft_max=1.0,
+            precision=4,
+            **opts,
         ),
         "use_scene_range": BoolProperty(
             name="Scene Frame Range", description="Convert the scene's frame range", default=True, **opts
         ),
-        "frame_start": IntProperty(name="Start", description="First frame (also the rest pose)", default=1, **opts),
+        "frame_start": IntProperty(
+            name="Start", description="First frame (also the rest pose)", default=1, **opts
+        ),
         "frame_end": IntProperty(name="End", description="Last frame", default=250, **opts),
         "iterations": IntProperty(
-            name="Linear Iterations", description="Cap of the linear method (--iterations)", default=30, min=1, **opts
+            name="Linear Iterations",
+            description="Cap of the linear method (--iterations)",
+            default=30,
+            min=1,
+            **opts,
         ),
         "lbfgs_iterations": IntProperty(
-            name="L-BFGS Iterations", description="Cap of L-BFGS (--lbfgs-iterations)", default=300, min=1, **opts
+            name="L-BFGS Iterations",
+            description="Cap of L-BFGS (--lbfgs-iterations)",
+            default=300,
+            min=1,
+            **opts,
         ),
         "seed": IntProperty(name="Seed", description="Random seed (--seed)", default=0, min=0, **opts),
     }
@@ -224,22 +251,33 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
             wm.progress_begin(0, 1000)
             try:
                 positions, faces = export.sample_frames(
-                    context, obj, frames,
+                    context,
+                    obj,
+                    frames,
                     lambda k, n: wm.progress_update(int(100 * k / n)),
                 )
             finally:
                 if not modal:
                     wm.progress_end()
             self._tmp = tempfile.mkdtemp(prefix="skinfit-blender-")
-            paths = {k: os.path.join(self._tmp, f) for k, f in
-                     (("pc2", "frames.pc2"), ("obj", "rest.obj"), ("glb", "skinned.glb"), ("report", "report.json"))}
+            paths = {
+                k: os.path.join(self._tmp, f)
+                for k, f in (
+                    ("pc2", "frames.pc2"),
+                    ("obj", "rest.obj"),
+                    ("glb", "skinned.glb"),
+                    ("report", "report.json"),
+                )
+            }
             self._paths = paths
             export.write_pc2(paths["pc2"], positions, float(start))
             export.write_obj(paths["obj"], positions[0], faces)
             self._exported = time.monotonic() - self._started
             options = {k: getattr(self, k) for k in _OPTIONS}
             options["fps"] = self._fps
-            args = runner.compress_args(binary, paths["pc2"], paths["obj"], paths["glb"], paths["report"], options)
+            args = runner.compress_args(
+                binary, paths["pc2"], paths["obj"], paths["glb"], paths["report"], options
+            )
             self._job = runner.Job(args, options)
         except (SkinfitError, runner.BinaryError, export.ExportError) as e:
             return self._fail(context, str(e), modal)
@@ -297,10 +335,12 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
             mesh = _rest_mesh(context, obj, self._start_frame)
             _check_rest(mesh, skinned)
             start, fps = self._start_frame, self._fps
+
             def frame_of(t):
                 f = start + t * fps
                 return float(round(f)) if abs(f - round(f)) < 1e-3 else f
-            arm, skinned_obj, action = rig.build(context, obj, mesh, skinned, frame_of, obj.name)
+
+            arm, skinned_obj, _action = rig.build(context, obj, mesh, skinned, frame_of, obj.name)
         except (SkinfitError, glb.GlbError, OSError, ValueError, KeyError) as e:
             if mesh is not None:
                 bpy.data.meshes.remove(mesh)
@@ -369,9 +409,7 @@ def _check_rest(mesh, skinned):
         raise SkinfitError(
             f"skinfit's output has {len(skinned.rest)} vertices, the mesh {len(mesh.vertices)}"
         )
-    worst = max(
-        max(abs(a - b) for a, b in zip(v.co, p)) for v, p in zip(mesh.vertices, skinned.rest)
-    )
+    worst = max(max(abs(a - b) for a, b in zip(v.co, p)) for v, p in zip(mesh.vertices, skinned.rest))
     if worst > 1e-4:
         raise SkinfitError(f"skinfit's rest pose differs from the mesh by {worst:.3g}")
 

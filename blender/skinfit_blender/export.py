@@ -71,8 +71,9 @@ def write_pc2(path, frames, start_frame, step=1.0):
     points = len(frames[0]) // 3
     with open(path, "wb") as f:
         f.write(struct.pack("<12siiffi", b"POINTCACHE2\0", 1, points, start_frame, step, len(frames)))
-        for co in frames:
-            f.write(array("f", co).tobytes())  # native order: little endian on Blender's platforms
+        f.writelines(
+            array("f", co).tobytes() for co in frames
+        )  # native order: little endian on Blender's platforms
 
 
 def write_obj(path, positions, faces):

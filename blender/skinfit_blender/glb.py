@@ -115,8 +115,10 @@ def _sample(times, values, interpolation, t, rotation):
     """A sampler's value at time t (LINEAR: lerp, or nlerp for rotations; STEP; CUBICSPLINE
     evaluated as Hermite splines)."""
     cubic = interpolation == "CUBICSPLINE"
+
     def value(k):
         return values[3 * k + 1] if cubic else values[k]
+
     if t <= times[0]:
         return value(0)
     if t >= times[-1]:
@@ -138,8 +140,7 @@ def _sample(times, values, interpolation, t, rotation):
         u2, u3 = u * u, u * u * u
         h = (2 * u3 - 3 * u2 + 1, dt * (u3 - 2 * u2 + u), -2 * u3 + 3 * u2, dt * (u3 - u2))
         out = tuple(
-            h[0] * a[i] + h[1] * out_tangent[i] + h[2] * b[i] + h[3] * in_tangent[i]
-            for i in range(len(a))
+            h[0] * a[i] + h[1] * out_tangent[i] + h[2] * b[i] + h[3] * in_tangent[i] for i in range(len(a))
         )
     else:
         if rotation and sum(x * y for x, y in zip(a, b)) < 0:
@@ -149,6 +150,16 @@ def _sample(times, values, interpolation, t, rotation):
         norm = sum(x * x for x in out) ** 0.5 or 1.0
         out = tuple(x / norm for x in out)
     return out
+
+
+def _local_at(node, n, channels, t):
+    """Node n's local matrix at time t, its animated paths sampled from `channels`."""
+    animated = {}
+    for path in ("translation", "rotation", "scale"):
+        if (n, path) in channels:
+            times, values, interp = channels[(n, path)]
+            animated[path] = _sample(times, values, interp, t, path == "rotation")
+    return _node_matrix(node, **animated)
 
 
 class SkinnedMesh:
@@ -232,20 +243,13 @@ class SkinnedMesh:
         self.world = []
         for t in self.times:
             local = {}
-            def local_matrix(n):
-                if n not in local:
-                    animated = {}
-                    for path in ("translation", "rotation", "scale"):
-                        if (n, path) in channels:
-                            times, values, interp = channels[(n, path)]
-                            animated[path] = _sample(times, values, interp, t, path == "rotation")
-                    local[n] = _node_matrix(nodes[n], **animated)
-                return local[n]
             frame = []
             for chain in chains:
                 g = Matrix.Identity(4)
                 for n in chain:
-                    g = g @ local_matrix(n)
+                    if n not in local:
+                        local[n] = _local_at(nodes[n], n, channels, t)
+                    g = g @ local[n]
                 frame.append(g)
             self.world.append(frame)
 

@@ -23,9 +23,7 @@ def find_binary(setting):
     if not setting:
         found = shutil.which("skinfit")
         if not found:
-            raise BinaryError(
-                "skinfit binary not found on PATH: set its path in the add-on's preferences"
-            )
+            raise BinaryError("skinfit binary not found on PATH: set its path in the add-on's preferences")
         return found
     path = os.path.abspath(os.path.expanduser(setting))
     if not os.path.isfile(path):
@@ -39,17 +37,30 @@ def compress_args(binary, pc2, obj, glb, report, options):
     """The command line for `options` (a mapping with the operator's settings)."""
     bones = options["bones"]
     args = [
-        binary, "compress", pc2, glb,
-        "--mesh", obj,
-        "--report", report,
-        "--bones", str(bones),
-        "--max-influences", str(min(options["max_influences"], bones)),
-        "--method", options["method"],
-        "--iterations", str(options["iterations"]),
-        "--lbfgs-iterations", str(options["lbfgs_iterations"]),
-        "--seed", str(options["seed"]),
-        "--fps", repr(float(options["fps"])),
-        "--force", "-v",
+        binary,
+        "compress",
+        pc2,
+        glb,
+        "--mesh",
+        obj,
+        "--report",
+        report,
+        "--bones",
+        str(bones),
+        "--max-influences",
+        str(min(options["max_influences"], bones)),
+        "--method",
+        options["method"],
+        "--iterations",
+        str(options["iterations"]),
+        "--lbfgs-iterations",
+        str(options["lbfgs_iterations"]),
+        "--seed",
+        str(options["seed"]),
+        "--fps",
+        repr(float(options["fps"])),
+        "--force",
+        "-v",
     ]
     if options["smooth"] > 0:
         args += ["--smooth", repr(float(options["smooth"]))]
@@ -96,7 +107,7 @@ class Job:
                 self.iteration = int(m.group(2))
                 self.erms = float(m.group(3))
             elif line.startswith("skinfit: ") and not line.startswith("skinfit:  "):
-                self.status = line[len("skinfit: "):]
+                self.status = line[len("skinfit: ") :]
 
     status = "starting"
 
@@ -128,14 +139,17 @@ class Job:
     def text(self):
         """One line for the status bar."""
         if self.phase is not None and self.status.startswith("fitting"):
-            return f"skinfit: {self.phase} iteration {self.iteration}, ERMS {self.erms:.4f}  (Esc to cancel)"
+            return (
+                f"skinfit: {self.phase} iteration {self.iteration}, ERMS {self.erms:.4f}, "
+                f"about {100 * self.fraction():.0f} % of the iteration caps  (Esc to cancel)"
+            )
         return f"skinfit: {self.status}  (Esc to cancel)"
 
     def error_message(self):
         """skinfit's one-line message (or the end of its output) for a failed run."""
         for line in reversed(self.stderr):
             if line.startswith("skinfit: error: "):
-                return line[len("skinfit: error: "):]
+                return line[len("skinfit: error: ") :]
         tail = [l for l in self.stderr if l.strip()][-3:]
         rc = self.process.returncode
         return f"skinfit exited with status {rc}" + (": " + " | ".join(tail) if tail else "")

@@ -8,8 +8,14 @@ import bpy
 
 def clear_scene():
     """An empty scene (read_factory_settings would also reset the add-on preferences)."""
-    for store in (bpy.data.objects, bpy.data.meshes, bpy.data.armatures, bpy.data.actions,
-                  bpy.data.cameras, bpy.data.materials):
+    for store in (
+        bpy.data.objects,
+        bpy.data.meshes,
+        bpy.data.armatures,
+        bpy.data.actions,
+        bpy.data.cameras,
+        bpy.data.materials,
+    ):
         for block in list(store):
             store.remove(block)
     scene = bpy.context.scene

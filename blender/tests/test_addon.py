@@ -3,22 +3,24 @@
     blender -b --factory-startup --python-exit-code 1 --python blender/tests/test_addon.py -- \
         --binary target/release/skinfit --zip target/skinfit_blender.zip
 
-Installs the zip, then on two animations built here — shape keys on a sphere, and a Simple
+Installs the zip, then on two animations built by samples.py — shape keys on a sphere, and a Simple
 Deform modifier with a keyed angle on a moved, rotated tube — converts the mesh and checks that
 the converted object's evaluated vertices over the frame range are the original's up to the
 error skinfit reported (E_RMS of Blender's own evaluation within 1 % of skinfit's), and that the
-rig is what the add-on promises. Then a bad binary path, a non-mesh object, a one-frame range and
+rig is what the add-on promises; that the rig of a skinned glTF with a bone hierarchy (the shipped
+RiggedSimple) plays its skin. Then a bad binary path, a non-mesh object, a one-frame range and
 an input skinfit itself refuses: each a Blender error report and the scene unchanged.
 """
 
 import argparse
+import math
 import os
 import sys
 
 import bpy
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from samples import clear_scene, erms, modifier_sample, motion, shape_key_sample, world_positions  # noqa: E402
+from samples import clear_scene, erms, modifier_sample, motion, shape_key_sample, world_positions
 
 ADDON = "skinfit_blender"
 
@@ -55,30 +57,46 @@ def convert_and_check(obj, bones):
     arm = bpy.data.objects[f"{obj.name}_rig"]
     conv = bpy.data.objects[f"{obj.name}_skinned"]
     check(new == {arm.name, conv.name}, f"{obj.name}: two new objects, the rig and the skinned mesh")
-    check(arm.type == "ARMATURE" and len(arm.data.bones) == bones, f"{obj.name}: an armature with {bones} bones")
+    check(
+        arm.type == "ARMATURE" and len(arm.data.bones) == bones, f"{obj.name}: an armature with {bones} bones"
+    )
     check(len(conv.vertex_groups) == bones, f"{obj.name}: one vertex group per bone")
     mods = [m for m in conv.modifiers]
-    check(len(mods) == 1 and mods[0].type == "ARMATURE" and mods[0].object == arm,
-          f"{obj.name}: the copy has just an Armature modifier on the rig")
+    check(
+        len(mods) == 1 and mods[0].type == "ARMATURE" and mods[0].object == arm,
+        f"{obj.name}: the copy has just an Armature modifier on the rig",
+    )
     check(conv.data.shape_keys is None, f"{obj.name}: the copy has no shape keys")
     action = arm.animation_data.action
-    check(action is not None and action.frame_range[:] == (frames[0], frames[-1]),
-          f"{obj.name}: the rig's action spans frames {frames[0]}–{frames[-1]}")
+    check(
+        action is not None and action.frame_range[:] == (frames[0], frames[-1]),
+        f"{obj.name}: the rig's action spans frames {frames[0]}–{frames[-1]}",
+    )
     check(obj.hide_get() and obj.name in bpy.data.objects, f"{obj.name}: the original is kept, hidden")
     check(scene.frame_current == frame_before, f"{obj.name}: the current frame is restored")
-    check(len(obj.modifiers) + (1 if obj.data.shape_keys else 0) >= 1, f"{obj.name}: the original keeps its animation")
+    check(
+        len(obj.modifiers) + (1 if obj.data.shape_keys else 0) >= 1,
+        f"{obj.name}: the original keeps its animation",
+    )
     gap = max(abs(x - y) for ra, rb in zip(conv.matrix_world, obj.matrix_world) for x, y in zip(ra, rb))
     check(gap < 1e-6, f"{obj.name}: the copy sits where the original does")
     reported = conv["skinfit_erms"]
     after = world_positions(conv, frames)
     measured = erms(before, after)
     moved = motion(before)
-    print(f"{obj.name}: N {len(before[0])}, P {len(frames)}, B {bones}: motion {moved:.4f}, "
-          f"skinfit ERMS {reported:.6f}, Blender ERMS {measured:.6f} "
-          f"({100 * (measured - reported) / reported:+.3f} %)")
-    check(reported < 0.25 * moved, f"{obj.name}: the skin explains the motion (ERMS {reported:.4f} < ¼ of {moved:.4f})")
-    check(abs(measured - reported) <= 0.01 * reported,
-          f"{obj.name}: Blender's ERMS {measured:.6f} within 1 % of skinfit's {reported:.6f}")
+    print(
+        f"{obj.name}: N {len(before[0])}, P {len(frames)}, B {bones}: motion {moved:.4f}, "
+        f"skinfit ERMS {reported:.6f}, Blender ERMS {measured:.6f} "
+        f"({100 * (measured - reported) / reported:+.3f} %)"
+    )
+    check(
+        reported < 0.25 * moved,
+        f"{obj.name}: the skin explains the motion (ERMS {reported:.4f} < ¼ of {moved:.4f})",
+    )
+    check(
+        abs(measured - reported) <= 0.01 * reported,
+        f"{obj.name}: Blender's ERMS {measured:.6f} within 1 % of skinfit's {reported:.6f}",
+    )
     # the original is untouched: the same positions as before the conversion
     obj.hide_set(False)
     again = world_positions(obj, frames)
@@ -86,16 +104,57 @@ def convert_and_check(obj, bones):
     return measured, reported
 
 
+def hierarchy_check():
+    """The rig of a skinned glTF with a bone hierarchy and rotated bind poses (the shipped
+    RiggedSimple, 2 joints, not skinfit's output): Blender's Armature modifier against the
+    file's skin, v' = Σ_j w_j S_j v / Σ_j w_j, at every key time."""
+    from mathutils import Vector
+    from skinfit_blender import glb, rig
+
+    path = os.path.join(os.path.dirname(__file__), "..", "..", "samples", "RiggedSimple", "RiggedSimple.glb")
+    skinned = glb.SkinnedMesh(glb.Glb.read(path))
+    check(skinned.joint_parents == [-1, 0], "RiggedSimple: the second joint is the first's child")
+    clear_scene()
+    mesh = bpy.data.meshes.new("RiggedSimple")
+    mesh.from_pydata([tuple(p) for p in skinned.rest], [], [])
+    source = bpy.data.objects.new("source", bpy.data.meshes.new("empty"))
+    bpy.context.scene.collection.objects.link(source)
+    fps = bpy.context.scene.render.fps
+    arm, obj, _ = rig.build(bpy.context, source, mesh, skinned, lambda t: t * fps, "RiggedSimple")
+    check(arm.data.bones[1].parent == arm.data.bones[0], "RiggedSimple: the bones keep the hierarchy")
+    worst, extent = 0.0, 0.0
+    for k, t in enumerate(skinned.times):
+        frame = t * fps
+        bpy.context.scene.frame_set(math.floor(frame), subframe=frame - math.floor(frame))
+        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        posed = ev.to_mesh()
+        for v, p, influences in zip(posed.vertices, skinned.rest, skinned.influences):
+            rest = Vector(p).to_4d()
+            total = sum(w for _, w in influences)
+            want = sum((skinned.skin_matrix(k, j) @ rest * w for j, w in influences), Vector((0, 0, 0, 0)))
+            worst = max(worst, (v.co - want.to_3d() / total).length)
+            extent = max(extent, (v.co - Vector(p)).length)
+        ev.to_mesh_clear()
+    print(
+        f"RiggedSimple: {len(skinned.times)} key times, largest gap {worst:.3g} (vertices move up to {extent:.3g})"
+    )
+    check(extent > 0.5 and worst < 1e-4 * extent, "RiggedSimple: the armature plays the file's skin")
+
+
 def snapshot():
     """What an operator that fails must leave as it was."""
     scene = bpy.context.scene
     return {
-        "objects": sorted((o.name, o.type, o.hide_get(), tuple(o.matrix_world.col[3])) for o in bpy.data.objects),
+        "objects": sorted(
+            (o.name, o.type, o.hide_get(), tuple(o.matrix_world.col[3])) for o in bpy.data.objects
+        ),
         "meshes": sorted(bpy.data.meshes.keys()),
         "armatures": sorted(bpy.data.armatures.keys()),
         "actions": sorted(bpy.data.actions.keys()),
         "frame": scene.frame_current,
-        "active": bpy.context.view_layer.objects.active.name if bpy.context.view_layer.objects.active else None,
+        "active": bpy.context.view_layer.objects.active.name
+        if bpy.context.view_layer.objects.active
+        else None,
     }
 
 
@@ -121,6 +180,8 @@ def main():
     convert_and_check(shape_key_sample(), bones=6)
     clear_scene()
     convert_and_check(modifier_sample(), bones=8)
+
+    hierarchy_check()
 
     clear_scene()
     obj = shape_key_sample()

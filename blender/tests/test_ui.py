@@ -21,7 +21,7 @@ import traceback
 import bpy
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from samples import clear_scene, erms, modifier_sample, world_positions  # noqa: E402
+from samples import clear_scene, erms, modifier_sample, world_positions
 
 ADDON = "skinfit_blender"
 ARGS = dict(zip(sys.argv[sys.argv.index("--") + 1 :: 2], sys.argv[sys.argv.index("--") + 2 :: 2]))
@@ -110,7 +110,10 @@ def scenario():
     conv = bpy.data.objects[f"{obj.name}_skinned"]
     measured, reported = erms(before, world_positions(conv, frames)), conv["skinfit_erms"]
     print(f"{obj.name}: skinfit ERMS {reported:.6f}, Blender ERMS {measured:.6f}")
-    check(abs(measured - reported) <= 0.01 * reported, "the converted object matches skinfit's figure within 1 %")
+    check(
+        abs(measured - reported) <= 0.01 * reported,
+        "the converted object matches skinfit's figure within 1 %",
+    )
     check(obj.hide_get(), "the original is hidden")
 
     # 2. Esc while skinfit runs: stopped, nothing added, nothing left behind
