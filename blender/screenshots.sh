@@ -20,3 +20,6 @@ done
 xvfb-run -a -s "-screen 0 1600x1000x24" blender --enable-event-simulate "$work/panel.blend" \
     --python blender/screenshots.py -- shoot --zip "$work/skinfit_blender.zip" --binary "$binary" \
     --running --png "$PWD/docs/blender-running.png" | grep -E "^(wrote|Error|Info)"
+if command -v mogrify >/dev/null; then  # smaller files: 1200 px wide, 256 colours
+    mogrify -resize '1200x>' -strip -colors 256 docs/blender-panel.png docs/blender-running.png docs/blender-converted.png
+fi

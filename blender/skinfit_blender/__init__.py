@@ -125,7 +125,7 @@ def _draw_options(layout, data, scene):
     col = layout.column()
     col.prop(data, "bones")
     col.prop(data, "max_influences")
-    col.prop(data, "method")
+    col.prop(data, "method", text="")
     col.prop(data, "smooth")
     col.prop(data, "use_scene_range")
     if data.use_scene_range:
@@ -197,7 +197,8 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         if self._job.poll() is None:
-            context.window_manager.progress_update(int(1000 * self._job.fraction()))
+            # 0–100: writing the frames, 100–1000: skinfit's iterations
+            context.window_manager.progress_update(100 + int(900 * self._job.fraction()))
             _status(context, self._job.text())
             return {"PASS_THROUGH"}
         self._end_ui(context)
@@ -272,7 +273,6 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
             self._paths = paths
             export.write_pc2(paths["pc2"], positions, float(start))
             export.write_obj(paths["obj"], positions[0], faces)
-            self._exported = time.monotonic() - self._started
             options = {k: getattr(self, k) for k in _OPTIONS}
             options["fps"] = self._fps
             args = runner.compress_args(
