@@ -15,7 +15,7 @@ echo "== Blender $(blender --version 2>/dev/null | head -1 | cut -d' ' -f2): Mes
 BLENDER_USER_SCRIPTS="$work/scripts" BLENDER_USER_CONFIG="$work/config" \
     blender -b --factory-startup --python-exit-code 1 --python benches/blender/mesh_cache.py -- \
     --obj "$data/horse-gallop.obj" --pc2 "$data/horse-gallop.pc2" --binary "$binary" \
-    --zip "$work/skinfit_blender.zip" --bones "$bones" | grep -E "^(RESULT|Mesh Cache)"
+    --zip "$work/skinfit_blender.zip" --bones "$bones" | grep -E "^(RESULT|Mesh Cache|Info: skinfit)"
 echo "== command line"
 start=$(date +%s.%N)
 "$binary" compress "$data/horse-gallop.pc2" "$work/cli.glb" --mesh "$data/horse-gallop.obj" \

@@ -279,6 +279,7 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
                 binary, paths["pc2"], paths["obj"], paths["glb"], paths["report"], options
             )
             self._job = runner.Job(args, options)
+            self._exported = time.monotonic()
         except (SkinfitError, runner.BinaryError, export.ExportError) as e:
             return self._fail(context, str(e), modal)
         except Exception as e:  # never a traceback in the UI: one line, the details on the console
@@ -320,6 +321,7 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
         """Reads skinfit's output and builds the rig (skinfit has exited)."""
         job, paths = self._job, self._paths
         self._job = None
+        self._ran = time.monotonic()
         mesh = None
         try:
             if job.process.returncode != 0:
@@ -358,7 +360,12 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
         self._cleanup()
 
         err = report["error"]
-        seconds = time.monotonic() - self._started
+        now = time.monotonic()
+        seconds = now - self._started
+        steps = (
+            f"writing the frames {self._exported - self._started:.1f} s, skinfit "
+            f"{self._ran - self._exported:.1f} s, the rig {now - self._ran:.1f} s"
+        )
         for target in (skinned_obj, arm):
             for key in _FIGURES:
                 target[f"skinfit_{key}"] = float(err[key])
@@ -376,7 +383,7 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
             {"INFO"},
             f"skinfit: '{obj.name}' → {report['bones']} bones over {report['frames']} frames: "
             f"ERMS {err['erms']:.4g}, DisPer {err['disper']:.4g} %, max {err['max']:.4g}, "
-            f"RMS/diag {err['erms_diag']:.4g} ‰ ({seconds:.1f} s, skinfit {report['seconds']:.1f} s)",
+            f"RMS/diag {err['erms_diag']:.4g} ‰ ({seconds:.1f} s: {steps})",
         )
         return {"FINISHED"}
 
