@@ -145,13 +145,11 @@ def build(context, source, mesh, skinned, frame_of, name):
                     _keys(_fcurve(action, arm, base + ".scale", c, n), frames, [s[c] for s in scales])
         return arm, obj, action
     except BaseException:
+        stores = (
+            (bpy.types.Object, bpy.data.objects),
+            (bpy.types.Armature, bpy.data.armatures),
+            (bpy.types.Action, bpy.data.actions),
+        )
         for block in reversed(created):
-            collection_of = {
-                bpy.types.Object: bpy.data.objects,
-                bpy.types.Armature: bpy.data.armatures,
-                bpy.types.Action: bpy.data.actions,
-            }
-            for kind, store in collection_of.items():
-                if isinstance(block, kind):
-                    store.remove(block)
+            next(store for kind, store in stores if isinstance(block, kind)).remove(block)
         raise

@@ -140,6 +140,18 @@ def hierarchy_check():
     )
     check(extent > 0.5 and worst < 1e-4 * extent, "RiggedSimple: the armature plays the file's skin")
 
+    # a rig that fails half-way (a weight on a joint that does not exist) leaves nothing
+    before = snapshot()
+    skinned.influences[0] = [(99, 1.0)]
+    try:
+        rig.build(bpy.context, source, bpy.data.meshes.new("broken"), skinned, lambda t: t * fps, "broken")
+    except IndexError:
+        pass
+    else:
+        raise AssertionError("a weight on joint 99 of 2 was accepted")
+    bpy.data.meshes.remove(bpy.data.meshes["broken"])
+    check(snapshot() == before, "a rig that fails half-way removes what it had made")
+
 
 def snapshot():
     """What an operator that fails must leave as it was."""
