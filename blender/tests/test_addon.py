@@ -45,13 +45,13 @@ def install(zip_path, binary):
     bpy.context.preferences.addons[ADDON].preferences.binary = binary
 
 
-def convert_and_check(obj, bones):
+def convert_and_check(obj, bones, **options):
     scene = bpy.context.scene
     frames = list(range(scene.frame_start, scene.frame_end + 1))
     before = world_positions(obj, frames)
     frame_before = scene.frame_current
     objects_before = set(bpy.data.objects.keys())
-    result = bpy.ops.object.skinfit_convert("EXEC_DEFAULT", bones=bones)
+    result = bpy.ops.object.skinfit_convert("EXEC_DEFAULT", bones=bones, **options)
     check(result == {"FINISHED"}, f"{obj.name}: the operator finished")
     new = set(bpy.data.objects.keys()) - objects_before
     arm = bpy.data.objects[f"{obj.name}_rig"]
@@ -101,7 +101,7 @@ def convert_and_check(obj, bones):
     obj.hide_set(False)
     again = world_positions(obj, frames)
     check(erms(before, again) == 0.0, f"{obj.name}: the original's animation is unchanged")
-    return measured, reported
+    return conv
 
 
 def hierarchy_check():
@@ -192,6 +192,12 @@ def main():
     convert_and_check(shape_key_sample(), bones=6)
     clear_scene()
     convert_and_check(modifier_sample(), bones=8)
+    clear_scene()
+    # more than 4 influences (JOINTS_1/WEIGHTS_1 in the file), the linear method with smoothness
+    obj = convert_and_check(shape_key_sample(), bones=8, max_influences=6, method="linear", smooth=0.01)
+    most = max(len(v.groups) for v in obj.data.vertices)
+    print(f"{obj.name}: up to {most} bones on a vertex")
+    check(4 < most <= 6, "with 6 influences some vertices have more than 4 bones, none more than 6")
 
     hierarchy_check()
 
