@@ -149,7 +149,8 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
 
     bl_idname = "object.skinfit_convert"
     bl_label = "Convert to Skinned (skinfit)"
-    bl_options = {"REGISTER", "UNDO"}
+    # no REGISTER: a redo panel would re-run the conversion synchronously, freezing the UI
+    bl_options = {"UNDO"}
 
     __annotations__ = dict(
         _option_properties(skip_save=True),

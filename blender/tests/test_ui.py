@@ -5,7 +5,8 @@
 
 Object ▸ Animation ▸ Convert to Skinned (skinfit) opens its dialog, Return confirms it, skinfit
 runs in the background while Blender goes on handling events (the checks here run from a timer
-during the run), and the result matches the original as in the headless test. Then a run is
+during the run), the result matches the original as in the headless test, and one undo step
+takes it back. Then a run is
 cancelled with Esc (a stand-in for skinfit that runs until stopped, since a real run may end
 first): the process is stopped, nothing is added, no temporary files are left.
 Blender exits with status 0 only when every check passed.
@@ -90,8 +91,10 @@ def scenario():
     obj = modifier_sample()
     frames = list(range(bpy.context.scene.frame_start, bpy.context.scene.frame_end + 1))
     before = world_positions(obj, frames)
+    names = set(bpy.data.objects.keys())
     window, area, region = view3d()
     with bpy.context.temp_override(window=window, area=area, region=region):
+        bpy.ops.ed.undo_push(message="before the conversion")
         result = bpy.ops.object.skinfit_convert("INVOKE_DEFAULT", dialog=True, bones=8, lbfgs_iterations=3000)
     check(result == {"RUNNING_MODAL"}, f"the menu entry opens the dialog ({result})")
     yield
@@ -115,6 +118,16 @@ def scenario():
         "the converted object matches skinfit's figure within 1 %",
     )
     check(obj.hide_get(), "the original is hidden")
+    name = obj.name
+    window, area, region = view3d()
+    with bpy.context.temp_override(window=window, area=area, region=region):
+        bpy.ops.ed.undo()
+    yield
+    obj = bpy.data.objects[name]  # undo replaces the data-blocks
+    check(
+        set(bpy.data.objects.keys()) == names and not obj.hide_get(),
+        "one undo step removes the rig and shows the original again",
+    )
 
     # 2. Esc while skinfit runs: stopped, nothing added, nothing left behind
     fake_dir = tempfile.mkdtemp(prefix="fake-skinfit-")
