@@ -24,7 +24,8 @@ use crate::io::{self, ReadOptions};
 use crate::memory;
 use crate::output::{check_output, PendingFile};
 use crate::report::{Bandwidth, Bytes, GroupReport, HistoryEntry, PhaseStop, Report};
-use skinfit_core::metrics::{measure_fit, ErrorAccumulator, ErrorReport};
+use nalgebra::Vector3;
+use skinfit_core::metrics::{ErrorAccumulator, ErrorReport};
 use skinfit_core::{FitOptions, IterationRecord, Skinning};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -100,7 +101,7 @@ pub fn compress(
     }
 
     let mut fits = Vec::with_capacity(src.groups.len());
-    let mut groups = Vec::with_capacity(src.groups.len());
+    let mut solved = Vec::with_capacity(src.groups.len());
     let mut history = Vec::new();
     for g in &src.groups {
         observer.phase(&format!(
@@ -127,19 +128,27 @@ pub fn compress(
         let fitted =
             skinfit_core::fit(&g.animation, &group_opts, given, &|r| observer.iteration(r))
                 .map_err(|e| contextualise(first, e))?;
-        let fit_error = measure_fit(&g.animation, &fitted.skinning);
         let entries: Vec<HistoryEntry> = fitted.history.iter().map(HistoryEntry::from).collect();
         history.extend(entries.iter().cloned());
-        groups.push(GroupReport {
-            name: g.name.clone(),
-            vertices: g.animation.num_vertices(),
-            bones: fitted.skinning.num_bones,
-            fit_error: fit_error.metrics.into(),
-            stopped: PhaseStop::of(&fitted),
-            history: entries,
-        });
+        solved.push((PhaseStop::of(&fitted), entries));
         fits.push(fitted.skinning);
     }
+    let (group_errors, fit_error) = fit_errors(&src, &fits);
+    let groups: Vec<GroupReport> = src
+        .groups
+        .iter()
+        .zip(&fits)
+        .zip(solved)
+        .zip(group_errors)
+        .map(|(((g, s), (stopped, entries)), e)| GroupReport {
+            name: g.name.clone(),
+            vertices: g.animation.num_vertices(),
+            bones: s.num_bones,
+            fit_error: e.metrics.into(),
+            stopped,
+            history: entries,
+        })
+        .collect();
 
     // The file is measured from its bytes before it is written, so that it is on disk only
     // for the moment of writing and renaming.
@@ -172,7 +181,7 @@ pub fn compress(
         iterations: history.iter().filter(|h| h.iteration > 0).count(),
         seconds: started.elapsed().as_secs_f64(),
         error: error_detail.metrics.into(),
-        fit_error: fit_error(&src, &fits).metrics.into(),
+        fit_error: fit_error.metrics.into(),
         bandwidth: Bandwidth::new(src.num_vertices(), bones),
         bytes: Bytes {
             input: io::input_bytes(inputs, &opts.read, &src),
@@ -249,22 +258,39 @@ fn world_rest_diagonal(src: &Source) -> f64 {
     }))
 }
 
-/// The error of the fitted models as solved, in world space like `measure_written`.
-fn fit_error(src: &Source, fits: &[Skinning]) -> ErrorReport {
-    let frames = src.num_frames();
-    let mut acc = ErrorAccumulator::new(src.num_vertices(), world_rest_diagonal(src));
-    for p in 0..frames {
+/// The error of the fitted models as solved, from one deformation of each frame: each
+/// group's in its own fit space (as `skinfit_core::metrics::measure_fit`, scaled by its
+/// rest-pose diagonal) and all groups together in world space (like `measure_written`).
+fn fit_errors(src: &Source, fits: &[Skinning]) -> (Vec<ErrorReport>, ErrorReport) {
+    let mut per_group: Vec<ErrorAccumulator> = src
+        .groups
+        .iter()
+        .map(|g| ErrorAccumulator::new(g.animation.num_vertices(), g.animation.rest_diagonal()))
+        .collect();
+    let mut world = ErrorAccumulator::new(src.num_vertices(), world_rest_diagonal(src));
+    let mut deformed = Vec::new();
+    for p in 0..src.num_frames() {
         let mut approx = Vec::with_capacity(src.num_vertices());
-        for (g, s) in src.groups.iter().zip(fits) {
+        for ((g, s), acc) in src.groups.iter().zip(fits).zip(&mut per_group) {
+            let rest = &g.animation.rest;
+            deformed.resize(rest.len(), Vector3::zeros());
+            s.deform_frame(p, rest, &mut deformed);
+            acc.add_frame(g.animation.frame(p), &deformed);
             let m = g.to_world[p];
-            approx.extend(g.animation.rest.iter().enumerate().map(|(i, r)| {
-                let v = m * s.deform_vertex(p, i, r).push(1.0);
+            approx.extend(deformed.iter().map(|v| {
+                let v = m * v.push(1.0);
                 [v.x as f32, v.y as f32, v.z as f32]
             }));
         }
-        acc.add_frame(&src.world_frame(p), &approx);
+        world.add_frame(&src.world_frame(p), &approx);
     }
-    acc.finish()
+    (
+        per_group
+            .into_iter()
+            .map(ErrorAccumulator::finish)
+            .collect(),
+        world.finish(),
+    )
 }
 
 fn init_name(opts: &FitOptions) -> String {
