@@ -84,9 +84,9 @@ fn obj_summary(obj: &ObjMesh) -> String {
 
 /// Scenes, meshes (and what becomes of each instance), skins and animations of a glTF.
 fn document_summary(src: &Source, s: &mut String) -> Result<()> {
-    let json = &src.doc.json;
-    let root = src.doc.root()?;
-    let hierarchy = Hierarchy::new(&root, &src.doc.path)?;
+    let json = src.doc.json();
+    let root = src.doc.root();
+    let hierarchy = Hierarchy::new(root, &src.doc.path)?;
     let list = |key: &str| {
         json.get(key)
             .and_then(Value::as_array)
@@ -99,7 +99,7 @@ fn document_summary(src: &Source, s: &mut String) -> Result<()> {
             .map(|n| format!(" \"{n}\""))
             .unwrap_or_default()
     };
-    let acc = Accessors::new(&src.doc, &root);
+    let acc = Accessors::new(&src.doc);
     let acc_count = |i: Option<u64>| {
         i.and_then(|i| root.accessors.get(i as usize))
             .map_or(0, |a| a.count as usize)

@@ -28,7 +28,7 @@ fn shared() -> Option<PathBuf> {
 /// The name of the first animation (three_eval's default clip), when there are several.
 fn first_clip(path: &Path) -> Option<String> {
     let doc = GltfFile::load(path).expect("load");
-    let anims = doc.json["animations"].as_array()?;
+    let anims = doc.json()["animations"].as_array()?;
     (anims.len() > 1).then(|| {
         anims[0]["name"]
             .as_str()

@@ -270,8 +270,7 @@ fn sparse_and_quantized_accessors() {
         "sparse": {"count": 1, "indices": {"bufferView": si, "componentType": 5123}, "values": {"bufferView": sv}}}));
     let path = d.write_glb(dir.path(), "acc.glb");
     let file = GltfFile::load(&path).unwrap();
-    let root = file.root().unwrap();
-    let acc = Accessors::new(&file, &root);
+    let acc = Accessors::new(&file);
     let r = |i: usize| acc.read(i, "test").unwrap().values;
     assert_eq!(
         r(a_i8),

@@ -5,6 +5,7 @@
 
 use nalgebra::{Matrix3, Matrix4, Quaternion, Rotation3, Unit, UnitQuaternion, Vector3, Vector4};
 use serde_json::{json, Value};
+use skinfit_cli::io::gltf::doc::GltfFile;
 use skinfit_cli::io::gltf::write::{write_skinned, Format};
 use skinfit_cli::io::source::{AnimatedGroup, ClipSampling, MeshPart, Rig, SkeletonParent, Source};
 use skinfit_core::{Animation, BoneTransform, Clip, Skinning, Weights};
@@ -25,6 +26,13 @@ const PNG: &[u8] = &[
 const COLUMNS: usize = 6;
 const N: usize = 2 * COLUMNS;
 const TIMES: [f64; 4] = [0.0, 0.5, 1.0, 1.25];
+
+/// Edits the JSON of `src`'s document with `f` (the document is parsed again).
+fn edit_json(src: &mut Source, f: impl FnOnce(&mut Value)) {
+    let mut json = src.doc.json().clone();
+    f(&mut json);
+    src.doc = GltfFile::new(json, src.doc.buffers.clone(), src.doc.path.clone()).unwrap();
+}
 
 /// The bar's rest vertices: two rows of `COLUMNS` along x.
 fn bar_rest() -> Vec<Vector3<f64>> {
@@ -148,7 +156,7 @@ fn morph_source(dir: &Path, fit: &Skinning) -> Source {
     }]);
     let doc = d.into_file(dir, "bar.gltf");
     let root_world =
-        node_local(&doc.json["nodes"][1], None) * node_local(&doc.json["nodes"][0], None);
+        node_local(&doc.json()["nodes"][1], None) * node_local(&doc.json()["nodes"][0], None);
     let clips = vec![Clip {
         name: "bend".into(),
         start: 0,
@@ -684,10 +692,12 @@ fn skinned_input_without_dependants_drops_the_old_joints() {
     let fit = bar_skinning(TIMES.len(), false);
     let mut src = skinned_source(dir.path(), &fit);
     // Without the camera, nothing needs the old joints.
-    let nodes = src.doc.json["nodes"].as_array_mut().unwrap();
-    nodes[3].as_object_mut().unwrap().remove("children");
-    nodes.pop();
-    src.doc.json.as_object_mut().unwrap().remove("cameras");
+    edit_json(&mut src, |j| {
+        let nodes = j["nodes"].as_array_mut().unwrap();
+        nodes[3].as_object_mut().unwrap().remove("children");
+        nodes.pop();
+        j.as_object_mut().unwrap().remove("cameras");
+    });
     let bytes = write_skinned(&src, std::slice::from_ref(&fit), Format::Glb).unwrap();
     let out = parse(&bytes, Format::Glb);
     let j = &out.json;
@@ -738,7 +748,9 @@ fn point_cache_clips_get_a_new_animation_and_eight_influences_two_sets() {
         weights,
     };
     let mut src = morph_source(dir.path(), &fit);
-    src.doc.json.as_object_mut().unwrap().remove("animations");
+    edit_json(&mut src, |j| {
+        j.as_object_mut().unwrap().remove("animations");
+    });
     src.clips[0].animation = None;
     src.clips[0].name = "cache".into();
     let bytes = write_skinned(&src, std::slice::from_ref(&fit), Format::Glb).unwrap();

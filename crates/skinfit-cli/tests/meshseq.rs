@@ -74,8 +74,8 @@ fn point_cache_on_obj() {
     assert_eq!(s.clips[0].times[3], 3.0 / 30.0);
     assert_eq!(s.world_frames(), quad_frames(4));
     // The built document reads back as the rest mesh.
-    let root = s.doc.root().unwrap();
-    let acc = Accessors::new(&s.doc, &root);
+    let root = s.doc.root();
+    let acc = Accessors::new(&s.doc);
     let pos = acc
         .read(
             root.meshes[0].primitives[0].attributes["POSITION"],
@@ -102,9 +102,9 @@ fn obj_corners_split_on_uv_and_normal() {
     // vertex 0..3 = positions 0..3; corner (1, vt 5) is a new vertex 4 on position 0.
     assert_eq!(m.position_of, vec![0, 1, 2, 3, 0]);
     assert_eq!(m.triangles, vec![[0, 1, 2], [4, 2, 3]]);
-    let doc = m.to_gltf(Path::new("t.obj"));
-    let root = doc.root().unwrap();
-    let acc = Accessors::new(&doc, &root);
+    let doc = m.to_gltf(Path::new("t.obj")).unwrap();
+    let root = doc.root();
+    let acc = Accessors::new(&doc);
     let attrs = &root.meshes[0].primitives[0].attributes;
     let uv = acc.read(attrs["TEXCOORD_0"], "uv").unwrap();
     assert_eq!(uv.element(4), &[0.5, 0.5]);

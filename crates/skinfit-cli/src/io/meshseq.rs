@@ -225,7 +225,7 @@ fn source_from(
     let animation = Animation::new(rest, frames, vec![clip], mesh.triangles.clone())
         .map_err(|e| Error::input(file, e.to_string()))?;
     Ok(Source {
-        doc: mesh.to_gltf(file),
+        doc: mesh.to_gltf(file)?,
         groups: vec![AnimatedGroup {
             name: name.clone(),
             animation,

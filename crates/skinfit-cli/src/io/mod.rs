@@ -110,7 +110,7 @@ pub fn input_bytes(paths: &[PathBuf], opts: &ReadOptions, src: &Source) -> u64 {
             files.extend(
                 ["buffers", "images"]
                     .iter()
-                    .filter_map(|k| src.doc.json[k].as_array())
+                    .filter_map(|k| src.doc.json()[k].as_array())
                     .flatten()
                     .filter_map(|v| v["uri"].as_str())
                     .filter_map(|uri| uri_file(gltf, uri)),

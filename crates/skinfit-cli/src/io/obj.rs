@@ -160,7 +160,7 @@ impl ObjMesh {
     /// The mesh as a glTF document: one buffer (POSITION, NORMAL and TEXCOORD_0 when the
     /// faces use them, u32 indices), one mesh, one node, one scene, no animation. OBJ texture
     /// v points up, glTF's down: v' = 1 − v.
-    pub fn to_gltf(&self, file: &Path) -> GltfFile {
+    pub fn to_gltf(&self, file: &Path) -> Result<GltfFile> {
         let mut bin: Vec<u8> = Vec::new();
         let mut views = Vec::new();
         let mut accessors = Vec::new();
@@ -244,10 +244,6 @@ impl ObjMesh {
             "bufferViews": views,
             "buffers": [{"byteLength": bin.len()}],
         });
-        GltfFile {
-            json: doc,
-            buffers: vec![bin],
-            path: file.to_path_buf(),
-        }
+        GltfFile::new(doc, vec![bin], file.to_path_buf())
     }
 }

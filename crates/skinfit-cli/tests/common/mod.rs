@@ -162,11 +162,7 @@ impl Gltf {
     /// The document as loaded from `dir/name` (nothing is written).
     pub fn into_file(self, dir: &Path, name: &str) -> GltfFile {
         let json = self.json_with_buffer(None);
-        GltfFile {
-            json,
-            buffers: vec![self.bin],
-            path: dir.join(name),
-        }
+        GltfFile::new(json, vec![self.bin], dir.join(name)).unwrap()
     }
 }
 

@@ -93,10 +93,11 @@ fn component(b: &[u8], ctype: u32, normalized: bool) -> f64 {
 }
 
 impl<'a> Accessors<'a> {
-    pub fn new(file: &'a GltfFile, root: &'a Root) -> Self {
+    /// The accessors of `file` (its parsed [`Root`]).
+    pub fn new(file: &'a GltfFile) -> Self {
         Self {
             file,
-            root,
+            root: file.root(),
             max_values: MAX_VALUES,
         }
     }

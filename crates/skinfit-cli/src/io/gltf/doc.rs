@@ -8,11 +8,12 @@ use serde::Deserialize;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-/// A loaded glTF document.
+/// A loaded glTF document: its JSON, parsed once into the typed [`Root`] the readers use.
 #[derive(Debug, Clone)]
 pub struct GltfFile {
-    /// The document's JSON, as read.
-    pub json: serde_json::Value,
+    /// The document's JSON, as read (private: the `root` parsed from it must stay its view).
+    json: serde_json::Value,
+    root: Root,
     /// The bytes of each buffer, in order (GLB chunk, data URI or external file).
     pub buffers: Vec<Vec<u8>>,
     /// The file it was read from (for messages and for resolving relative URIs).
@@ -56,12 +57,7 @@ impl GltfFile {
             .unwrap_or(json_bytes);
         let json: serde_json::Value = serde_json::from_slice(json_bytes)
             .map_err(|e| Error::input(path, format!("invalid JSON: {e}")))?;
-        let mut file = GltfFile {
-            json,
-            buffers: Vec::new(),
-            path: path.to_path_buf(),
-        };
-        let root = file.root()?;
+        let root = parse_root(&json, path)?;
         if let Some(ext) = root
             .extensions_required
             .iter()
@@ -72,6 +68,7 @@ impl GltfFile {
                 format!("required extension {ext} is not supported"),
             ));
         }
+        let mut buffers = Vec::with_capacity(root.buffers.len());
         for (i, b) in root.buffers.iter().enumerate() {
             let data = match &b.uri {
                 None if i == 0 && bin.is_some() => bin.unwrap_or_default().to_vec(),
@@ -95,16 +92,42 @@ impl GltfFile {
             }
             let mut data = data;
             data.truncate(b.byte_length as usize);
-            file.buffers.push(data);
+            buffers.push(data);
         }
-        Ok(file)
+        Ok(GltfFile {
+            json,
+            root,
+            buffers,
+            path: path.to_path_buf(),
+        })
     }
 
-    /// The typed view of the JSON (errors name the file).
-    pub fn root(&self) -> Result<Root> {
-        Root::deserialize(&self.json)
-            .map_err(|e| Error::input(&self.path, format!("not a glTF 2.0 document: {e}")))
+    /// A document from its JSON and loaded buffers, as if read from `path`; an error if the
+    /// JSON is not a glTF 2.0 document.
+    pub fn new(json: serde_json::Value, buffers: Vec<Vec<u8>>, path: PathBuf) -> Result<GltfFile> {
+        let root = parse_root(&json, &path)?;
+        Ok(GltfFile {
+            json,
+            root,
+            buffers,
+            path,
+        })
     }
+
+    /// The document's JSON, as read.
+    pub fn json(&self) -> &serde_json::Value {
+        &self.json
+    }
+
+    /// The typed view of the JSON, parsed when the document was loaded.
+    pub fn root(&self) -> &Root {
+        &self.root
+    }
+}
+
+/// The typed view of a document's JSON (errors name the file).
+fn parse_root(json: &serde_json::Value, path: &Path) -> Result<Root> {
+    Root::deserialize(json).map_err(|e| Error::input(path, format!("not a glTF 2.0 document: {e}")))
 }
 
 /// Splits a GLB container into its JSON chunk and optional BIN chunk, checking the header

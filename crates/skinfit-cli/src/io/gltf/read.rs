@@ -697,13 +697,13 @@ fn sample_document(
 ) -> Result<usize> {
     opts.check()?;
     let path = doc.path.as_path();
-    let root = doc.root()?;
-    let mut acc = Accessors::new(doc, &root);
+    let root = doc.root();
+    let mut acc = Accessors::new(doc);
     if let Some(bytes) = opts.max_bytes {
         acc.max_values = acc.max_values.min(bytes / 8);
     }
-    let hierarchy = Hierarchy::new(&root, path)?;
-    let targets = mesh_targets(&root, path)?;
+    let hierarchy = Hierarchy::new(root, path)?;
+    let targets = mesh_targets(root, path)?;
     if let Some(i) = root
         .nodes
         .iter()
@@ -741,7 +741,7 @@ fn sample_document(
     )?;
     let samplings = sample_times(&clips, opts.fps);
     let total_frames = samplings.iter().map(|s| s.times.len()).sum();
-    let rest_pose = Pose::rest(&root, path, node_targets)?;
+    let rest_pose = Pose::rest(root, path, node_targets)?;
     let sample = |clips: Vec<&Clip>, samplings: Vec<ClipSampling>| {
         sample_window(
             path, opts, &hierarchy, &rest_pose, &instances, &geometry, clips, samplings,
@@ -942,9 +942,7 @@ fn merge_groups(
 /// What a user may not expect of how `src` was read: scenes besides the default one, and
 /// instances of a fitted mesh that stay static (they keep the original mesh).
 pub fn scene_notes(src: &Source) -> Vec<String> {
-    let Ok(root) = src.doc.root() else {
-        return Vec::new();
-    };
+    let root = src.doc.root();
     let mut notes = Vec::new();
     if root.scenes.len() > 1 {
         notes.push(format!(

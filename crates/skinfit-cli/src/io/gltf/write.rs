@@ -34,7 +34,7 @@ pub fn write_skinned(src: &Source, fits: &[Skinning], format: Format) -> Result<
     check(src, fits)?;
     let mut w = Writer {
         src,
-        json: src.doc.json.clone(),
+        json: src.doc.json().clone(),
         bin: Vec::new(),
         bin_buffer: src.doc.buffers.len(),
         converted: BTreeMap::new(),
@@ -584,7 +584,7 @@ impl Writer<'_> {
         {
             return; // they reference nodes in ways not remapped here
         }
-        let skins_before: BTreeSet<usize> = array(&self.src.doc.json, "nodes")
+        let skins_before: BTreeSet<usize> = array(self.src.doc.json(), "nodes")
             .iter()
             .filter_map(|n| index(n.get("skin")))
             .collect();
