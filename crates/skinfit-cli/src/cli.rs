@@ -6,7 +6,8 @@ use crate::error::{Error, Result};
 use crate::io::ReadOptions;
 use crate::pipeline::CompressOptions;
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use skinfit_core::{BoneModel, FitOptions, Init, LbfgsOptions, Method, MAX_INFLUENCES};
+use skinfit_core::options::{CountRange, RealRange};
+use skinfit_core::{BoneModel, FitOptions, Init, LbfgsOptions, Method};
 use std::path::PathBuf;
 
 const EXAMPLES: &str = "\
@@ -45,7 +46,7 @@ pub struct ReadArgs {
     #[arg(long, value_name = "NAME")]
     pub clip: Option<String>,
     /// Sample at k/F seconds instead of at the clip's keyframe times.
-    #[arg(long, allow_negative_numbers = true, value_name = "F", value_parser = positive)]
+    #[arg(long, allow_negative_numbers = true, value_name = "F", value_parser = real(ReadOptions::FPS_RANGE))]
     pub fps: Option<f64>,
     /// Put all animated meshes on one skeleton (default: one skeleton each).
     #[arg(long)]
@@ -107,11 +108,11 @@ pub struct CompressArgs {
     #[arg(long, value_name = "DIR")]
     pub out_dir: Option<PathBuf>,
     /// B, the number of bones.
-    #[arg(short = 'b', long, default_value_t = FitOptions::default().bones, value_parser = at_least_one)]
+    #[arg(short = 'b', long, default_value_t = FitOptions::default().bones, value_parser = count(FitOptions::BONES_RANGE))]
     pub bones: usize,
     /// K, the most bones per vertex (1..=8; three.js and most engines read only 4)
     /// [default: 4, or B when B < 4].
-    #[arg(short = 'k', long, value_parser = influences)]
+    #[arg(short = 'k', long, value_parser = count(FitOptions::MAX_INFLUENCES_RANGE))]
     pub max_influences: Option<usize>,
     /// Initialisation.
     #[arg(long, value_enum, default_value_t = InitArg::Auto)]
@@ -126,28 +127,28 @@ pub struct CompressArgs {
     #[arg(long, default_value_t = FitOptions::default().iterations)]
     pub iterations: usize,
     /// Stop the linear method when the error's relative decrease stays below this.
-    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().tolerance, value_parser = positive)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().tolerance, value_parser = real(FitOptions::TOLERANCE_RANGE))]
     pub tolerance: f64,
     /// Iterations in a row below --tolerance before stopping.
     #[arg(long, default_value_t = FitOptions::default().patience)]
     pub patience: usize,
     /// L-BFGS stops when (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ FTOL.
-    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().ftol, value_parser = positive)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().ftol, value_parser = real(LbfgsOptions::FTOL_RANGE))]
     pub ftol: f64,
     /// λ of the L-BFGS affinity penalty λ Σᵢ (Σ_b w_ib − 1)².
-    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().lambda, value_parser = non_negative)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().lambda, value_parser = real(LbfgsOptions::LAMBDA_RANGE))]
     pub lambda: f64,
     /// Most L-BFGS iterations.
     #[arg(long, default_value_t = LbfgsOptions::default().max_iterations)]
     pub lbfgs_iterations: u64,
     /// Weight smoothness over mesh neighbours (0 = off).
-    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().smooth, value_parser = non_negative)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().smooth, value_parser = real(FitOptions::SMOOTH_RANGE))]
     pub smooth: f64,
     /// Seed of every random choice.
     #[arg(long, default_value_t = FitOptions::default().seed)]
     pub seed: u64,
     /// Worker threads (default: all cores).
-    #[arg(short = 'j', long, value_parser = at_least_one)]
+    #[arg(short = 'j', long, value_parser = count(THREADS_RANGE))]
     pub threads: Option<usize>,
     /// Write the report as JSON.
     #[arg(long, value_name = "FILE.json")]
@@ -283,7 +284,7 @@ pub struct InspectArgs {
     /// Input animation.
     pub input: PathBuf,
     /// Bones to assume for the bandwidth estimate.
-    #[arg(short = 'b', long, default_value_t = FitOptions::default().bones, value_parser = at_least_one)]
+    #[arg(short = 'b', long, default_value_t = FitOptions::default().bones, value_parser = count(FitOptions::BONES_RANGE))]
     pub bones: usize,
     #[command(flatten)]
     pub read: ReadArgs,
@@ -309,37 +310,27 @@ pub fn describe(e: &Error) -> String {
     }
 }
 
-fn at_least_one(s: &str) -> std::result::Result<usize, String> {
-    match s.parse::<usize>().map_err(|e| e.to_string())? {
-        0 => Err("must be at least 1".into()),
-        n => Ok(n),
+/// The values of `--threads`.
+const THREADS_RANGE: CountRange = CountRange { min: 1, max: None };
+
+/// A value parser of whole numbers in `range` (the ranges are the library's, so that a rule
+/// is written once).
+fn count(
+    range: CountRange,
+) -> impl Fn(&str) -> std::result::Result<usize, String> + Clone + Send + Sync {
+    move |s| {
+        let n = s.parse::<usize>().map_err(|e| e.to_string())?;
+        range.check(n).map(|()| n)
     }
 }
 
-fn influences(s: &str) -> std::result::Result<usize, String> {
-    let k = s.parse::<usize>().map_err(|e| e.to_string())?;
-    if (1..=MAX_INFLUENCES).contains(&k) {
-        Ok(k)
-    } else {
-        Err(format!("{k} is not in 1..={MAX_INFLUENCES}"))
-    }
-}
-
-fn positive(s: &str) -> std::result::Result<f64, String> {
-    let x = s.parse::<f64>().map_err(|e| e.to_string())?;
-    if x.is_finite() && x > 0.0 {
-        Ok(x)
-    } else {
-        Err("must be a positive number".into())
-    }
-}
-
-fn non_negative(s: &str) -> std::result::Result<f64, String> {
-    let x = s.parse::<f64>().map_err(|e| e.to_string())?;
-    if x.is_finite() && x >= 0.0 {
-        Ok(x)
-    } else {
-        Err("must be a non-negative number".into())
+/// A value parser of real numbers in `range`.
+fn real(
+    range: RealRange,
+) -> impl Fn(&str) -> std::result::Result<f64, String> + Clone + Send + Sync {
+    move |s| {
+        let x = s.parse::<f64>().map_err(|e| e.to_string())?;
+        range.check(x).map(|()| x)
     }
 }
 

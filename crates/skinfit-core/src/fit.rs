@@ -2,8 +2,8 @@
 
 use crate::animation::Animation;
 use crate::error::{Error, Result};
-use crate::options::{BoneModel, FitOptions, Init, Method};
-use crate::skinning::{Skinning, MAX_INFLUENCES};
+use crate::options::{BoneModel, FitOptions, Init, LbfgsOptions, Method};
+use crate::skinning::Skinning;
 use crate::{init, lbfgs, linear};
 
 /// Which solver produced an iteration record.
@@ -139,8 +139,8 @@ fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) 
             (Init::GivenBones | Init::GivenWeights, Some(g)) => g.num_bones,
             _ => opts.bones,
         };
-    if bones == 0 {
-        return bad("bones", "must be at least 1".into());
+    if let Err(why) = FitOptions::BONES_RANGE.check(bones) {
+        return bad("bones", why);
     }
     if bones > n {
         return bad(
@@ -148,11 +148,8 @@ fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) 
             format!("{bones} bones for {n} vertices: at most one bone per vertex"),
         );
     }
-    if opts.max_influences == 0 || opts.max_influences > MAX_INFLUENCES {
-        return bad(
-            "max_influences",
-            format!("{} is not in 1..={MAX_INFLUENCES}", opts.max_influences),
-        );
+    if let Err(why) = FitOptions::MAX_INFLUENCES_RANGE.check(opts.max_influences) {
+        return bad("max_influences", why);
     }
     if opts.max_influences > bones {
         return bad(
@@ -160,29 +157,19 @@ fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) 
             format!("{} influences but only {bones} bones", opts.max_influences),
         );
     }
-    if !(opts.tolerance.is_finite() && opts.tolerance > 0.0) {
-        return bad(
-            "tolerance",
-            format!("{} must be a positive number", opts.tolerance),
-        );
-    }
-    if !(opts.lbfgs.ftol.is_finite() && opts.lbfgs.ftol > 0.0) {
-        return bad(
-            "lbfgs.ftol",
-            format!("{} must be a positive number", opts.lbfgs.ftol),
-        );
-    }
-    if !(opts.lbfgs.lambda.is_finite() && opts.lbfgs.lambda >= 0.0) {
-        return bad(
+    for (name, range, x) in [
+        ("tolerance", FitOptions::TOLERANCE_RANGE, opts.tolerance),
+        ("lbfgs.ftol", LbfgsOptions::FTOL_RANGE, opts.lbfgs.ftol),
+        (
             "lbfgs.lambda",
-            format!("{} must be a non-negative number", opts.lbfgs.lambda),
-        );
-    }
-    if !(opts.smooth.is_finite() && opts.smooth >= 0.0) {
-        return bad(
-            "smooth",
-            format!("{} must be a non-negative number", opts.smooth),
-        );
+            LbfgsOptions::LAMBDA_RANGE,
+            opts.lbfgs.lambda,
+        ),
+        ("smooth", FitOptions::SMOOTH_RANGE, opts.smooth),
+    ] {
+        if let Err(why) = range.check(x) {
+            return bad(name, format!("{x} {why}"));
+        }
     }
     if let Some(g) = given {
         if g.weights.num_vertices() != n || g.num_frames() != anim.num_frames() {

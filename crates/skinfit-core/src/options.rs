@@ -1,6 +1,8 @@
-//! Solver parameters: one plain struct, shared by the library and the command line.
+//! Solver parameters: one plain struct, shared by the library and the command line, and the
+//! range of each numeric option, written once here: [`crate::fit`] checks library callers
+//! against it and the command line's parsers call it.
 
-use crate::skinning::Skinning;
+use crate::skinning::{Skinning, MAX_INFLUENCES};
 
 /// How the first bones and weights are chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -54,6 +56,13 @@ pub struct LbfgsOptions {
     pub max_iterations: u64,
     /// Number of correction pairs L-BFGS keeps.
     pub memory: usize,
+}
+
+impl LbfgsOptions {
+    /// The values of `ftol`.
+    pub const FTOL_RANGE: RealRange = RealRange::Positive;
+    /// The values of `lambda`.
+    pub const LAMBDA_RANGE: RealRange = RealRange::NonNegative;
 }
 
 impl Default for LbfgsOptions {
@@ -114,6 +123,18 @@ impl Default for FitOptions {
 }
 
 impl FitOptions {
+    /// The values of `bones` (and of the number of bones of a given rig).
+    pub const BONES_RANGE: CountRange = CountRange { min: 1, max: None };
+    /// The values of `max_influences`.
+    pub const MAX_INFLUENCES_RANGE: CountRange = CountRange {
+        min: 1,
+        max: Some(MAX_INFLUENCES),
+    };
+    /// The values of `tolerance`.
+    pub const TOLERANCE_RANGE: RealRange = RealRange::Positive;
+    /// The values of `smooth`.
+    pub const SMOOTH_RANGE: RealRange = RealRange::NonNegative;
+
     /// The options a fit on the rig `given` runs with: with [`Init::GivenBones`] or
     /// [`Init::GivenWeights`] the rig fixes B, so K is at most the rig's joints (the caller
     /// chose K for a B it did not choose). Otherwise the options as they are.
@@ -123,5 +144,77 @@ impl FitOptions {
             o.max_influences = o.max_influences.min(r.num_bones);
         }
         o
+    }
+}
+
+/// The whole numbers an option may take: `min..=max`, or `min..` when `max` is `None`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CountRange {
+    pub min: usize,
+    pub max: Option<usize>,
+}
+
+impl CountRange {
+    /// Why `n` is outside the range ("must be at least 1", "9 is not in 1..=8"), if it is.
+    pub fn check(self, n: usize) -> std::result::Result<(), String> {
+        match self.max {
+            Some(max) if !(self.min..=max).contains(&n) => {
+                Err(format!("{n} is not in {}..={max}", self.min))
+            }
+            None if n < self.min => Err(format!("must be at least {}", self.min)),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// The real numbers an option may take; never NaN or infinite.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RealRange {
+    /// x > 0.
+    Positive,
+    /// x ≥ 0.
+    NonNegative,
+}
+
+impl RealRange {
+    /// Why `x` is outside the range ("must be a positive number"), if it is.
+    pub fn check(self, x: f64) -> std::result::Result<(), String> {
+        let (inside, what) = match self {
+            RealRange::Positive => (x > 0.0, "positive"),
+            RealRange::NonNegative => (x >= 0.0, "non-negative"),
+        };
+        if x.is_finite() && inside {
+            Ok(())
+        } else {
+            Err(format!("must be a {what} number"))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranges_accept_their_values_and_say_why_not() {
+        let k = FitOptions::MAX_INFLUENCES_RANGE;
+        assert!(k.check(1).is_ok() && k.check(MAX_INFLUENCES).is_ok());
+        assert_eq!(k.check(0).unwrap_err(), "0 is not in 1..=8");
+        assert_eq!(k.check(9).unwrap_err(), "9 is not in 1..=8");
+        assert_eq!(
+            FitOptions::BONES_RANGE.check(0).unwrap_err(),
+            "must be at least 1"
+        );
+        assert!(FitOptions::BONES_RANGE.check(usize::MAX).is_ok());
+        let (pos, nonneg) = (RealRange::Positive, RealRange::NonNegative);
+        assert!(pos.check(1e-300).is_ok() && nonneg.check(0.0).is_ok());
+        assert_eq!(pos.check(0.0).unwrap_err(), "must be a positive number");
+        assert_eq!(
+            nonneg.check(-1.0).unwrap_err(),
+            "must be a non-negative number"
+        );
+        for bad in [f64::NAN, f64::INFINITY] {
+            assert!(pos.check(bad).is_err() && nonneg.check(bad).is_err());
+        }
     }
 }

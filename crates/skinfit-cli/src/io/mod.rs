@@ -11,6 +11,7 @@ pub mod source;
 
 use crate::error::{Error, Result};
 use gltf::doc::uri_file;
+use skinfit_core::options::RealRange;
 use source::Source;
 use std::path::{Path, PathBuf};
 
@@ -32,12 +33,13 @@ pub struct ReadOptions {
 }
 
 impl ReadOptions {
-    /// Checks the options every reader shares: `fps`, if given, is a positive number.
+    /// The values of `fps`.
+    pub const FPS_RANGE: RealRange = RealRange::Positive;
+
+    /// Checks the options every reader shares: `fps`, if given, is in [`Self::FPS_RANGE`].
     pub fn check(&self) -> Result<()> {
-        match self.fps {
-            Some(f) if !(f.is_finite() && f > 0.0) => Err(Error::Usage(format!(
-                "fps must be a positive number, got {f}"
-            ))),
+        match self.fps.map(|f| (f, Self::FPS_RANGE.check(f))) {
+            Some((f, Err(why))) => Err(Error::Usage(format!("fps {why}, got {f}"))),
             _ => Ok(()),
         }
     }
