@@ -300,12 +300,18 @@ pub fn flag_of(field: &str) -> String {
     }
 }
 
-/// An error as the command line says it: a core option error names the flag.
+/// An error as the command line says it: a core option error, or the memory limit, names
+/// the flag.
 pub fn describe(e: &Error) -> String {
     match e {
         Error::Fit(skinfit_core::Error::InvalidOption { name, reason }) => {
             format!("invalid option {}: {reason}", flag_of(name))
         }
+        Error::OverMemory {
+            what,
+            needed,
+            limit,
+        } => crate::error::over_memory(what, *needed, *limit, "--max-memory"),
         other => other.to_string(),
     }
 }
@@ -348,5 +354,21 @@ mod tests {
         };
         assert_eq!(args.fit_options(), FitOptions::default());
         assert_eq!(FitOptions::default().method, Method::Both);
+    }
+
+    /// The library names the memory limit by its option, the command line by its flag.
+    #[test]
+    fn memory_limit_is_named_by_option_then_by_flag() {
+        let e = crate::memory::check("job", 3 << 20, 2 << 20).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "job needs about 3 MiB, more than the read.max_bytes limit of 2 MiB"
+        );
+        assert_eq!(
+            describe(&e),
+            "job needs about 3 MiB, more than the --max-memory limit of 2 MiB"
+        );
+        assert_eq!(e.exit_code(), 2);
+        assert!(crate::memory::check("job", 2 << 20, 2 << 20).is_ok());
     }
 }

@@ -19,6 +19,15 @@ pub enum Error {
         file: PathBuf,
         source: std::io::Error,
     },
+    /// A job estimated to need `needed` bytes, more than its `limit` (the option
+    /// `read.max_bytes` of `CompressOptions`; exit code 2). The command line names its flag
+    /// instead (`cli::describe`).
+    #[error("{}", over_memory(what, *needed, *limit, "read.max_bytes"))]
+    OverMemory {
+        what: String,
+        needed: u64,
+        limit: u64,
+    },
     /// A bug in skinfit (exit code 1).
     #[error("internal error: {0}")]
     Internal(String),
@@ -46,9 +55,20 @@ impl Error {
     /// The documented exit code: 2 for bad input or usage, 1 for internal failures.
     pub fn exit_code(&self) -> i32 {
         match self {
-            Error::Input { .. } | Error::Usage(_) | Error::Io { .. } => 2,
+            Error::Input { .. } | Error::Usage(_) | Error::Io { .. } | Error::OverMemory { .. } => {
+                2
+            }
             Error::Fit(skinfit_core::Error::Solver(_)) | Error::Internal(_) => 1,
             Error::Fit(_) => 2,
         }
     }
+}
+
+/// The message of an [`Error::OverMemory`] about `what`, calling the limit `limit_name`.
+pub fn over_memory(what: &str, needed: u64, limit: u64, limit_name: &str) -> String {
+    format!(
+        "{what} needs about {} MiB, more than the {limit_name} limit of {} MiB",
+        needed >> 20,
+        limit >> 20
+    )
 }

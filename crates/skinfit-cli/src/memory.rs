@@ -28,11 +28,11 @@ pub fn default_limit() -> u64 {
 /// Refuses a job whose estimate exceeds `limit` bytes, naming both.
 pub fn check(what: &str, needed: u64, limit: u64) -> Result<()> {
     if needed > limit {
-        return Err(Error::Usage(format!(
-            "{what} needs about {} MiB, more than the --max-memory limit of {} MiB",
-            needed >> 20,
-            limit >> 20
-        )));
+        return Err(Error::OverMemory {
+            what: what.into(),
+            needed,
+            limit,
+        });
     }
     Ok(())
 }
