@@ -139,7 +139,8 @@ impl RestMoments {
 }
 
 /// The rotation R maximising tr(R H): R = V diag(1, 1, d) Uᵀ for H = U S Vᵀ, d = sign det(V Uᵀ)
-/// (the sign flip goes on the smallest singular value). `None` if the SVD fails.
+/// (the sign flip goes on the smallest singular value). `None` if the SVD fails. The same
+/// rotation as [`crate::transform::nearest_rotation`]`(Hᵀ)`; see there why both exist.
 pub fn rotation_maximising(h: &Matrix3<f64>) -> Option<Matrix3<f64>> {
     let svd = nalgebra::SVD::try_new_unordered(*h, true, true, 1e-15, 200)?;
     let u = svd.u?;

@@ -43,6 +43,13 @@ impl BoneTransform {
 
 /// The rotation nearest to `m` in the Frobenius norm: U·diag(1, 1, det(UVᵀ))·Vᵀ from the SVD
 /// m = UΣVᵀ (the sign flip on the smallest singular value). The identity if the SVD fails.
+///
+/// The same rotation as [`crate::procrustes::rotation_maximising`]`(mᵀ)` (both maximise
+/// tr(Rᵀm)), but not the same bits: that one runs nalgebra's unordered SVD with its own
+/// tolerance (1e-15, 200 iterations) and falls back to a prior, this one the sorted SVD with
+/// the default tolerance. Making either call the other moves the last bits of the rotations,
+/// which changes the L-BFGS fits and the written joint quaternions (outputs no longer
+/// byte-identical, e.g. horse-gallop's ERMS·diag 1.08636 → 1.08568), so both stay.
 pub fn nearest_rotation(m: &Matrix3<f64>) -> Matrix3<f64> {
     let svd = m.svd(true, true);
     let (Some(mut u), Some(vt)) = (svd.u, svd.v_t) else {
