@@ -67,6 +67,17 @@ pub fn fit(
 ) -> Result<FitResult> {
     check_options(anim, opts, given)?;
     let start = init::initialise(anim, opts, given)?;
+    fit_from(anim, opts, start, observe)
+}
+
+/// Runs `opts.method` from the model `start` (B and K as `start` has them; `opts.bones` and
+/// `opts.init` are not used): a warm start, as [`crate::search`] uses when it grows bones.
+pub fn fit_from(
+    anim: &Animation,
+    opts: &FitOptions,
+    start: Skinning,
+    observe: &(dyn Fn(&IterationRecord) + Sync),
+) -> Result<FitResult> {
     let mut history = Vec::new();
     let mut record = |r: IterationRecord| {
         observe(&r);

@@ -127,15 +127,28 @@ pub fn random_weights(n: usize, nb: usize, k: usize, seed: u64) -> Weights {
 /// empty takes the worst-fitted vertex of a cluster that has more than one, so no bone is
 /// ever lost. One-hot weights and the fitted transforms.
 pub fn cluster(anim: &Animation, nb: usize, k: usize, seed: u64) -> Skinning {
+    let labels = trajectory_kmeans(anim, &cluster_frames(anim), nb, seed);
+    cluster_from(anim, labels, nb, k)
+}
+
+/// The frames the clustering looks at: at most `CLUSTER_FRAMES`, evenly spaced.
+fn cluster_frames(anim: &Animation) -> Vec<usize> {
     let pc = anim.num_frames();
-    let sub: Vec<usize> = if pc <= CLUSTER_FRAMES {
+    if pc <= CLUSTER_FRAMES {
         (0..pc).collect()
     } else {
         (0..CLUSTER_FRAMES)
             .map(|j| j * (pc - 1) / (CLUSTER_FRAMES - 1))
             .collect()
-    };
-    let labels = trajectory_kmeans(anim, &sub, nb, seed);
+    }
+}
+
+/// [`cluster`] from a given labelling of the vertices into `nb` parts (labels < nb): rigid
+/// k-means and swap moves, then one-hot weights and the fitted transforms. A warm start for a
+/// clustering that is already close (see [`crate::search::grow`]).
+pub fn cluster_from(anim: &Animation, labels: Vec<u32>, nb: usize, k: usize) -> Skinning {
+    let pc = anim.num_frames();
+    let sub = cluster_frames(anim);
     let mut best = rigid_kmeans(anim, labels, nb, &sub);
 
     for _ in 0..SWAP_ATTEMPTS.min(nb) {

@@ -54,15 +54,17 @@ pub mod linear;
 pub mod metrics;
 pub mod options;
 pub mod procrustes;
+pub mod search;
 pub mod skinning;
 pub mod transform;
 pub mod weights;
 
 pub use animation::{Animation, Clip};
 pub use error::Error;
-pub use fit::{fit, FitResult, IterationRecord, Phase, Stop};
+pub use fit::{fit, fit_from, FitResult, IterationRecord, Phase, Stop};
 pub use metrics::ErrorMetrics;
 pub use options::{BoneModel, FitOptions, Init, LbfgsOptions, Method};
+pub use search::{search, Bound, SearchResult, Target};
 pub use skinning::{Skinning, Weights};
 pub use transform::BoneTransform;
 

@@ -1,0 +1,658 @@
+//! The fewest bones that meet an error budget.
+//!
+//! A [`Target`] bounds the coordinate RMS ‖V − V'‖_F/√(3NP) (the `rms` of [`crate::metrics`])
+//! and/or the largest vertex distance max_{p,i} ‖vᵢᵖ − v'ᵢᵖ‖, each in model units or as a share
+//! of the rest pose's bounding-box diagonal. [`search`] finds the smallest B ≤ `max_bones` whose
+//! fit meets every bound, without a sweep of cold fits. With r(B) = the largest of error/bound
+//! over the bounds (a fit meets the target when r ≤ 1):
+//!
+//! 1. **Locate** with cheap linear fits, each warm-started from the largest fit below it by
+//!    splitting bones ([`grow`]) and run to the looser tolerance [`LOCATE_TOLERANCE`]: bracket
+//!    from B = 1 (each next B at least 2× and at most 8× the last, where the log–log line
+//!    through the last two points reaches r = 1, with 20 % to spare), then bisect the bracket
+//!    (the log–log interpolation, kept within its middle half).
+//! 2. **Calibrate**: fit the smallest located B_hi exactly as a run with `bones = B_hi` would
+//!    ([`crate::fit`]). Its error against the quick fit's, ρ = e/e_quick per bound, says how
+//!    much better the full method is; locate again against the bounds divided by ρ.
+//! 3. **Confirm**: fit the predicted B the same way, and one bone more at a time while that
+//!    fails (B_hi met already; when it did not, upwards until a fit meets or B = `max_bones`).
+//!
+//! The answer is thus a fit identical to the plain run at its B. The quick fits cost a few
+//! percent of the default method's each (its L-BFGS phase dominates), so the search costs about
+//! two plain fits, three when the prediction is one bone low. When nothing within `max_bones`
+//! meets the target, the result is the exact fit of least r found, marked as not met.
+//!
+//! Bounds are judged on the model as solved, tightened by a safety margin ([`REL_MARGIN`],
+//! [`FLOAT_SLACK`]) for the f32 rounding of the written file; a caller that can measure the
+//! written file (the command line does) checks it again there.
+
+use crate::animation::Animation;
+use crate::error::{Error, Result};
+use crate::fit::{fit, fit_from, FitResult, IterationRecord};
+use crate::metrics::{measure_fit, ErrorMetrics};
+use crate::options::{FitOptions, Init, Method};
+use crate::skinning::Skinning;
+use crate::CHUNK;
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+
+/// A bound is judged tightened by this share of itself …
+pub const REL_MARGIN: f64 = 1e-3;
+/// … and by this share of the rest diagonal: about 8 f32 ulps at the model's scale, more than
+/// the rounding of the written transforms, weights and positions moves a vertex.
+pub const FLOAT_SLACK: f64 = 1e-6;
+/// The linear tolerance of the quick fits that locate B (the user's, if looser).
+pub const LOCATE_TOLERANCE: f64 = 3e-3;
+/// Frames the bone split compares trajectories on (evenly spaced).
+const SPLIT_FRAMES: usize = 16;
+
+/// One error bound: `value` in model units, or with `relative` a share of the rest diagonal
+/// (0.001 = 0.1 %).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bound {
+    pub value: f64,
+    pub relative: bool,
+}
+
+impl Bound {
+    /// A bound in model units.
+    pub fn absolute(value: f64) -> Self {
+        Self {
+            value,
+            relative: false,
+        }
+    }
+
+    /// A bound as a share of the rest diagonal.
+    pub fn relative(share: f64) -> Self {
+        Self {
+            value: share,
+            relative: true,
+        }
+    }
+
+    /// The bound in model units for a model of diagonal `diag`.
+    pub fn resolve(&self, diag: f64) -> f64 {
+        if self.relative {
+            self.value * diag
+        } else {
+            self.value
+        }
+    }
+}
+
+/// What a fit must reach: either bound or both (none: every fit meets it).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Target {
+    /// On the coordinate RMS, ‖V − V'‖_F/√(3NP).
+    pub rms: Option<Bound>,
+    /// On the largest vertex distance over all frames.
+    pub max_distance: Option<Bound>,
+}
+
+impl Target {
+    /// The bounds in model units for a model of diagonal `diag`, tightened by
+    /// `REL_MARGIN`·bound + `FLOAT_SLACK`·diag; an absent bound is +∞.
+    pub fn limits(&self, diag: f64) -> Limits {
+        let judge = |b: Option<Bound>| {
+            b.map_or(f64::INFINITY, |b| {
+                b.resolve(diag) * (1.0 - REL_MARGIN) - FLOAT_SLACK * diag
+            })
+        };
+        Limits {
+            rms: judge(self.rms),
+            max_distance: judge(self.max_distance),
+        }
+    }
+
+    /// Whether `m` meets every bound as given (no margin; relative bounds against `m.diag`):
+    /// how a written file is judged.
+    pub fn met_by(&self, m: &ErrorMetrics) -> bool {
+        self.rms.is_none_or(|b| m.rms <= b.resolve(m.diag))
+            && self.max_distance.is_none_or(|b| m.max <= b.resolve(m.diag))
+    }
+
+    /// Whether any bound is set.
+    pub fn is_set(&self) -> bool {
+        self.rms.is_some() || self.max_distance.is_some()
+    }
+}
+
+/// A target in model units, as judged (each bound tightened by the margin; absent = +∞).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    pub rms: f64,
+    pub max_distance: f64,
+}
+
+impl Limits {
+    /// r: the largest error/bound ratio (≤ 1: met). A bound ≤ 0 cannot be met.
+    pub fn ratio(&self, m: &ErrorMetrics) -> f64 {
+        let one = |e: f64, l: f64| {
+            if l == f64::INFINITY {
+                0.0
+            } else if l > 0.0 {
+                e / l
+            } else {
+                f64::INFINITY
+            }
+        };
+        one(m.rms, self.rms).max(one(m.max, self.max_distance))
+    }
+
+    /// Whether `m` meets every bound.
+    pub fn met_by(&self, m: &ErrorMetrics) -> bool {
+        self.ratio(m) <= 1.0
+    }
+
+    /// Each bound divided by how much better (ρ < 1) the full fit did than the quick one.
+    fn scaled(&self, full: &ErrorMetrics, quick: &ErrorMetrics) -> Limits {
+        let rho = |a: f64, b: f64| {
+            if a > 0.0 && b > 0.0 {
+                (a / b).clamp(0.05, 20.0)
+            } else {
+                1.0
+            }
+        };
+        Limits {
+            rms: self.rms / rho(full.rms, quick.rms),
+            max_distance: self.max_distance / rho(full.max, quick.max),
+        }
+    }
+}
+
+/// Which kind of fit a curve point is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// A quick linear fit grown from a smaller one (locating B).
+    Locate,
+    /// The fit a run with that many bones makes (calibrating, confirming).
+    Exact,
+}
+
+/// One fit the search made.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CurvePoint {
+    pub bones: usize,
+    pub stage: Stage,
+    /// Its error as solved (against the animation, in model units).
+    pub error: ErrorMetrics,
+    /// Whether it meets the target (with the margin).
+    pub meets: bool,
+}
+
+/// The outcome of a search.
+#[derive(Debug, Clone)]
+pub struct SearchResult {
+    /// The exact fit of the smallest B that meets the target; when none within `max_bones`
+    /// does, the exact fit of least r found.
+    pub fit: FitResult,
+    /// Whether `fit` meets the target (with the margin).
+    pub met: bool,
+    /// Every fit made, in order.
+    pub curve: Vec<CurvePoint>,
+    /// The bounds as judged, in model units.
+    pub limits: Limits,
+}
+
+/// Finds the smallest B ≤ `max_bones` whose fit with `opts` (`opts.bones` aside) meets
+/// `target`; see the module documentation. `observe` sees every solver iteration.
+pub fn search(
+    anim: &Animation,
+    opts: &FitOptions,
+    target: &Target,
+    max_bones: usize,
+    observe: &(dyn Fn(&IterationRecord) + Sync),
+) -> Result<SearchResult> {
+    let bad = |name, reason: String| Err(Error::InvalidOption { name, reason });
+    if !target.is_set() {
+        return bad("max-error", "a search needs a target".into());
+    }
+    for b in target.rms.iter().chain(&target.max_distance) {
+        if !(b.value.is_finite() && b.value > 0.0) {
+            return bad(
+                "max-error",
+                format!("{} must be a positive number", b.value),
+            );
+        }
+    }
+    if matches!(opts.init, Init::GivenBones | Init::GivenWeights) {
+        return bad(
+            "init",
+            "given bones or weights fix B: there is nothing to search".into(),
+        );
+    }
+    let max_bones = max_bones.min(anim.num_vertices());
+    if max_bones == 0 {
+        return bad("max-bones", "must be at least 1".into());
+    }
+    let limits = target.limits(anim.rest_diagonal());
+    let mut s = Search {
+        anim,
+        opts,
+        limits,
+        max_bones,
+        observe,
+        quick: BTreeMap::new(),
+        exact: BTreeMap::new(),
+        curve: Vec::new(),
+    };
+
+    let first = s.locate(&limits)?.unwrap_or(max_bones);
+    s.exact_at(first)?;
+    loop {
+        // the exact bracket: smallest B met, largest B below it not met
+        let hi = s.exact.iter().find(|(_, f)| f.meets).map(|(&b, _)| b);
+        let lo = s
+            .exact
+            .range(..hi.unwrap_or(usize::MAX))
+            .next_back()
+            .map_or(0, |(&b, _)| b);
+        match hi {
+            Some(h) if h - lo <= 1 => return Ok(s.finish(h)),
+            None if lo >= max_bones => {
+                let best = s
+                    .exact
+                    .iter()
+                    .min_by(|x, y| {
+                        limits
+                            .ratio(&x.1.error)
+                            .total_cmp(&limits.ratio(&y.1.error))
+                    })
+                    .map_or(lo, |(&b, _)| b);
+                return Ok(s.finish(best));
+            }
+            _ => {}
+        }
+        // calibrate on the exact fit nearest the answer, predict from the quick curve
+        let calib = hi.unwrap_or(lo);
+        let quick = s.quick_error(calib)?;
+        let scaled = limits.scaled(&s.exact[&calib].error, &quick);
+        let predicted = s.locate(&scaled)?.unwrap_or(max_bones);
+        let top = hi.map_or(max_bones, |h| h - 1);
+        s.exact_at(predicted.clamp(lo + 1, top))?;
+    }
+}
+
+struct Search<'a> {
+    anim: &'a Animation,
+    opts: &'a FitOptions,
+    limits: Limits,
+    max_bones: usize,
+    observe: &'a (dyn Fn(&IterationRecord) + Sync),
+    /// Quick (locating) fits by B.
+    quick: BTreeMap<usize, Fitted>,
+    /// Exact fits by B.
+    exact: BTreeMap<usize, Fitted>,
+    curve: Vec<CurvePoint>,
+}
+
+struct Fitted {
+    fit: FitResult,
+    error: ErrorMetrics,
+    meets: bool,
+}
+
+impl Search<'_> {
+    /// The options of a run with `b` bones (K ≤ B).
+    fn options(&self, b: usize) -> FitOptions {
+        FitOptions {
+            bones: b,
+            max_influences: self.opts.max_influences.min(b),
+            ..self.opts.clone()
+        }
+    }
+
+    fn record(&mut self, b: usize, stage: Stage, fit: FitResult) -> Fitted {
+        let error = measure_fit(self.anim, &fit.skinning).metrics;
+        let meets = self.limits.met_by(&error);
+        self.curve.push(CurvePoint {
+            bones: b,
+            stage,
+            error,
+            meets,
+        });
+        Fitted { fit, error, meets }
+    }
+
+    /// The quick fit's error at `b` (made if needed).
+    fn quick_error(&mut self, b: usize) -> Result<ErrorMetrics> {
+        if !self.quick.contains_key(&b) {
+            let f = self.quick_fit(b)?;
+            self.quick.insert(b, f);
+        }
+        Ok(self.quick[&b].error)
+    }
+
+    /// The linear method at the locating tolerance: at B = 1 from the usual start, above
+    /// grown from the largest quick fit below `b`.
+    fn quick_fit(&mut self, b: usize) -> Result<Fitted> {
+        let opts = FitOptions {
+            method: Method::Linear,
+            tolerance: self.opts.tolerance.max(LOCATE_TOLERANCE),
+            ..self.options(b)
+        };
+        let below = self.quick.range(..b).next_back().map(|(_, f)| &f.fit);
+        let fit = match below {
+            Some(f) => fit_from(
+                self.anim,
+                &opts,
+                grow(self.anim, &f.skinning, b, &opts),
+                self.observe,
+            )?,
+            None => fit(self.anim, &opts, None, self.observe)?,
+        };
+        Ok(self.record(b, Stage::Locate, fit))
+    }
+
+    /// The smallest B whose quick fit meets `limits`: bracketing up from what is known, then
+    /// bisecting. None when even `max_bones` does not.
+    fn locate(&mut self, limits: &Limits) -> Result<Option<usize>> {
+        self.quick_error(1)?;
+        loop {
+            let r = |f: &Fitted| limits.ratio(&f.error);
+            let hi = self
+                .quick
+                .iter()
+                .find(|(_, f)| r(f) <= 1.0)
+                .map(|(&b, f)| (b, r(f)));
+            let below = |b: usize| {
+                self.quick
+                    .range(..b)
+                    .rev()
+                    .map(|(&b, f)| (b, r(f)))
+                    .collect::<Vec<_>>()
+            };
+            let next = match hi {
+                None => {
+                    let known = below(usize::MAX);
+                    let (top, r_top) = known[0];
+                    if top >= self.max_bones {
+                        return Ok(None);
+                    }
+                    let guess = known.get(1).map_or(2.0 * top as f64, |&(b, rb)| {
+                        1.2 * loglog(b as f64, rb, top as f64, r_top)
+                    });
+                    guess
+                        .clamp(2.0 * top as f64, 8.0 * top as f64)
+                        .min(self.max_bones as f64) as usize
+                }
+                Some((hi, r_hi)) => {
+                    let (lo, r_lo) = below(hi).into_iter().next().unwrap_or((0, f64::INFINITY));
+                    if hi - lo <= 1 {
+                        return Ok(Some(hi));
+                    }
+                    let guess = if lo == 0 {
+                        hi as f64 / 2.0
+                    } else {
+                        loglog(lo as f64, r_lo, hi as f64, r_hi)
+                    };
+                    let quarter = (hi - lo) as f64 / 4.0;
+                    let g = guess
+                        .clamp(lo as f64 + quarter, hi as f64 - quarter)
+                        .round() as usize;
+                    g.clamp(lo + 1, hi - 1)
+                }
+            };
+            self.quick_error(next)?;
+        }
+    }
+
+    /// The exact fit at `b` (made if needed): whether it meets the target.
+    fn exact_at(&mut self, b: usize) -> Result<bool> {
+        if !self.exact.contains_key(&b) {
+            let f = fit(self.anim, &self.options(b), None, self.observe)?;
+            let f = self.record(b, Stage::Exact, f);
+            self.exact.insert(b, f);
+        }
+        Ok(self.exact[&b].meets)
+    }
+
+    fn finish(mut self, b: usize) -> SearchResult {
+        let f = self
+            .exact
+            .remove(&b)
+            .expect("the chosen B was fitted exactly");
+        SearchResult {
+            fit: f.fit,
+            met: f.meets,
+            curve: self.curve,
+            limits: self.limits,
+        }
+    }
+}
+
+/// Where the line through (ln b₀, ln r₀), (ln b₁, ln r₁) reaches r = 1 (b₀ < b₁); +∞ when the
+/// error does not fall.
+fn loglog(b0: f64, r0: f64, b1: f64, r1: f64) -> f64 {
+    if !(r0 > r1 && r1 > 0.0 && r0.is_finite()) {
+        return f64::INFINITY;
+    }
+    let slope = (r0 / r1).ln() / (b1 / b0).ln();
+    b1 * r1.powf(1.0 / slope)
+}
+
+/// A start with `to` bones grown from `s` by splitting: each vertex is labelled by the bone it
+/// weighs most; each split takes the label whose vertices have the largest error
+/// Σ_p ‖v'ᵢᵖ − vᵢᵖ‖² under `s` and moves those whose trajectories are nearer its worst vertex's
+/// than the trajectory farthest from that one to a new label, as Dem Bones grows its bones by
+/// splitting clusters. The labels then go through the rigid clustering of
+/// [`crate::init::cluster_from`] (one-hot weights, K slots as `opts.max_influences` ≤ `to`).
+pub fn grow(anim: &Animation, s: &Skinning, to: usize, opts: &FitOptions) -> Skinning {
+    let n = anim.num_vertices();
+    let pc = anim.num_frames();
+    let err: Vec<f64> = (0..n)
+        .into_par_iter()
+        .with_min_len(CHUNK)
+        .map(|i| {
+            (0..pc)
+                .map(|p| {
+                    (s.deform_vertex(p, i, &anim.rest[i]) - anim.position(p, i)).norm_squared()
+                })
+                .sum()
+        })
+        .collect();
+    // slots hold non-zero weights first, largest first: slot 0 is the dominant bone
+    let k0 = s.weights.max_influences;
+    let mut labels: Vec<u32> = (0..n).map(|i| s.weights.bones[i * k0]).collect();
+    let frames: Vec<usize> = if pc <= SPLIT_FRAMES {
+        (0..pc).collect()
+    } else {
+        (0..SPLIT_FRAMES)
+            .map(|j| j * (pc - 1) / (SPLIT_FRAMES - 1))
+            .collect()
+    };
+    let traj_dist = |i: usize, j: usize| -> f64 {
+        frames
+            .iter()
+            .map(|&p| (anim.position(p, i) - anim.position(p, j)).norm_squared())
+            .sum::<f64>()
+            + (anim.rest[i] - anim.rest[j]).norm_squared()
+    };
+    let mut nb = s.num_bones;
+    let mut label_err = vec![0.0; nb];
+    let mut count = vec![0usize; nb];
+    for i in 0..n {
+        label_err[labels[i] as usize] += err[i];
+        count[labels[i] as usize] += 1;
+    }
+    let mut members: Vec<usize> = Vec::new();
+    while nb < to {
+        let Some(b) = (0..nb)
+            .filter(|&b| count[b] >= 2)
+            .max_by(|&a, &c| label_err[a].total_cmp(&label_err[c]).then(c.cmp(&a)))
+        else {
+            break;
+        };
+        members.clear();
+        members.extend((0..n).filter(|&i| labels[i] as usize == b));
+        let pick = |key: &dyn Fn(usize) -> f64| {
+            members
+                .iter()
+                .copied()
+                .max_by(|&i, &j| key(i).total_cmp(&key(j)).then(j.cmp(&i)))
+                .unwrap_or(members[0])
+        };
+        let worst = pick(&|i| err[i]);
+        let far = pick(&|i| traj_dist(worst, i));
+        let (mut e_new, mut c_new) = (0.0, 0);
+        for &i in &members {
+            if i == worst || (i != far && traj_dist(worst, i) < traj_dist(far, i)) {
+                labels[i] = nb as u32;
+                e_new += err[i];
+                c_new += 1;
+            }
+        }
+        label_err[b] -= e_new;
+        count[b] -= c_new;
+        label_err.push(e_new);
+        count.push(c_new);
+        nb += 1;
+    }
+    crate::init::cluster_from(anim, labels, nb, opts.max_influences.min(nb))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bones::tests::synthetic;
+
+    fn opts() -> FitOptions {
+        FitOptions {
+            max_influences: 2,
+            ..FitOptions::default()
+        }
+    }
+
+    fn rms_target(share: f64) -> Target {
+        Target {
+            rms: Some(Bound::relative(share)),
+            max_distance: None,
+        }
+    }
+
+    #[test]
+    fn exact_lbs_is_found_at_its_own_bone_count() {
+        // 5 true bones: a tight target needs all of them, and no more
+        let (anim, _) = synthetic(3, 500, 5, 8, 2, false);
+        for method in [Method::Linear, Method::Both] {
+            let o = FitOptions { method, ..opts() };
+            let r = search(&anim, &o, &rms_target(1e-4), 32, &|_| {}).unwrap();
+            assert!(r.met, "{method:?}");
+            assert_eq!(r.fit.skinning.num_bones, 5, "{method:?}: {:?}", r.curve);
+            let e = measure_fit(&anim, &r.fit.skinning).metrics;
+            assert!(e.rms <= 1e-4 * anim.rest_diagonal(), "{e:?}");
+            // the one below was fitted exactly and does not meet the target
+            let below = r
+                .curve
+                .iter()
+                .find(|c| c.stage == Stage::Exact && c.bones == 4);
+            assert!(below.is_some_and(|c| !c.meets), "{:?}", r.curve);
+        }
+    }
+
+    #[test]
+    fn the_result_is_the_plain_fit_at_its_b() {
+        let (anim, _) = synthetic(8, 400, 6, 6, 2, false);
+        let target = Target {
+            rms: None,
+            max_distance: Some(Bound::relative(0.02)),
+        };
+        let r = search(&anim, &opts(), &target, 16, &|_| {}).unwrap();
+        let b = r.fit.skinning.num_bones;
+        let plain = fit(&anim, &FitOptions { bones: b, ..opts() }, None, &|_| {}).unwrap();
+        assert_eq!(plain.skinning, r.fit.skinning);
+        assert!(target.met_by(&measure_fit(&anim, &r.fit.skinning).metrics));
+        if b > 1 {
+            let fewer = fit(
+                &anim,
+                &FitOptions {
+                    bones: b - 1,
+                    ..opts()
+                },
+                None,
+                &|_| {},
+            )
+            .unwrap();
+            assert!(!target.met_by(&measure_fit(&anim, &fewer.skinning).metrics));
+        }
+    }
+
+    #[test]
+    fn an_unreachable_target_gives_the_best_fit_found() {
+        let (anim, _) = synthetic(3, 500, 5, 8, 2, false);
+        let r = search(&anim, &opts(), &rms_target(1e-4), 3, &|_| {}).unwrap();
+        assert!(!r.met);
+        assert!(r.fit.skinning.num_bones <= 3);
+        let rms = measure_fit(&anim, &r.fit.skinning).metrics.rms;
+        for c in r.curve.iter().filter(|c| c.stage == Stage::Exact) {
+            assert!(
+                !c.meets && c.error.rms >= rms * (1.0 - 1e-12),
+                "{c:?} vs {rms}"
+            );
+        }
+    }
+
+    #[test]
+    fn growing_splits_the_worst_part_and_lowers_the_error() {
+        let (anim, _) = synthetic(5, 600, 6, 10, 2, false);
+        let o = FitOptions {
+            method: Method::Linear,
+            ..opts()
+        };
+        let mut s = fit(
+            &anim,
+            &FitOptions {
+                bones: 2,
+                ..o.clone()
+            },
+            None,
+            &|_| {},
+        )
+        .unwrap()
+        .skinning;
+        for b in [3, 4, 6] {
+            let before = crate::fit::squared_error(&anim, &s);
+            let o = FitOptions {
+                bones: b,
+                ..o.clone()
+            };
+            let grown = grow(&anim, &s, b, &o);
+            assert_eq!(grown.num_bones, b);
+            s = fit_from(&anim, &o, grown, &|_| {}).unwrap().skinning;
+            let after = crate::fit::squared_error(&anim, &s);
+            assert!(after < 0.9 * before, "B {b}: {before} -> {after}");
+        }
+        // all 6 true bones found again
+        let rms = (crate::fit::squared_error(&anim, &s) / (3 * 600 * 10) as f64).sqrt();
+        assert!(rms < 1e-3 * anim.rest_diagonal(), "{rms}");
+    }
+
+    #[test]
+    fn limits_tighten_bounds_and_ratio_judges_both() {
+        let t = Target {
+            rms: Some(Bound::absolute(0.01)),
+            max_distance: Some(Bound::relative(0.1)),
+        };
+        let l = t.limits(2.0);
+        assert!((l.rms - (0.01 * (1.0 - REL_MARGIN) - 2.0 * FLOAT_SLACK)).abs() < 1e-15);
+        assert!((l.max_distance - (0.2 * (1.0 - REL_MARGIN) - 2.0 * FLOAT_SLACK)).abs() < 1e-15);
+        let m = ErrorMetrics {
+            rms: 0.005,
+            max: 0.15,
+            diag: 2.0,
+            ..Default::default()
+        };
+        assert!(t.met_by(&m) && l.met_by(&m));
+        assert!((l.ratio(&m) - 0.15 / l.max_distance).abs() < 1e-12);
+        let worse = ErrorMetrics { max: 0.25, ..m };
+        assert!(!t.met_by(&worse) && !l.met_by(&worse));
+        // a bound too small for f32 at this scale cannot be met at all
+        let tiny = Target {
+            rms: Some(Bound::absolute(1e-7)),
+            max_distance: None,
+        }
+        .limits(2.0);
+        assert_eq!(tiny.ratio(&ErrorMetrics::default()), f64::INFINITY);
+    }
+}
