@@ -11,16 +11,20 @@
 //!    from B = 1 (each next B at least 2× and at most 8× the last, where the log–log line
 //!    through the last two points reaches r = 1, with 20 % to spare), then bisect the bracket
 //!    (the log–log interpolation, kept within its middle half).
-//! 2. **Calibrate**: fit the smallest located B_hi exactly as a run with `bones = B_hi` would
-//!    ([`crate::fit`]). Its error against the quick fit's, ρ = e/e_quick per bound, says how
-//!    much better the full method is; locate again against the bounds divided by ρ.
-//! 3. **Confirm**: fit the predicted B the same way, and one bone more at a time while that
-//!    fails (B_hi met already; when it did not, upwards until a fit meets or B = `max_bones`).
+//! 2. **Calibrate**: fit that B exactly as a run with `bones = B` would ([`crate::fit`]; for
+//!    the default method its linear phase, kept, then L-BFGS from there). Its error against
+//!    its linear phase's, ρ = e/e_linear per bound, is what the method gains over the linear
+//!    phase, which costs about a tenth of the run.
+//! 3. **Predict and confirm**: walk B down from the smallest exact fit that meets (up from the
+//!    largest that misses, when none does) on the linear phases alone, judged against the
+//!    bounds divided by ρ; fit the predicted B exactly, recalibrate there, repeat until the
+//!    exact fits at B and B − 1 meet and miss — or until the linear phase at B − 1 predicts a
+//!    miss by more than [`PROOF_BAND`], then B − 1 is not fitted to prove it.
 //!
-//! The answer is thus a fit identical to the plain run at its B. The quick fits cost a few
-//! percent of the default method's each (its L-BFGS phase dominates), so the search costs about
-//! two plain fits, three when the prediction is one bone low. When nothing within `max_bones`
-//! meets the target, the result is the exact fit of least r found, marked as not met.
+//! The answer is thus the plain run's fit at its B. A typical search is a handful of quick fits,
+//! a few linear phases and two L-BFGS phases (measured against a plain run in the README).
+//! When nothing within `max_bones` meets the target, the result is the exact fit of least r
+//! found, marked as not met.
 //!
 //! Bounds are judged on the model as solved, tightened by a safety margin ([`REL_MARGIN`],
 //! [`FLOAT_SLACK`]) for the f32 rounding of the written file; a caller that can measure the
@@ -43,6 +47,10 @@ pub const REL_MARGIN: f64 = 1e-3;
 pub const FLOAT_SLACK: f64 = 1e-6;
 /// The linear tolerance of the quick fits that locate B (the user's, if looser).
 pub const LOCATE_TOLERANCE: f64 = 3e-3;
+/// A B whose exact fit is predicted to miss the target by more than this share is not fitted
+/// to prove it: the prediction errs by less (the linear-to-final ratio varies by a few percent
+/// between neighbouring B).
+pub const PROOF_BAND: f64 = 0.05;
 /// Frames the bone split compares trajectories on (evenly spaced).
 const SPLIT_FRAMES: usize = 16;
 
@@ -166,6 +174,8 @@ impl Limits {
 pub enum Stage {
     /// A quick linear fit grown from a smaller one (locating B).
     Locate,
+    /// The linear phase of a plain run with that B (predicting the exact fit).
+    Linear,
     /// The fit a run with that many bones makes (calibrating, confirming).
     Exact,
 }
@@ -234,6 +244,7 @@ pub fn search(
         max_bones,
         observe,
         quick: BTreeMap::new(),
+        linear: BTreeMap::new(),
         exact: BTreeMap::new(),
         curve: Vec::new(),
     };
@@ -264,13 +275,40 @@ pub fn search(
             }
             _ => {}
         }
-        // calibrate on the exact fit nearest the answer, predict from the quick curve
+        // calibrate on the exact fit nearest the answer: ρ = its error over its linear
+        // phase's; the linear phase at other B (a tenth of the cost) times ρ predicts theirs
         let calib = hi.unwrap_or(lo);
-        let quick = s.quick_error(calib)?;
-        let scaled = limits.scaled(&s.exact[&calib].error, &quick);
-        let predicted = s.locate(&scaled)?.unwrap_or(max_bones);
-        let top = hi.map_or(max_bones, |h| h - 1);
-        s.exact_at(predicted.clamp(lo + 1, top))?;
+        let linear = s.linear_phase(calib)?;
+        let scaled = limits.scaled(&s.exact[&calib].error, &linear);
+        let candidate = match hi {
+            Some(h) => {
+                // down from h − 1 while the prediction meets the bounds
+                let mut b = h - 1;
+                let mut r = scaled.ratio(&s.linear_phase(b)?);
+                while r <= 1.0 && b > lo + 1 {
+                    b -= 1;
+                    r = scaled.ratio(&s.linear_phase(b)?);
+                }
+                if r <= 1.0 {
+                    b
+                } else if b + 1 < h {
+                    b + 1
+                } else if r > 1.0 + PROOF_BAND {
+                    // h − 1 is predicted to miss by more than the prediction errs
+                    return Ok(s.finish(h));
+                } else {
+                    b
+                }
+            }
+            None => {
+                let mut b = lo + 1;
+                while b < max_bones && scaled.ratio(&s.linear_phase(b)?) > 1.0 {
+                    b += 1;
+                }
+                b
+            }
+        };
+        s.exact_at(candidate)?;
     }
 }
 
@@ -282,6 +320,8 @@ struct Search<'a> {
     observe: &'a (dyn Fn(&IterationRecord) + Sync),
     /// Quick (locating) fits by B.
     quick: BTreeMap<usize, Fitted>,
+    /// Linear phases of plain runs by B.
+    linear: BTreeMap<usize, Fitted>,
     /// Exact fits by B.
     exact: BTreeMap<usize, Fitted>,
     curve: Vec<CurvePoint>,
@@ -398,10 +438,45 @@ impl Search<'_> {
         }
     }
 
-    /// The exact fit at `b` (made if needed): whether it meets the target.
+    /// The error of the linear phase of a run with `b` bones (made if needed).
+    fn linear_phase(&mut self, b: usize) -> Result<ErrorMetrics> {
+        if !self.linear.contains_key(&b) {
+            let opts = FitOptions {
+                method: Method::Linear,
+                ..self.options(b)
+            };
+            let f = fit(self.anim, &opts, None, self.observe)?;
+            let f = self.record(b, Stage::Linear, f);
+            self.linear.insert(b, f);
+        }
+        Ok(self.linear[&b].error)
+    }
+
+    /// The exact fit at `b` (made if needed): whether it meets the target. A run of the
+    /// default method is its linear phase then L-BFGS from there, so the linear phase is
+    /// made (or reused) and continued.
     fn exact_at(&mut self, b: usize) -> Result<bool> {
         if !self.exact.contains_key(&b) {
-            let f = fit(self.anim, &self.options(b), None, self.observe)?;
+            let opts = self.options(b);
+            let continues =
+                opts.method == Method::Both && !crate::linear::smooths(self.anim, &opts);
+            let f = if opts.method == Method::Linear || continues {
+                self.linear_phase(b)?;
+                let mut lin = self.linear[&b].fit.clone();
+                if continues {
+                    let lbfgs = FitOptions {
+                        method: Method::Lbfgs,
+                        ..opts
+                    };
+                    let rest = fit_from(self.anim, &lbfgs, lin.skinning, self.observe)?;
+                    lin.skinning = rest.skinning;
+                    lin.history.extend(rest.history);
+                    lin.stops.extend(rest.stops);
+                }
+                lin
+            } else {
+                fit(self.anim, &opts, None, self.observe)?
+            };
             let f = self.record(b, Stage::Exact, f);
             self.exact.insert(b, f);
         }
@@ -542,12 +617,17 @@ mod tests {
             assert_eq!(r.fit.skinning.num_bones, 5, "{method:?}: {:?}", r.curve);
             let e = measure_fit(&anim, &r.fit.skinning).metrics;
             assert!(e.rms <= 1e-4 * anim.rest_diagonal(), "{e:?}");
-            // the one below was fitted exactly and does not meet the target
-            let below = r
+            // the one below was fitted (exactly, or its linear phase, far off) and misses
+            let below: Vec<_> = r
                 .curve
                 .iter()
-                .find(|c| c.stage == Stage::Exact && c.bones == 4);
-            assert!(below.is_some_and(|c| !c.meets), "{:?}", r.curve);
+                .filter(|c| c.bones == 4 && c.stage != Stage::Locate)
+                .collect();
+            assert!(
+                !below.is_empty() && below.iter().all(|c| !c.meets),
+                "{:?}",
+                r.curve
+            );
         }
     }
 
