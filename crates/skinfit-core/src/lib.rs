@@ -65,7 +65,7 @@ pub use fit::{fit, fit_from, FitResult, IterationRecord, Phase, Stop};
 pub use metrics::ErrorMetrics;
 pub use options::{BoneModel, FitOptions, Init, LbfgsOptions, Method};
 pub use search::{search, Bound, SearchResult, Target};
-pub use skinning::{Skinning, Weights};
+pub use skinning::{Skinning, Weights, MAX_INFLUENCES};
 pub use transform::BoneTransform;
 
 /// Vertices per parallel work item. Reductions sum fixed-size chunks in order, so results do
