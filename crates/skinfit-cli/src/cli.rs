@@ -4,9 +4,10 @@
 
 use crate::error::{Error, Result};
 use crate::io::ReadOptions;
-use crate::pipeline::CompressOptions;
+use crate::pipeline::{BoneSearch, CompressOptions, DEFAULT_MAX_BONES};
+use crate::units::ErrorBound;
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use skinfit_core::{BoneModel, FitOptions, Init, LbfgsOptions, Method, MAX_INFLUENCES};
+use skinfit_core::{BoneModel, FitOptions, Init, LbfgsOptions, Method, Target, MAX_INFLUENCES};
 use std::path::PathBuf;
 
 const EXAMPLES: &str = "\
@@ -14,10 +15,13 @@ Examples:
   skinfit compress horse.glb horse-skinned.glb --bones 20
   skinfit compress gallop.pc2 gallop.glb --mesh gallop.obj --bones 20 --report gallop.json
   skinfit compress a.glb b.glb --out-dir skinned/
+  skinfit compress horse.glb horse-skinned.glb --max-error 0.1%
+  skinfit compress horse.glb horse-skinned.glb --max-distance 2mm --max-bones 64
   skinfit bake CesiumMan.glb cesium.pc2
   skinfit inspect Fox.glb
 
-Exit codes: 0 success, 2 bad input or usage, 1 internal error.";
+Exit codes: 0 success, 2 bad input or usage, 1 internal error, 3 an error target was not met
+within --max-bones (the best file found is written).";
 
 /// Turn mesh animations into linear blend skinning (bones + weights) and write skinned glTF.
 #[derive(Debug, Parser)]
@@ -106,9 +110,21 @@ pub struct CompressArgs {
     /// Write each input's result here as NAME.glb (then every FILE is an input).
     #[arg(long, value_name = "DIR")]
     pub out_dir: Option<PathBuf>,
-    /// B, the number of bones.
-    #[arg(short = 'b', long, default_value_t = FitOptions::default().bones, value_parser = at_least_one)]
-    pub bones: usize,
+    /// B, the number of bones [default: 16, or searched with --max-error/--max-distance].
+    #[arg(short = 'b', long, value_parser = at_least_one, conflicts_with_all = ["max_error", "max_distance"])]
+    pub bones: Option<usize>,
+    /// Fit the fewest bones whose written file has at most this coordinate RMS error (the
+    /// report's `rms`): 0.5mm, 2cm, 0.001m, a plain number (model units; glTF: metres), or
+    /// 0.1% / 1‰ of the rest pose's bounding-box diagonal.
+    #[arg(long, value_name = "ERROR", allow_hyphen_values = true, value_parser = crate::units::parse_bound)]
+    pub max_error: Option<ErrorBound>,
+    /// Fit the fewest bones whose written file moves no vertex in any frame farther than this
+    /// from the input (units as --max-error); with --max-error, both must hold.
+    #[arg(long, value_name = "DISTANCE", allow_hyphen_values = true, value_parser = crate::units::parse_bound)]
+    pub max_distance: Option<ErrorBound>,
+    /// The most bones a search may give one skeleton.
+    #[arg(long, default_value_t = DEFAULT_MAX_BONES, value_parser = at_least_one)]
+    pub max_bones: usize,
     /// K, the most bones per vertex (1..=8; three.js and most engines read only 4)
     /// [default: 4, or B when B < 4].
     #[arg(short = 'k', long, value_parser = influences)]
@@ -225,16 +241,41 @@ impl CompressArgs {
             fit: self.fit_options(),
             read: self.read.read_options(),
             force: self.force,
+            search: self.search(),
         }
+    }
+
+    /// The bone search `--max-error`/`--max-distance` ask for, if any.
+    pub fn search(&self) -> Option<BoneSearch> {
+        if self.max_error.is_none() && self.max_distance.is_none() {
+            return None;
+        }
+        let described = [
+            ("--max-error", &self.max_error),
+            ("--max-distance", &self.max_distance),
+        ]
+        .iter()
+        .filter_map(|(flag, b)| b.as_ref().map(|b| format!("{flag} {b}")))
+        .collect::<Vec<_>>()
+        .join(" ");
+        Some(BoneSearch {
+            target: Target {
+                rms: self.max_error.as_ref().map(|b| b.bound),
+                max_distance: self.max_distance.as_ref().map(|b| b.bound),
+            },
+            max_bones: self.max_bones,
+            described,
+        })
     }
 
     /// The solver options these flags ask for.
     pub fn fit_options(&self) -> FitOptions {
+        let bones = self.bones.unwrap_or(FitOptions::default().bones);
         FitOptions {
-            bones: self.bones,
+            bones,
             max_influences: self
                 .max_influences
-                .unwrap_or(FitOptions::default().max_influences.min(self.bones.max(1))),
+                .unwrap_or(FitOptions::default().max_influences.min(bones)),
             init: match self.init {
                 InitArg::Auto => Init::Auto,
                 InitArg::RandomWeights => Init::RandomWeights,

@@ -1,6 +1,8 @@
 //! `--report-html`: one self-contained page (no scripts, no network) with the summary, the
 //! error per frame, a histogram of the per-vertex error, the bandwidth and the options used.
 
+use crate::mesh_view::{error_legend, view_svg, Colouring, Mesh, View, MAX_TRIANGLES};
+use crate::rate_plot::{rate_plot, Axis, RatePoint};
 use crate::report::Report;
 use skinfit_core::metrics::ErrorReport;
 use std::fmt::Write as _;
@@ -9,8 +11,9 @@ const WIDTH: f64 = 720.0;
 const HEIGHT: f64 = 220.0;
 const MARGIN: f64 = 48.0;
 
-/// The page for one run. `detail` is the error of the written file per frame and per vertex.
-pub fn page(report: &Report, detail: &ErrorReport, options: &str) -> String {
+/// The page for one run. `detail` is the error of the written file per frame and per vertex;
+/// `mesh` the rest mesh with that error and each vertex's dominant bone.
+pub fn page(report: &Report, detail: &ErrorReport, mesh: &Mesh, options: &str) -> String {
     let mut h = String::new();
     let title = format!("skinfit report: {}", escape(&report.input));
     let _ = write!(
@@ -24,6 +27,8 @@ pub fn page(report: &Report, detail: &ErrorReport, options: &str) -> String {
         w = WIDTH as usize + 40
     );
     summary_table(&mut h, report);
+    search_section(&mut h, report);
+    mesh_section(&mut h, mesh);
     let worst = argmax(&detail.frame_rms);
     let _ = write!(
         h,
@@ -47,6 +52,82 @@ pub fn page(report: &Report, detail: &ErrorReport, options: &str) -> String {
         escape(options)
     );
     h
+}
+
+/// The error–bandwidth curve of each searched skeleton, against B and against bit/s.
+fn search_section(h: &mut String, r: &Report) {
+    let Some(s) = &r.search else { return };
+    let _ = write!(
+        h,
+        "<h2>Error against bandwidth</h2>\n<p>Target {}: {} by the written file. Every fit the search made, in \
+         each skeleton's fit space: exact fits (filled; what <code>--bones B</code> gives) and quick ones (hollow) \
+         that located B; the dashed lines are the bounds, the red line the B written.</p>\n",
+        escape(&s.target),
+        if s.met { "met" } else { "<b>not met</b>" }
+    );
+    for sk in &s.skeletons {
+        let points: Vec<RatePoint> = sk
+            .curve
+            .iter()
+            .map(|c| RatePoint {
+                bones: c.bones,
+                bits_per_second: c.bits_per_second,
+                rms: c.rms,
+                max: c.max,
+                exact: c.fit == "exact",
+            })
+            .collect();
+        if s.skeletons.len() > 1 {
+            let _ = writeln!(h, "<h3>{}</h3>", escape(&sk.name));
+        }
+        for axis in [Axis::Bones, Axis::BitsPerSecond] {
+            h.push_str(&rate_plot(
+                &points,
+                s.rms_bound,
+                s.max_distance_bound,
+                sk.chosen,
+                axis,
+            ));
+        }
+    }
+}
+
+/// The rest mesh, front and side, by error and by dominant bone (none without triangles).
+fn mesh_section(h: &mut String, mesh: &Mesh) {
+    if mesh.triangles.is_empty() {
+        return;
+    }
+    let m = mesh.simplified(MAX_TRIANGLES);
+    let top = m.error.iter().copied().fold(0.0, f64::max);
+    let _ = write!(
+        h,
+        "<h2>Where the error sits</h2>\n<p>The rest pose, orthographic, each triangle shaded by its corners' RMS \
+         distance over all frames in the written file{}, then coloured by each vertex's dominant bone.</p>\n",
+        if m.triangles.len() < mesh.triangles.len() {
+            format!(" (simplified from {} to {} triangles)", mesh.triangles.len(), m.triangles.len())
+        } else {
+            String::new()
+        }
+    );
+    for colouring in [Colouring::Error, Colouring::Bone] {
+        h.push_str("<div>");
+        for (view, name) in [(View::Front, "front"), (View::Side, "side")] {
+            let what = match colouring {
+                Colouring::Error => "error",
+                Colouring::Bone => "dominant bone",
+            };
+            h.push_str(&view_svg(
+                &m,
+                view,
+                colouring,
+                &format!("{name}, by {what}"),
+            ));
+        }
+        h.push_str("</div>\n");
+        if colouring == Colouring::Error {
+            h.push_str(&error_legend(top));
+        }
+    }
 }
 
 fn summary_table(h: &mut String, r: &Report) {

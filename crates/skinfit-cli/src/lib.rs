@@ -10,11 +10,14 @@ pub(crate) mod html;
 pub mod inspect;
 pub mod io;
 pub(crate) mod memory;
+pub mod mesh_view;
 pub(crate) mod output;
 pub mod pipeline;
 pub(crate) mod progress;
+pub(crate) mod rate_plot;
 pub mod report;
 pub mod run;
+pub mod units;
 
 pub use error::{Error, Result};
-pub use pipeline::{compress, CompressOptions, Compressed, Observer};
+pub use pipeline::{compress, BoneSearch, CompressOptions, Compressed, Observer};

@@ -19,13 +19,17 @@ use crate::error::{Error, Result};
 use crate::io::gltf::doc::GltfFile;
 use crate::io::gltf::read;
 use crate::io::gltf::write::{self, Format};
-use crate::io::source::Source;
+use crate::io::source::{AnimatedGroup, Source};
 use crate::io::{self, ReadOptions};
 use crate::memory;
+use crate::mesh_view::Mesh;
 use crate::output::{check_output, PendingFile};
-use crate::report::{Bandwidth, Bytes, GroupReport, HistoryEntry, PhaseStop, Report};
+use crate::report::{
+    Bandwidth, Bytes, CurveEntry, GroupReport, HistoryEntry, PhaseStop, Report, SearchReport,
+    SearchedSkeleton,
+};
 use skinfit_core::metrics::{measure_fit, ErrorAccumulator, ErrorReport};
-use skinfit_core::{FitOptions, IterationRecord, Skinning};
+use skinfit_core::{Bound, FitOptions, IterationRecord, Skinning, Target};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -39,7 +43,23 @@ pub struct CompressOptions {
     pub read: ReadOptions,
     /// Overwrite an existing output.
     pub force: bool,
+    /// Search B for an error target instead of fitting `fit.bones` (see [`BoneSearch`]).
+    pub search: Option<BoneSearch>,
 }
+
+/// Fit the fewest bones that meet `target` (at most `max_bones` a skeleton), judged on the
+/// written file in world space; relative bounds are shares of the input's world-space rest
+/// diagonal. Each skeleton gets its own B ([`skinfit_core::search`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoneSearch {
+    pub target: Target,
+    pub max_bones: usize,
+    /// The bounds as the user wrote them (for reports), e.g. "--max-error 0.1%".
+    pub described: String,
+}
+
+/// The default of `--max-bones`: engines commonly allow 64–256 joints a skin.
+pub const DEFAULT_MAX_BONES: usize = 128;
 
 /// Sees a job's progress: each phase as it starts and each solver iteration as it ends.
 /// `&()` is the observer that ignores everything.
@@ -58,6 +78,9 @@ impl Observer for () {}
 pub struct Compressed {
     pub report: Report,
     pub error_detail: ErrorReport,
+    /// The rest mesh in world space with each vertex's written-file error and dominant bone
+    /// (bones numbered over all skeletons), for pictures.
+    pub mesh: Mesh,
 }
 
 /// Compresses `inputs` (one input; several only for OBJ frames) into `output` (.glb or
@@ -102,6 +125,8 @@ pub fn compress(
     let mut fits = Vec::with_capacity(src.groups.len());
     let mut groups = Vec::with_capacity(src.groups.len());
     let mut history = Vec::new();
+    let world_diag = world_rest_diagonal(&src);
+    let mut searched = Vec::new();
     for g in &src.groups {
         observer.phase(&format!(
             "fitting {} ({} vertices)",
@@ -124,9 +149,30 @@ pub fn compress(
                 g.name
             ));
         }
-        let fitted =
-            skinfit_core::fit(&g.animation, &group_opts, given, &|r| observer.iteration(r))
-                .map_err(|e| contextualise(first, e))?;
+        let observe = |r: &IterationRecord| observer.iteration(r);
+        let fitted = match &opts.search {
+            None => skinfit_core::fit(&g.animation, &group_opts, given, &observe),
+            Some(search) => {
+                let target = group_target(&search.target, world_diag, g);
+                skinfit_core::search(
+                    &g.animation,
+                    &group_opts,
+                    &target,
+                    search.max_bones,
+                    &observe,
+                )
+                .map(|found| {
+                    searched.push(SearchedSkeleton {
+                        name: g.name.clone(),
+                        chosen: found.fit.skinning.num_bones,
+                        met: found.met,
+                        curve: found.curve.iter().map(CurveEntry::from).collect(),
+                    });
+                    found.fit
+                })
+            }
+        }
+        .map_err(|e| contextualise(first, e))?;
         let fit_error = measure_fit(&g.animation, &fitted.skinning);
         let entries: Vec<HistoryEntry> = fitted.history.iter().map(HistoryEntry::from).collect();
         history.extend(entries.iter().cloned());
@@ -154,6 +200,15 @@ pub fn compress(
     PendingFile::write(output, &bytes)?.commit(opts.force)?;
 
     let bones: usize = fits.iter().map(|s| s.num_bones).sum();
+    let search = opts.search.as_ref().map(|search| SearchReport {
+        target: search.described.clone(),
+        rms_bound: search.target.rms.map(|b| b.resolve(world_diag)),
+        max_distance_bound: search.target.max_distance.map(|b| b.resolve(world_diag)),
+        max_bones: search.max_bones,
+        met: search.target.met_by(&error_detail.metrics),
+        skeletons: std::mem::take(&mut searched),
+    });
+    let mesh = rest_mesh(&src, &fits, &error_detail);
     let report = Report {
         status: "ok",
         input: first.display().to_string(),
@@ -183,10 +238,12 @@ pub fn compress(
         groups,
         history,
         warnings,
+        search,
     };
     Ok(Compressed {
         report,
         error_detail,
+        mesh,
     })
 }
 
@@ -236,6 +293,51 @@ fn unreadable(e: Error) -> Error {
         Error::Internal(_) => e,
         other => Error::Internal(format!("the written file does not read back: {other}")),
     }
+}
+
+/// `target` (world space; relative bounds against `world_diag`) in the units of `g`'s fit
+/// space: divided by the largest scale its world transform applies in any frame.
+fn group_target(target: &Target, world_diag: f64, g: &AnimatedGroup) -> Target {
+    let scale = g
+        .to_world
+        .iter()
+        .map(|m| m.fixed_view::<3, 3>(0, 0).singular_values().max())
+        .fold(0.0, f64::max);
+    let scale = if scale > 0.0 { scale } else { 1.0 };
+    let local = |b: Option<Bound>| b.map(|b| Bound::absolute(b.resolve(world_diag) / scale));
+    Target {
+        rms: local(target.rms),
+        max_distance: local(target.max_distance),
+    }
+}
+
+/// The rest mesh as placed in the world at frame 0, with each vertex's RMS distance in the
+/// written file and its dominant bone (numbered over all skeletons in order).
+fn rest_mesh(src: &Source, fits: &[Skinning], detail: &ErrorReport) -> Mesh {
+    let mut mesh = Mesh {
+        positions: Vec::new(),
+        triangles: Vec::new(),
+        error: detail.vertex_rms.clone(),
+        bone: Vec::new(),
+    };
+    let mut bone_base = 0;
+    for (g, s) in src.groups.iter().zip(fits) {
+        let base = mesh.positions.len() as u32;
+        let m = g.to_world[0];
+        mesh.positions.extend(
+            g.animation
+                .rest
+                .iter()
+                .map(|r| -> [f64; 3] { (m * r.push(1.0)).xyz().into() }),
+        );
+        mesh.triangles
+            .extend(g.animation.triangles.iter().map(|t| t.map(|v| v + base)));
+        let k = s.weights.max_influences;
+        mesh.bone
+            .extend((0..g.animation.num_vertices()).map(|i| s.weights.bones[i * k] + bone_base));
+        bone_base += s.num_bones as u32;
+    }
+    mesh
 }
 
 /// Bounding-box diagonal of the rest poses placed in the world as at frame 0.

@@ -2,6 +2,7 @@
 
 use serde::Serialize;
 use skinfit_core::metrics::ErrorMetrics;
+use skinfit_core::search::{CurvePoint, Stage};
 use skinfit_core::{FitResult, IterationRecord, Phase, Stop};
 use std::fmt::Write as _;
 
@@ -191,6 +192,76 @@ pub struct Report {
     /// Error after each iteration (all groups, in order).
     pub history: Vec<HistoryEntry>,
     pub warnings: Vec<String>,
+    /// With an error target: the search's curve and whether the written file meets it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub search: Option<SearchReport>,
+}
+
+/// What a bone search did: the target, each skeleton's visited curve and chosen B, and whether
+/// the written file (`Report::error`, world space) meets the target.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SearchReport {
+    /// The bounds as given, e.g. "--max-error 0.1%".
+    pub target: String,
+    /// The RMS bound in world units, if any.
+    pub rms_bound: Option<f64>,
+    /// The max-distance bound in world units, if any.
+    pub max_distance_bound: Option<f64>,
+    pub max_bones: usize,
+    /// Whether the written file meets every bound.
+    pub met: bool,
+    /// Per skeleton, in the order of `groups`: the B written and every fit made.
+    pub skeletons: Vec<SearchedSkeleton>,
+}
+
+/// One skeleton's search.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SearchedSkeleton {
+    pub name: String,
+    /// The B written (its error in the file: the report's `error`).
+    pub chosen: usize,
+    /// Whether the exact fit at `chosen` met the target as solved (with the margin).
+    pub met: bool,
+    /// Every fit the search made, in order.
+    pub curve: Vec<CurveEntry>,
+}
+
+/// One fit of a search, in the skeleton's fit space.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct CurveEntry {
+    pub bones: usize,
+    /// "locate" (a quick fit grown from a smaller one), "linear" (the linear phase of a plain
+    /// run) or "exact" (what a run with --bones B gives).
+    pub fit: &'static str,
+    pub rms: f64,
+    pub max: f64,
+    pub erms: f64,
+    pub erms_diag: f64,
+    pub floats_per_frame: u64,
+    pub bits_per_second: u64,
+    /// Whether it meets the target (with the search's safety margin).
+    pub meets: bool,
+}
+
+impl From<&CurvePoint> for CurveEntry {
+    fn from(c: &CurvePoint) -> Self {
+        let b = Bandwidth::new(0, c.bones);
+        Self {
+            bones: c.bones,
+            fit: match c.stage {
+                Stage::Locate => "locate",
+                Stage::Linear => "linear",
+                Stage::Exact => "exact",
+            },
+            rms: c.error.rms,
+            max: c.error.max,
+            erms: c.error.erms,
+            erms_diag: c.error.erms_diag,
+            floats_per_frame: b.skin_floats_per_frame,
+            bits_per_second: b.skin_bits_per_second,
+            meets: c.meets,
+        }
+    }
 }
 
 /// The record of a failed run.
@@ -232,7 +303,7 @@ impl Report {
         let mut s = String::new();
         let e = &self.error;
         let b = &self.bandwidth;
-        let rows: Vec<(&str, String)> = vec![
+        let mut rows: Vec<(&str, String)> = vec![
             ("input", self.input.clone()),
             ("output", self.output.clone()),
             (
@@ -255,6 +326,20 @@ impl Report {
                 format!("{}, {:.2} s", self.iterations, self.seconds),
             ),
             ("stopped", self.stopped_line()),
+        ];
+        if let Some(t) = &self.search {
+            rows.push((
+                "target",
+                format!(
+                    "{}: {} within {} bones a skeleton ({} fits)",
+                    t.target,
+                    if t.met { "met" } else { "NOT met" },
+                    t.max_bones,
+                    t.skeletons.iter().map(|c| c.curve.len()).sum::<usize>()
+                ),
+            ));
+        }
+        rows.extend([
             ("ERMS", format!("{:.4}", e.erms)),
             ("DisPer", format!("{:.4} %", e.disper)),
             ("MaxAvgDist", format!("{:.6}", e.max_avg_dist)),
@@ -278,7 +363,7 @@ impl Report {
                 "file size",
                 format!("{} → {} bytes", self.bytes.input, self.bytes.output),
             ),
-        ];
+        ]);
         let width = rows
             .iter()
             .map(|(k, _)| k.chars().count())

@@ -68,6 +68,7 @@ fn run_compress(args: &CompressArgs) -> i32 {
     let progress = Progress::new(args.quiet, args.verbose);
     let mut records = Vec::new();
     let mut worst = 0;
+    let mut missed = false;
     for job in &jobs {
         let result = compress(&job.inputs, &job.output, &opts, &progress);
         progress.finish();
@@ -75,6 +76,7 @@ fn run_compress(args: &CompressArgs) -> i32 {
             Ok(Compressed {
                 report,
                 error_detail,
+                mesh,
             }) => {
                 if let Some(path) = &args.report_html {
                     let options = format!(
@@ -82,7 +84,7 @@ fn run_compress(args: &CompressArgs) -> i32 {
                         std::env::args().collect::<Vec<_>>().join(" "),
                         opts.fit
                     );
-                    let page = html::page(&report, &error_detail, &options);
+                    let page = html::page(&report, &error_detail, &mesh, &options);
                     if let Err(e) =
                         PendingFile::write(path, page.as_bytes()).and_then(|f| f.commit(true))
                     {
@@ -92,16 +94,27 @@ fn run_compress(args: &CompressArgs) -> i32 {
                 if !args.quiet {
                     if several {
                         println!(
-                            "ok    {} → {}: ERMS {:.4}, RMS/diag {:.4} ‰, {:.2} s",
+                            "{}  {} → {}: B {}, ERMS {:.4}, RMS/diag {:.4} ‰, max {:.4e}, {:.2} s",
+                            if report.search.as_ref().is_some_and(|s| !s.met) {
+                                "miss"
+                            } else {
+                                "ok  "
+                            },
                             report.input,
                             report.output,
+                            report.bones,
                             report.error.erms,
                             report.error.erms_diag,
+                            report.error.max,
                             report.seconds
                         );
                     } else {
                         print!("{}", report.summary());
                     }
+                }
+                if let Some(line) = missed_target(&report) {
+                    eprintln!("skinfit: {line}");
+                    missed = true;
                 }
                 records.push(serde_json::to_value(&report).unwrap_or_default());
             }
@@ -130,7 +143,36 @@ fn run_compress(args: &CompressArgs) -> i32 {
             worst = worst.max(fail(&e));
         }
     }
-    worst
+    if worst == 0 && missed {
+        TARGET_MISSED
+    } else {
+        worst
+    }
+}
+
+/// The exit status of a run whose every job succeeded but some missed its error target
+/// (failures, 1 and 2, take precedence).
+pub const TARGET_MISSED: i32 = 3;
+
+/// One line naming the target and the error reached, when a search missed its target.
+fn missed_target(report: &crate::report::Report) -> Option<String> {
+    let s = report.search.as_ref().filter(|s| !s.met)?;
+    let e = &report.error;
+    let mut reached = Vec::new();
+    if let Some(b) = s.rms_bound {
+        reached.push(format!("RMS {:.4e} (bound {b:.4e})", e.rms));
+    }
+    if let Some(b) = s.max_distance_bound {
+        reached.push(format!("max distance {:.4e} (bound {b:.4e})", e.max));
+    }
+    Some(format!(
+        "{}: target {} not met within --max-bones {}: the written file with {} bones reaches {}",
+        report.output,
+        s.target,
+        s.max_bones,
+        report.bones,
+        reached.join(", ")
+    ))
 }
 
 /// Writes a JSON value atomically (pretty-printed, newline-terminated).
