@@ -35,7 +35,7 @@ pub struct Cli {
 pub enum Command {
     /// Fit bones and weights to an animation and write a skinned glTF.
     #[command(after_help = EXAMPLES)]
-    Compress(CompressArgs),
+    Compress(Box<CompressArgs>),
     /// Write the world-space vertex positions skinfit reads from an input as a PC2 cache.
     Bake(BakeArgs),
     /// List what an input holds and what `compress` would convert.

@@ -59,7 +59,8 @@ pub fn rate_plot(
     } else {
         (-3.0, 0.0)
     };
-    let x_max = points.iter().map(x_of).fold(1.0, f64::max);
+    // 5 % beyond the last point, so that it and its marker stay inside
+    let x_max = 1.05 * points.iter().map(x_of).fold(1.0, f64::max);
     let (x0, x1) = (LEFT, WIDTH - RIGHT);
     let (y0, y1) = (HEIGHT - BOTTOM, TOP);
     let sx = |x: f64| x0 + (x1 - x0) * x / x_max;
@@ -127,8 +128,8 @@ pub fn rate_plot(
         let _ = write!(
             svg,
             "<line x1=\"{x:.1}\" y1=\"{y0}\" x2=\"{x:.1}\" y2=\"{y1}\" stroke=\"#c22\" stroke-width=\"1.5\"/>\
-             <text x=\"{:.1}\" y=\"{:.1}\" style=\"fill:#c22\">chosen B = {chosen}</text>",
-            x + 4.0,
+             <text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\" style=\"fill:#c22\">chosen B = {chosen}</text>",
+            x - 4.0,
             y1 + 10.0
         );
     }
