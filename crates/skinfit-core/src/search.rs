@@ -48,9 +48,10 @@ pub const FLOAT_SLACK: f64 = 1e-6;
 /// The linear tolerance of the quick fits that locate B (the user's, if looser).
 pub const LOCATE_TOLERANCE: f64 = 3e-3;
 /// A B whose exact fit is predicted to miss the target by more than this share is not fitted
-/// to prove it: the prediction errs by less (the linear-to-final ratio varies by a few percent
-/// between neighbouring B).
-pub const PROOF_BAND: f64 = 0.05;
+/// to prove it. The gain of the final method over its linear phase varies between
+/// neighbouring B (on horse-gallop by up to 14 %, where L-BFGS leaves a poor linear minimum), so
+/// the band is wide.
+pub const PROOF_BAND: f64 = 0.25;
 /// Frames the bone split compares trajectories on (evenly spaced).
 const SPLIT_FRAMES: usize = 16;
 
