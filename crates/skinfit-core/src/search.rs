@@ -11,7 +11,8 @@
 //!    from B = 1 (each next B at least 2× and at most 8× the last, where the log–log line
 //!    through the last two points reaches r = 1, with 20 % to spare), then bisect the bracket
 //!    (the log–log interpolation, kept within its middle half).
-//! 2. **Calibrate**: fit that B exactly as a run with `bones = B` would ([`crate::fit`]; for
+//! 2. **Calibrate**: from there, walk down while the linear phase of a plain run (below) meets
+//!    the bounds; fit that B exactly as a run with `bones = B` would ([`crate::fit`]; for
 //!    the default method its linear phase, kept, then L-BFGS from there). Its error against
 //!    its linear phase's, ρ = e/e_linear per bound, is what the method gains over the linear
 //!    phase, which costs about a tenth of the run.
@@ -251,7 +252,12 @@ pub fn search(
         curve: Vec::new(),
     };
 
-    let first = s.locate(&limits)?.unwrap_or(max_bones);
+    // the first exact fit: the smallest B whose linear phase meets the bounds, walking down
+    // from the located B (the method rarely does worse than its linear phase)
+    let mut first = s.locate(&limits)?.unwrap_or(max_bones);
+    while first > 1 && limits.met_by(&s.linear_phase(first - 1)?) {
+        first -= 1;
+    }
     s.exact_at(first)?;
     loop {
         // the exact bracket: smallest B met, largest B below it not met
