@@ -54,6 +54,7 @@ pub mod linear;
 pub mod metrics;
 pub mod options;
 pub mod procrustes;
+pub mod skeleton;
 pub mod skinning;
 pub mod transform;
 pub mod weights;
@@ -63,6 +64,7 @@ pub use error::Error;
 pub use fit::{fit, FitResult, IterationRecord, Phase, Stop};
 pub use metrics::ErrorMetrics;
 pub use options::{BoneModel, FitOptions, Init, LbfgsOptions, Method};
+pub use skeleton::Skeleton;
 pub use skinning::{Skinning, Weights};
 pub use transform::BoneTransform;
 

@@ -1,0 +1,163 @@
+//! The joint of two bones: the rest-pose point that moves most rigidly with both.
+//!
+//! For bones a, b with transforms T_aᵖ = (R_aᵖ, t_aᵖ), T_bᵖ = (R_bᵖ, t_bᵖ), the joint x minimises
+//!
+//! ```text
+//! Σ_p ‖T_aᵖ x − T_bᵖ x‖² + λ ‖x − x₀‖² = Σ_p ‖D_p x + d_p‖² + λ ‖x − x₀‖²,
+//! D_p = R_aᵖ − R_bᵖ,  d_p = t_aᵖ − t_bᵖ,
+//! ```
+//!
+//! a 3×3 linear system (Σ D_pᵀD_p + λI) x = λ x₀ − Σ D_pᵀ d_p. Where the relative motion leaves
+//! x undetermined — a hinge turns about a line, bones that do not turn relative to each other
+//! leave every point alike — the small ridge λ = 10⁻⁶·tr(Σ D_pᵀD_p)/3 + tiny puts the joint at the
+//! point of that set nearest the prior x₀ (the seam between the bones); elsewhere it moves the
+//! answer by a relative 10⁻⁶ (more where the motion barely fixes it).
+
+use crate::skinning::Skinning;
+use nalgebra::{Matrix3, Vector3};
+
+/// Relative size of the ridge toward the prior.
+const RIDGE: f64 = 1e-6;
+
+/// The joint of a pair of bones and how well it explains their motion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairJoint {
+    /// x, the rest-pose joint position.
+    pub position: Vector3<f64>,
+    /// √(Σ_p ‖T_aᵖ x − T_bᵖ x‖² / P): how far the joint comes apart, RMS over frames.
+    pub gap: f64,
+    /// θ, the typical angle of the relative rotation R_aᵖᵀ R_bᵖ (radians): cos θ is the mean
+    /// of cos θ_p over frames, from ‖R_aᵖ − R_bᵖ‖²_F = 4(1 − cos θ_p).
+    pub turn: f64,
+}
+
+/// The joint of bones `a` and `b` of `s`, nearest `prior` where the motion leaves it free.
+pub fn solve(s: &Skinning, a: usize, b: usize, prior: &Vector3<f64>) -> PairJoint {
+    let frames = s.num_frames();
+    // about the prior, for accuracy far from the origin: x = x₀ + y, d′ = D x₀ + d
+    let mut ata = Matrix3::zeros();
+    let mut atd = Vector3::zeros();
+    let mut cos_sum = 0.0;
+    for p in 0..frames {
+        let (ta, tb) = (s.transform(p, a), s.transform(p, b));
+        let d = ta.m - tb.m;
+        let dd = d * prior + (ta.t - tb.t);
+        ata += d.transpose() * d;
+        atd += d.transpose() * dd;
+        cos_sum += 1.0 - d.norm_squared() / 4.0;
+    }
+    let lambda = RIDGE * ata.trace() / 3.0 + f64::MIN_POSITIVE.sqrt();
+    let y = (ata + Matrix3::identity() * lambda)
+        .try_inverse()
+        .map_or(Vector3::zeros(), |inv| -(inv * atd));
+    let position = prior + y;
+    let mut sq = 0.0;
+    for p in 0..frames {
+        let (ta, tb) = (s.transform(p, a), s.transform(p, b));
+        sq += (ta.apply(&position) - tb.apply(&position)).norm_squared();
+    }
+    let n = frames.max(1) as f64;
+    PairJoint {
+        position,
+        gap: (sq / n).sqrt(),
+        turn: (cos_sum / n).clamp(-1.0, 1.0).acos(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::skinning::Weights;
+    use crate::transform::BoneTransform;
+    use nalgebra::{Rotation3, Unit};
+
+    /// A two-bone limb: the upper bone turns and moves, the lower turns relative to it about
+    /// the elbow at `elbow`, about an axis that sweeps round (a ball joint), over 12 frames.
+    fn limb(elbow: Vector3<f64>) -> Skinning {
+        let mut transforms = Vec::new();
+        for p in 0..12 {
+            let t = p as f64 / 11.0;
+            let upper = Rotation3::from_axis_angle(
+                &Unit::new_normalize(Vector3::new(0.2, 1.0, 0.3 * t)),
+                0.9 * t,
+            );
+            let lower = Rotation3::from_axis_angle(
+                &Unit::new_normalize(Vector3::new((3.0 * t).cos(), (3.0 * t).sin(), 0.5)),
+                1.3 * t * t,
+            );
+            let shift = Vector3::new(0.5 * t, -0.2 * t, 0.1);
+            let up = BoneTransform::new(*upper.matrix(), shift);
+            // lower = up ∘ (turn about the elbow)
+            let local = BoneTransform::new(*lower.matrix(), elbow - lower * elbow);
+            transforms.push(up);
+            transforms.push(up.compose(&local));
+        }
+        Skinning {
+            num_bones: 2,
+            transforms,
+            weights: Weights::zeros(1, 1),
+        }
+    }
+
+    #[test]
+    fn recovers_the_elbow_of_a_two_bone_limb() {
+        let elbow = Vector3::new(3.0, 1.0, -2.0);
+        let s = limb(elbow);
+        // a prior a whole bone length away: the data, not the prior, decide
+        let j = solve(&s, 0, 1, &Vector3::new(0.0, 0.0, 0.0));
+        assert!((j.position - elbow).norm() < 1e-3, "{}", j.position);
+        assert!(j.gap < 1e-3, "gap {}", j.gap);
+        assert!(j.turn > 0.1, "turn {}", j.turn);
+        // the same pair the other way round
+        let k = solve(&s, 1, 0, &Vector3::new(10.0, 0.0, 0.0));
+        assert!((k.position - elbow).norm() < 1e-3, "{}", k.position);
+    }
+
+    #[test]
+    fn a_hinge_puts_the_joint_on_its_axis_nearest_the_prior() {
+        // the lower bone turns about the z axis through the elbow only: the joint is any
+        // point of that line; the prior picks the one at its own height
+        let elbow = Vector3::new(1.0, 2.0, 0.0);
+        let mut transforms = Vec::new();
+        for p in 0..8 {
+            let r = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.2 * p as f64);
+            transforms.push(BoneTransform::IDENTITY);
+            transforms.push(BoneTransform::new(*r.matrix(), elbow - r * elbow));
+        }
+        let s = Skinning {
+            num_bones: 2,
+            transforms,
+            weights: Weights::zeros(1, 1),
+        };
+        let j = solve(&s, 0, 1, &Vector3::new(1.5, 2.5, 0.7));
+        assert!(
+            (j.position - Vector3::new(1.0, 2.0, 0.7)).norm() < 1e-3,
+            "{}",
+            j.position
+        );
+        assert!(j.gap < 1e-3);
+    }
+
+    #[test]
+    fn bones_that_come_apart_have_a_gap() {
+        // the second bone slides away from the first: no point moves with both
+        let transforms = (0..6)
+            .flat_map(|p| {
+                [
+                    BoneTransform::IDENTITY,
+                    BoneTransform::new(Matrix3::identity(), Vector3::new(0.1 * p as f64, 0.0, 0.0)),
+                ]
+            })
+            .collect();
+        let s = Skinning {
+            num_bones: 2,
+            transforms,
+            weights: Weights::zeros(1, 1),
+        };
+        let j = solve(&s, 0, 1, &Vector3::zeros());
+        // RMS of 0.1·p over p = 0..5
+        let want = ((0..6).map(|p| (0.1 * p as f64).powi(2)).sum::<f64>() / 6.0).sqrt();
+        assert!((j.gap - want).abs() < 1e-9, "{} vs {want}", j.gap);
+        assert!(j.turn.abs() < 1e-6);
+    }
+}

@@ -1,0 +1,338 @@
+//! The constrained re-fit: weights, rotations and joints under the joint constraint.
+//!
+//! With the constraint T_bᵖ j_b = T_π(b)ᵖ j_b, bone b's transform is x ↦ R_b (x − j_b) + P_b,
+//! P_b = T_π(b)(j_b) the position of its joint, and P_b = P_r + Σ_{edges e on the path from the
+//! root r to b} R_π(e)(j_e − j_π(e)). Summed over a vertex's weights (Σ_b w_ib = 1) the model is
+//!
+//! ```text
+//! v̂ᵢ = P + Σ_b R_b u_ib,   u_ib = w_ib vᵢ + Σ_{k child of b} W_ik j_k − W_ib j_b,
+//! ```
+//!
+//! W_ib = Σ_{c in the subtree of b} w_ic and P = P_r the root's joint position (the root's
+//! own −R_r j_r is in its lever, W_ir = 1). The levers u_ib do not
+//! depend on the rotations, so for fixed weights and joints, frame by frame:
+//!
+//! - **rotation of bone b** (the others fixed): minimise Σᵢ ‖R u_ib − qᵢ‖², qᵢ = vᵢᵖ − v̂ᵢ +
+//!   R_b u_ib — an orthogonal Procrustes problem, R = argmax tr(R H), H = Σᵢ u_ib qᵢᵀ;
+//! - **root position** P: the mean of vᵢᵖ − Σ_b R_b u_ib.
+//!
+//! Gauss–Seidel over the bones. For fixed rotations the model is linear in the joints, with
+//! ∂v̂ᵢ/∂j_e = W_ie (R_π(e) − R_e) for every non-root e: one linear least-squares problem of
+//! 3(B − 1) unknowns over all frames, whose normal matrix has blocks
+//! Σᵢ W_ie W_if · Σ_p (R_π(e)ᵖ − R_eᵖ)ᵀ(R_π(f)ᵖ − R_fᵖ). A ridge of 10⁻⁶ of its largest diagonal
+//! keeps a hinge's joint where it is along the hinge's axis. The weights are solved by the
+//! free fit's own update ([`crate::weights::update`]): it takes any transforms. Each step
+//! cannot increase the error (up to the weights' K-truncation); the best state is returned.
+
+use super::Skeleton;
+use crate::animation::Animation;
+use crate::error::{Error, Result};
+use crate::fit::{squared_error, IterationRecord, Phase, Stop};
+use crate::linear::RMS_FLOOR;
+use crate::options::FitOptions;
+use crate::procrustes::rotation_maximising;
+use crate::skinning::Skinning;
+use crate::transform::BoneTransform;
+use crate::weights;
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use rayon::prelude::*;
+
+/// Gauss–Seidel sweeps over the rotations per iteration.
+pub const SWEEPS: usize = 2;
+/// Sweeps before the first iteration (after the free fit is projected onto the constraint).
+pub const START_SWEEPS: usize = 6;
+/// Relative ridge of the joint update.
+const JOINT_RIDGE: f64 = 1e-6;
+
+/// Re-fits `start` (any fit with `skeleton.num_bones()` rigid bones) under the joint constraint
+/// of `skeleton`, whose joints are refined too. Runs up to `opts.iterations` iterations with the
+/// linear method's stopping test (`tolerance`, `patience`, [`RMS_FLOOR`]); `record` sees each.
+/// Returns the best constrained model, its skeleton and why it stopped.
+pub fn solve(
+    anim: &Animation,
+    start: Skinning,
+    skeleton: &Skeleton,
+    opts: &FitOptions,
+    record: &mut dyn FnMut(IterationRecord),
+) -> Result<(Skinning, Skeleton, Stop)> {
+    if skeleton.num_bones() != start.num_bones {
+        return Err(Error::InvalidOption {
+            name: "skeleton",
+            reason: format!(
+                "a skeleton of {} bones for a fit of {}",
+                skeleton.num_bones(),
+                start.num_bones
+            ),
+        });
+    }
+    let mut sk = skeleton.clone();
+    let mut s = start;
+    sk.constrain(&mut s);
+    rotations(anim, &mut s, &sk, START_SWEEPS);
+    let mut error = update_joints(anim, &mut s, &mut sk)?;
+    let first = IterationRecord::new(anim, error, Phase::Linear, 0);
+    record(first);
+    let mut best = (error, s.clone(), sk.clone());
+    let diag = anim.rest_diagonal();
+    let mut stalled = 0;
+    let mut stop = Stop::IterationCap;
+    for it in 1..=opts.iterations {
+        weights::update(anim, &mut s, opts.max_influences, None);
+        rotations(anim, &mut s, &sk, SWEEPS);
+        let sq_error = update_joints(anim, &mut s, &mut sk)?;
+        let decrease = if error > 0.0 {
+            (error - sq_error) / error
+        } else {
+            0.0
+        };
+        let r = IterationRecord {
+            decrease: Some(decrease),
+            ..IterationRecord::new(anim, sq_error, Phase::Linear, it)
+        };
+        record(r);
+        if sq_error < best.0 {
+            best = (sq_error, s.clone(), sk.clone());
+        }
+        error = sq_error;
+        stalled = if decrease < opts.tolerance {
+            stalled + 1
+        } else {
+            0
+        };
+        if stalled >= opts.patience.max(1) || r.erms / 100.0 <= RMS_FLOOR * diag {
+            stop = Stop::Converged;
+            break;
+        }
+    }
+    Ok((best.1, best.2, stop))
+}
+
+/// Per vertex, W_ib = Σ_{c in the subtree of b} w_ic for every b with W_ib > 0, in the order
+/// of the ancestors of the vertex's bones as met.
+fn subtree_weights(s: &Skinning, sk: &Skeleton) -> Vec<Vec<(usize, f64)>> {
+    let nb = s.num_bones;
+    (0..s.weights.num_vertices())
+        .into_par_iter()
+        .with_min_len(crate::CHUNK)
+        .map(|i| {
+            let mut sums: Vec<(usize, f64)> = Vec::with_capacity(8);
+            for (c, w) in s.weights.vertex(i).filter(|x| x.1 > 0.0) {
+                let mut a = Some(c);
+                while let Some(b) = a {
+                    match sums.iter_mut().find(|x| x.0 == b) {
+                        Some(x) => x.1 += w,
+                        None => sums.push((b, w)),
+                    }
+                    a = sk.parents[b];
+                }
+            }
+            debug_assert!(sums.iter().all(|x| x.0 < nb));
+            sums
+        })
+        .collect()
+}
+
+/// The levers of each bone: bone b's (vertex, u_ib) pairs, vertices increasing, and
+/// S_b = Σᵢ u_ib u_ibᵀ.
+struct Levers {
+    lists: Vec<Vec<(u32, Vector3<f64>)>>,
+    second: Vec<Matrix3<f64>>,
+}
+
+impl Levers {
+    fn new(anim: &Animation, s: &Skinning, sk: &Skeleton, sub: &[Vec<(usize, f64)>]) -> Self {
+        let nb = s.num_bones;
+        let mut lists = vec![Vec::new(); nb];
+        let mut second = vec![Matrix3::zeros(); nb];
+        let mut own = vec![0.0; nb];
+        let mut child_sum = vec![Vector3::zeros(); nb];
+        for (i, sums) in sub.iter().enumerate() {
+            for &(b, _) in sums {
+                own[b] = 0.0;
+                child_sum[b] = Vector3::zeros();
+            }
+            for (b, w) in s.weights.vertex(i).filter(|x| x.1 > 0.0) {
+                own[b] += w;
+            }
+            for &(k, wk) in sums {
+                if let Some(b) = sk.parents[k] {
+                    child_sum[b] += wk * sk.joints[k];
+                }
+            }
+            for &(b, wb) in sums {
+                let u = own[b] * anim.rest[i] + child_sum[b] - wb * sk.joints[b];
+                lists[b].push((i as u32, u));
+                second[b] += u * u.transpose();
+            }
+        }
+        Self { lists, second }
+    }
+}
+
+/// `sweeps` Gauss–Seidel sweeps over the rotations and the root position, frame by frame in
+/// parallel; the translations of `s` are rebuilt to satisfy the constraint. Returns the squared
+/// error.
+fn rotations(anim: &Animation, s: &mut Skinning, sk: &Skeleton, sweeps: usize) -> f64 {
+    let nb = s.num_bones;
+    let n = anim.num_vertices();
+    let sub = subtree_weights(s, sk);
+    let levers = Levers::new(anim, s, sk, &sub);
+    let order = sk.order();
+    let root = sk.root();
+    let errors: Vec<f64> = s
+        .transforms
+        .par_chunks_mut(nb)
+        .enumerate()
+        .map_init(
+            || vec![Vector3::zeros(); n],
+            |recon, (p, tf)| {
+                let target = |i: usize| anim.position(p, i);
+                let mut pos = tf[root].apply(&sk.joints[root]);
+                recon.iter_mut().for_each(|x| *x = pos);
+                for (b, list) in levers.lists.iter().enumerate() {
+                    for &(i, u) in list {
+                        recon[i as usize] += tf[b].m * u;
+                    }
+                }
+                for _ in 0..sweeps {
+                    for &b in &order {
+                        let list = &levers.lists[b];
+                        if list.is_empty() {
+                            continue;
+                        }
+                        let old = tf[b].m;
+                        let mut h = levers.second[b] * old.transpose();
+                        for &(i, u) in list {
+                            let i = i as usize;
+                            h += u * (target(i) - recon[i]).transpose();
+                        }
+                        let norm = h.norm();
+                        if !(norm > 0.0 && norm.is_finite()) {
+                            continue;
+                        }
+                        h += (1e-9 * norm) * old.transpose();
+                        let Some(new) = rotation_maximising(&h) else {
+                            continue;
+                        };
+                        let dm = new - old;
+                        for &(i, u) in list {
+                            recon[i as usize] += dm * u;
+                        }
+                        tf[b].m = new;
+                    }
+                    let shift =
+                        (0..n).map(|i| target(i) - recon[i]).sum::<Vector3<f64>>() / n as f64;
+                    recon.iter_mut().for_each(|x| *x += shift);
+                    pos += shift;
+                }
+                let m = tf[root].m;
+                tf[root] = BoneTransform::new(m, pos - m * sk.joints[root]);
+                (0..n)
+                    .map(|i| (target(i) - recon[i]).norm_squared())
+                    .sum::<f64>()
+            },
+        )
+        .collect();
+    sk.constrain(s);
+    errors.iter().sum()
+}
+
+/// Re-solves the non-root joints for the rotations and root positions of `s` (one linear
+/// least-squares problem over all frames), updates `sk` and the translations of `s`, and
+/// returns the squared error.
+fn update_joints(anim: &Animation, s: &mut Skinning, sk: &mut Skeleton) -> Result<f64> {
+    let nb = s.num_bones;
+    let root = sk.root();
+    // unknown index of each non-root bone
+    let free: Vec<usize> = (0..nb).filter(|&b| b != root).collect();
+    let mut index = vec![usize::MAX; nb];
+    for (x, &b) in free.iter().enumerate() {
+        index[b] = x;
+    }
+    let e_count = free.len();
+    if e_count == 0 {
+        return Ok(squared_error(anim, s));
+    }
+    let sub = subtree_weights(s, sk);
+    let delta = |p: usize, e: usize| -> Matrix3<f64> {
+        let q = sk.parents[e].expect("non-root bone has a parent");
+        s.transform(p, q).m - s.transform(p, e).m
+    };
+    let frames = s.num_frames();
+    // C_ef = Σ_p Δ_eᵖᵀ Δ_fᵖ and ρ_eᵖ = Σᵢ W_ie rᵢᵖ, per frame in parallel, summed in order
+    type FrameSums = (Vec<Matrix3<f64>>, Vec<Vector3<f64>>);
+    let per_frame: Vec<FrameSums> = (0..frames)
+        .into_par_iter()
+        .map(|p| {
+            let d: Vec<Matrix3<f64>> = free.iter().map(|&e| delta(p, e)).collect();
+            let mut c = vec![Matrix3::zeros(); e_count * e_count];
+            for x in 0..e_count {
+                for y in x..e_count {
+                    c[x * e_count + y] = d[x].transpose() * d[y];
+                }
+            }
+            let mut rhs = vec![Vector3::zeros(); e_count];
+            for (i, sums) in sub.iter().enumerate() {
+                let r = anim.position(p, i) - s.deform_vertex(p, i, &anim.rest[i]);
+                for &(e, w) in sums {
+                    if e != root {
+                        rhs[index[e]] += w * r;
+                    }
+                }
+            }
+            let rhs = rhs.iter().zip(&d).map(|(r, d)| d.transpose() * r).collect();
+            (c, rhs)
+        })
+        .collect();
+    let mut c = vec![Matrix3::zeros(); e_count * e_count];
+    let mut rhs = vec![Vector3::zeros(); e_count];
+    for (pc, pr) in &per_frame {
+        c.iter_mut().zip(pc).for_each(|(a, b)| *a += b);
+        rhs.iter_mut().zip(pr).for_each(|(a, b)| *a += b);
+    }
+    // Σᵢ W_ie W_if
+    let mut ww = vec![0.0; e_count * e_count];
+    for sums in &sub {
+        for &(e, we) in sums.iter().filter(|x| x.0 != root) {
+            for &(f, wf) in sums.iter().filter(|x| x.0 != root) {
+                let (x, y) = (index[e], index[f]);
+                if x <= y {
+                    ww[x * e_count + y] += we * wf;
+                }
+            }
+        }
+    }
+    let dim = 3 * e_count;
+    let mut a = DMatrix::<f64>::zeros(dim, dim);
+    for x in 0..e_count {
+        for y in x..e_count {
+            let block = c[x * e_count + y] * ww[x * e_count + y];
+            for k in 0..3 {
+                for l in 0..3 {
+                    a[(3 * x + k, 3 * y + l)] = block[(k, l)];
+                    a[(3 * y + l, 3 * x + k)] = block[(k, l)];
+                }
+            }
+        }
+    }
+    let maxd = (0..dim).map(|j| a[(j, j)]).fold(0.0, f64::max);
+    let ridge = JOINT_RIDGE * maxd + f64::MIN_POSITIVE.sqrt();
+    for j in 0..dim {
+        a[(j, j)] += ridge;
+    }
+    let b = DVector::from_iterator(dim, rhs.iter().flat_map(|r| [r.x, r.y, r.z]));
+    let step = a
+        .cholesky()
+        .ok_or_else(|| {
+            Error::Solver("the joint normal equations are not positive definite".into())
+        })?
+        .solve(&b);
+    if !step.iter().all(|x| x.is_finite()) {
+        return Err(Error::Solver("the joint update is not finite".into()));
+    }
+    for (x, &e) in free.iter().enumerate() {
+        sk.joints[e] += Vector3::new(step[3 * x], step[3 * x + 1], step[3 * x + 2]);
+    }
+    sk.constrain(s);
+    Ok(squared_error(anim, s))
+}

@@ -1,0 +1,347 @@
+//! A generated rig (chain or branching tree, tubes of vertices around its bones, smooth
+//! weights, local rotations only below a translating root) is found again from its animation.
+
+use super::*;
+use crate::animation::Animation;
+use crate::fit::fit;
+use crate::metrics::compare;
+use crate::options::{FitOptions, Method};
+use crate::skinning::Weights;
+use nalgebra::Rotation3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A generated hierarchical LBS animation and its truth.
+pub(crate) struct Rig {
+    pub anim: Animation,
+    pub parents: Vec<Option<usize>>,
+    /// Joint (head) of each bone at rest.
+    pub heads: Vec<Vector3<f64>>,
+}
+
+/// Bone b goes from heads[b] to tails[b]; `parents[b]`'s tail is b's head. `rings` rings of
+/// 10 vertices per bone, weights ∝ exp(−(d − d_min)²/σ²) over the distances to the bone
+/// segments (top `k`), local rotations a sum of two sinusoids per bone (zero at frame 0, the
+/// rest pose), the root translating too.
+pub(crate) fn rig(
+    parents: &[Option<usize>],
+    dirs: &[Vector3<f64>],
+    frames: usize,
+    k: usize,
+    seed: u64,
+) -> Rig {
+    let nb = parents.len();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut heads = vec![Vector3::zeros(); nb];
+    let mut tails = vec![Vector3::zeros(); nb];
+    for b in 0..nb {
+        heads[b] = parents[b].map_or(Vector3::zeros(), |p| tails[p]);
+        tails[b] = heads[b] + dirs[b];
+    }
+    let (rings, per_ring, radius, sigma) = (12, 10, 0.25, 0.2);
+    let mut rest = Vec::new();
+    for b in 0..nb {
+        let axis = dirs[b].normalize();
+        let helper = if axis.z.abs() < 0.9 {
+            Vector3::z()
+        } else {
+            Vector3::x()
+        };
+        let n1 = axis.cross(&helper).normalize();
+        let n2 = axis.cross(&n1);
+        for r in 0..rings {
+            let c = heads[b] + dirs[b] * ((r as f64 + 0.5) / rings as f64);
+            for q in 0..per_ring {
+                let a = std::f64::consts::TAU * (q as f64 + 0.5 * (r % 2) as f64) / per_ring as f64;
+                rest.push(c + radius * (a.cos() * n1 + a.sin() * n2));
+            }
+        }
+    }
+    let n = rest.len();
+    let mut weights = Weights::zeros(n, k);
+    for (i, v) in rest.iter().enumerate() {
+        let d: Vec<f64> = (0..nb)
+            .map(|b| {
+                let ab = tails[b] - heads[b];
+                let t = ((v - heads[b]).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
+                (v - heads[b] - t * ab).norm()
+            })
+            .collect();
+        let dmin = d.iter().copied().fold(f64::INFINITY, f64::min);
+        let mut pairs: Vec<(usize, f64)> = d
+            .iter()
+            .enumerate()
+            .map(|(b, &x)| (b, (-((x - dmin) / sigma).powi(2)).exp()))
+            .collect();
+        pairs.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        pairs.truncate(k);
+        pairs.retain(|p| p.1 > 1e-3);
+        let sum: f64 = pairs.iter().map(|p| p.1).sum();
+        pairs.iter_mut().for_each(|p| p.1 /= sum);
+        weights.set_vertex(i, &pairs);
+    }
+    // per bone two sinusoids of random axis, phase and frequency; zero at frame 0
+    let waves: Vec<[(Vector3<f64>, f64, f64); 2]> = (0..nb)
+        .map(|_| {
+            [0, 1].map(|_| {
+                let axis = Vector3::from_fn(|_, _| rng.gen_range(-1.0..1.0)).normalize() * 0.35;
+                (
+                    axis,
+                    rng.gen_range(0.5..2.0),
+                    rng.gen_range(0.0..std::f64::consts::TAU),
+                )
+            })
+        })
+        .collect();
+    let drift = Vector3::from_fn(|_, _| rng.gen_range(-0.5..0.5));
+    let order = Skeleton {
+        parents: parents.to_vec(),
+        joints: heads.clone(),
+    }
+    .order();
+    let mut transforms = vec![BoneTransform::IDENTITY; frames * nb];
+    for p in 0..frames {
+        let t = std::f64::consts::TAU * p as f64 / frames as f64;
+        let frame = &mut transforms[p * nb..(p + 1) * nb];
+        for &b in &order {
+            let rv: Vector3<f64> = waves[b]
+                .iter()
+                .map(|(axis, f, phase)| axis * ((f * t + phase).sin() - phase.sin()))
+                .sum();
+            let local = Rotation3::new(rv);
+            // local about the head: x ↦ Q (x − h) + h, under the parent's transform
+            let about = BoneTransform::new(*local.matrix(), heads[b] - local * heads[b]);
+            frame[b] = match parents[b] {
+                Some(q) => frame[q].compose(&about),
+                None => {
+                    let shift = drift * (t.sin());
+                    BoneTransform::new(about.m, about.t + shift)
+                }
+            };
+        }
+    }
+    let truth = Skinning {
+        num_bones: nb,
+        transforms,
+        weights,
+    };
+    let positions = truth.deform_all(&rest);
+    let anim = Animation::new(
+        rest,
+        positions,
+        Animation::single_clip("rig", frames, 30.0),
+        vec![],
+    )
+    .unwrap();
+    Rig {
+        anim,
+        parents: parents.to_vec(),
+        heads,
+    }
+}
+
+/// The undirected edges {b, π(b)} of a tree, sorted.
+fn edges(parents: &[Option<usize>]) -> Vec<(usize, usize)> {
+    let mut out: Vec<(usize, usize)> = parents
+        .iter()
+        .enumerate()
+        .filter_map(|(b, p)| p.map(|p| (b.min(p), b.max(p))))
+        .collect();
+    out.sort();
+    out
+}
+
+/// A branching rig of six bones: a spine of three with two limbs from its top.
+fn branching(seed: u64) -> Rig {
+    let parents = [None, Some(0), Some(1), Some(2), Some(1), Some(4)];
+    let dirs = [
+        Vector3::new(0.0, 1.0, 0.0),
+        Vector3::new(0.1, 0.9, 0.0),
+        Vector3::new(0.0, 0.8, 0.3),
+        Vector3::new(0.1, 0.7, 0.5),
+        Vector3::new(0.9, 0.2, 0.0),
+        Vector3::new(0.8, -0.4, 0.1),
+    ];
+    rig(&parents, &dirs, 24, 3, seed)
+}
+
+/// Names each fitted bone by a true one: the bone whose tube holds most of its weight (the
+/// generator makes the vertices tube by tube, the same number per bone).
+fn match_bones(rig: &Rig, fitted: &Skinning) -> Vec<usize> {
+    let nt = rig.parents.len();
+    let per = rig.anim.num_vertices() / nt;
+    let mut overlap = vec![0.0; fitted.num_bones * nt];
+    for i in 0..rig.anim.num_vertices() {
+        for (b, w) in fitted.weights.vertex(i) {
+            overlap[b * nt + i / per] += w;
+        }
+    }
+    (0..fitted.num_bones)
+        .map(|b| {
+            (0..nt)
+                .max_by(|&x, &y| overlap[b * nt + x].total_cmp(&overlap[b * nt + y]))
+                .unwrap()
+        })
+        .collect()
+}
+
+fn erms_diag(anim: &Animation, s: &Skinning) -> f64 {
+    let approx = s.deform_all(&anim.rest);
+    compare(
+        &anim.frames,
+        &approx,
+        anim.num_vertices(),
+        anim.rest_diagonal(),
+    )
+    .metrics
+    .erms_diag
+}
+
+#[test]
+fn a_generated_hierarchy_is_found_again() {
+    let truth = branching(3);
+    let nb = truth.parents.len();
+    let opts = FitOptions {
+        bones: nb,
+        max_influences: 3,
+        method: Method::Both,
+        iterations: 40,
+        ..FitOptions::default()
+    };
+    let free = fit(&truth.anim, &opts, None, &|_| {}).unwrap().skinning;
+    let found = find(&truth.anim, &free);
+    let (s, sk, _) = solve(&truth.anim, free.clone(), &found, &opts, &mut |_| {}).unwrap();
+    let name = match_bones(&truth, &s);
+    let mut sorted = name.clone();
+    sorted.sort();
+    assert_eq!(
+        sorted,
+        (0..nb).collect::<Vec<_>>(),
+        "bones ↔ truth: {name:?}"
+    );
+    let renamed: Vec<Option<usize>> = {
+        let mut out = vec![None; nb];
+        for b in 0..nb {
+            out[name[b]] = sk.parents[b].map(|p| name[p]);
+        }
+        out
+    };
+    assert_eq!(edges(&renamed), edges(&truth.parents), "found {renamed:?}");
+    let diag = truth.anim.rest_diagonal();
+    for b in 0..nb {
+        if let Some(p) = sk.parents[b] {
+            // the joint of an edge is the head of its child in the truth
+            let (tb, tp) = (name[b], name[p]);
+            let child = if truth.parents[tb] == Some(tp) {
+                tb
+            } else {
+                tp
+            };
+            let err = (sk.joints[b] - truth.heads[child]).norm() / diag;
+            assert!(err < 0.01, "joint {b}: {err} of the diagonal");
+        }
+    }
+    assert!(sk.violation(&s) < 1e-9 * diag, "{}", sk.violation(&s));
+    let (e_free, e_tree) = (erms_diag(&truth.anim, &free), erms_diag(&truth.anim, &s));
+    assert!(e_tree < 0.1, "constrained {e_tree} (free {e_free})");
+}
+
+#[test]
+fn constrained_fit_keeps_local_translations_constant() {
+    let truth = branching(5);
+    let nb = truth.parents.len();
+    let opts = FitOptions {
+        bones: nb,
+        max_influences: 3,
+        method: Method::Linear,
+        iterations: 10,
+        ..FitOptions::default()
+    };
+    let free = fit(&truth.anim, &opts, None, &|_| {}).unwrap().skinning;
+    let found = find(&truth.anim, &free);
+    let (s, sk, _) = solve(&truth.anim, free, &found, &opts, &mut |_| {}).unwrap();
+    assert_eq!(sk.parents.iter().filter(|p| p.is_none()).count(), 1);
+    for b in 0..nb {
+        let (_, t0) = sk.local(&s, 0, b);
+        for p in 1..s.num_frames() {
+            let (q, t) = sk.local(&s, p, b);
+            assert!((q.determinant() - 1.0).abs() < 1e-9);
+            if sk.parents[b].is_some() {
+                assert_eq!(t, t0, "bone {b} frame {p}");
+            }
+        }
+    }
+    // the local transforms, chained from the root, give the bones back
+    let order = sk.order();
+    for p in 0..s.num_frames() {
+        let mut world = vec![BoneTransform::IDENTITY; nb];
+        for &b in &order {
+            let (q, t) = sk.local(&s, p, b);
+            let local = BoneTransform::new(q, t);
+            world[b] = match sk.parents[b] {
+                Some(parent) => world[parent].compose(&local),
+                None => local,
+            };
+            // world · translate(−j_b) = T_b
+            let tb = world[b].compose(&BoneTransform::new(Matrix3::identity(), -sk.joints[b]));
+            let want = s.transform(p, b);
+            assert!((tb.m - want.m).norm() < 1e-9 && (tb.t - want.t).norm() < 1e-9);
+        }
+    }
+}
+
+#[test]
+fn a_chain_is_found_whatever_the_start() {
+    let dirs: Vec<Vector3<f64>> = (0..5)
+        .map(|b| Vector3::new(1.0, 0.15 * b as f64, 0.1 * (b % 2) as f64))
+        .collect();
+    let parents: Vec<Option<usize>> = (0..5usize).map(|b| b.checked_sub(1)).collect();
+    let truth = rig(&parents, &dirs, 20, 2, 9);
+    let opts = FitOptions {
+        bones: 5,
+        max_influences: 2,
+        method: Method::Linear,
+        iterations: 30,
+        ..FitOptions::default()
+    };
+    let free = fit(&truth.anim, &opts, None, &|_| {}).unwrap().skinning;
+    let sk = find(&truth.anim, &free);
+    let name = match_bones(&truth, &free);
+    let mut renamed = vec![None; 5];
+    for b in 0..5 {
+        renamed[name[b]] = sk.parents[b].map(|p| name[p]);
+    }
+    assert_eq!(edges(&renamed), edges(&parents));
+    // the median of a chain of equal bones is its middle bone
+    assert_eq!(name[sk.root()], 2);
+}
+
+#[test]
+fn rotation_free_axis_turns_keep_unit_quaternions() {
+    // a hinge under a hinge: every rotation stays a rotation through the re-fit
+    let parents = [None, Some(0), Some(1)];
+    let dirs = [
+        Vector3::new(1.0, 0.0, 0.0),
+        Vector3::new(1.0, 0.0, 0.0),
+        Vector3::new(1.0, 0.0, 0.0),
+    ];
+    let truth = rig(&parents, &dirs, 12, 2, 4);
+    let free = fit(
+        &truth.anim,
+        &FitOptions {
+            bones: 3,
+            max_influences: 2,
+            method: Method::Linear,
+            ..FitOptions::default()
+        },
+        None,
+        &|_| {},
+    )
+    .unwrap()
+    .skinning;
+    let sk = find(&truth.anim, &free);
+    let (s, _, _) = solve(&truth.anim, free, &sk, &FitOptions::default(), &mut |_| {}).unwrap();
+    for t in &s.transforms {
+        assert!((t.m.transpose() * t.m - Matrix3::identity()).norm() < 1e-9);
+    }
+}

@@ -1,0 +1,245 @@
+//! Which bone hangs from which: a minimum spanning tree over bone pairs.
+//!
+//! Every pair (a, b) gets its joint ([`super::joint::solve`], prior: the seam between the two
+//! bones) and the cost
+//!
+//! ```text
+//! c_ab = gap_ab + μ·θ_ab·diag
+//! ```
+//!
+//! gap_ab how far the best joint comes apart (RMS over frames), θ_ab the typical angle between
+//! the two bones, diag the rest bounding-box diagonal, μ = [`TURN_WEIGHT`]. A shared joint that
+//! explains both motions makes the gap small; where three bones meet at one point all three
+//! pairs have a small gap, and the turn prefers the two pairs related by one joint's rotation
+//! (parent–child) over the pair related by two (siblings). Kruskal's algorithm takes pairs that
+//! touch on the mesh first (a vertex weighted to both, or a triangle edge between vertices of
+//! the two), by increasing cost, then, only to join what touching pairs cannot, the rest.
+//!
+//! The root is the tree's weighted median: the bone minimising Σ_b m_b·hops(root, b), m_b its
+//! total weight Σᵢ w_ib (the most central bone: the torso of a character, not a hand).
+
+use super::joint::{self, PairJoint};
+use super::Skeleton;
+use crate::animation::Animation;
+use crate::skinning::Skinning;
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+/// μ: the cost of a relative turn of one radian, as a share of the diagonal of gap.
+pub const TURN_WEIGHT: f64 = 0.02;
+
+/// Finds the tree and the joints of the bones of `s` (a fit of `anim`).
+pub fn find(anim: &Animation, s: &Skinning) -> Skeleton {
+    let nb = s.num_bones;
+    let moments = BoneMoments::new(anim, s);
+    if nb == 1 {
+        return Skeleton {
+            parents: vec![None],
+            joints: vec![moments.centroid(0)],
+        };
+    }
+    let touching = touching_pairs(anim, s);
+    let pairs: Vec<(usize, usize)> = (0..nb)
+        .flat_map(|a| (a + 1..nb).map(move |b| (a, b)))
+        .collect();
+    let diag = anim.rest_diagonal();
+    let joints: Vec<PairJoint> = pairs
+        .par_iter()
+        .map(|&(a, b)| joint::solve(s, a, b, &moments.seam(a, b)))
+        .collect();
+    let mut edges: Vec<(bool, f64, usize)> = pairs
+        .iter()
+        .zip(&joints)
+        .enumerate()
+        .map(|(k, (&(a, b), j))| {
+            let cost = j.gap + TURN_WEIGHT * j.turn * diag;
+            (!touching[a * nb + b], cost, k)
+        })
+        .collect();
+    edges.sort_by(|x, y| x.0.cmp(&y.0).then(x.1.total_cmp(&y.1)).then(x.2.cmp(&y.2)));
+    let mut sets = DisjointSets::new(nb);
+    let mut tree: Vec<Vec<(usize, usize)>> = vec![Vec::new(); nb];
+    for &(_, _, k) in &edges {
+        let (a, b) = pairs[k];
+        if sets.union(a, b) {
+            tree[a].push((b, k));
+            tree[b].push((a, k));
+        }
+    }
+    let root = median(&tree, &moments.mass);
+    let mut parents = vec![None; nb];
+    let mut positions = vec![Vector3::zeros(); nb];
+    positions[root] = moments.centroid(root);
+    let mut queue = vec![root];
+    let mut seen = vec![false; nb];
+    seen[root] = true;
+    let mut k = 0;
+    while k < queue.len() {
+        let a = queue[k];
+        k += 1;
+        for &(b, e) in &tree[a] {
+            if !seen[b] {
+                seen[b] = true;
+                parents[b] = Some(a);
+                positions[b] = joints[e].position;
+                queue.push(b);
+            }
+        }
+    }
+    Skeleton {
+        parents,
+        joints: positions,
+    }
+}
+
+/// The bone minimising Σ_b m_b·hops(r, b) over the tree (lowest index on ties).
+fn median(tree: &[Vec<(usize, usize)>], mass: &[f64]) -> usize {
+    let nb = tree.len();
+    let cost = |r: usize| {
+        let mut hops = vec![usize::MAX; nb];
+        hops[r] = 0;
+        let mut queue = vec![r];
+        let mut k = 0;
+        while k < queue.len() {
+            let a = queue[k];
+            k += 1;
+            for &(b, _) in &tree[a] {
+                if hops[b] == usize::MAX {
+                    hops[b] = hops[a] + 1;
+                    queue.push(b);
+                }
+            }
+        }
+        (0..nb).map(|b| mass[b] * hops[b] as f64).sum::<f64>()
+    };
+    (0..nb)
+        .map(|r| (cost(r), r))
+        .min_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)))
+        .map_or(0, |x| x.1)
+}
+
+/// Whether bones a and b touch, at `a·B + b` (symmetric): some vertex has weight on both, or
+/// a triangle edge joins a vertex whose largest weight is on a to one whose largest is on b.
+fn touching_pairs(anim: &Animation, s: &Skinning) -> Vec<bool> {
+    let nb = s.num_bones;
+    let mut out = vec![false; nb * nb];
+    let mut mark = |a: usize, b: usize| {
+        if a != b {
+            out[a * nb + b] = true;
+            out[b * nb + a] = true;
+        }
+    };
+    let mut main = vec![usize::MAX; anim.num_vertices()];
+    for (i, m) in main.iter_mut().enumerate() {
+        let slots: Vec<(usize, f64)> = s.weights.vertex(i).filter(|x| x.1 > 0.0).collect();
+        for (x, &(a, _)) in slots.iter().enumerate() {
+            for &(b, _) in &slots[x + 1..] {
+                mark(a, b);
+            }
+        }
+        // slots are sorted by decreasing weight
+        if let Some(&(a, _)) = slots.first() {
+            *m = a;
+        }
+    }
+    for t in &anim.triangles {
+        for (x, y) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
+            let (a, b) = (main[x as usize], main[y as usize]);
+            if a != usize::MAX && b != usize::MAX {
+                mark(a, b);
+            }
+        }
+    }
+    out
+}
+
+/// Per-bone and per-pair weight sums over the rest pose.
+struct BoneMoments<'a> {
+    anim: &'a Animation,
+    nb: usize,
+    /// m_b = Σᵢ w_ib
+    mass: Vec<f64>,
+    /// Σᵢ w_ib vᵢ
+    first: Vec<Vector3<f64>>,
+    /// (Σᵢ min(w_ia, w_ib) vᵢ, Σᵢ min(w_ia, w_ib)) at a·B + b, a < b
+    seams: Vec<(Vector3<f64>, f64)>,
+}
+
+impl<'a> BoneMoments<'a> {
+    fn new(anim: &'a Animation, s: &Skinning) -> Self {
+        let nb = s.num_bones;
+        let mut mass = vec![0.0; nb];
+        let mut first = vec![Vector3::zeros(); nb];
+        let mut seams = vec![(Vector3::zeros(), 0.0); nb * nb];
+        for (i, v) in anim.rest.iter().enumerate() {
+            let slots: Vec<(usize, f64)> = s.weights.vertex(i).filter(|x| x.1 > 0.0).collect();
+            for (x, &(a, wa)) in slots.iter().enumerate() {
+                mass[a] += wa;
+                first[a] += wa * v;
+                for &(b, wb) in &slots[x + 1..] {
+                    let m = wa.min(wb);
+                    let seam = &mut seams[a.min(b) * nb + a.max(b)];
+                    seam.0 += m * v;
+                    seam.1 += m;
+                }
+            }
+        }
+        Self {
+            anim,
+            nb,
+            mass,
+            first,
+            seams,
+        }
+    }
+
+    /// The weighted rest centroid of bone b (of the whole mesh for a bone without weight).
+    fn centroid(&self, b: usize) -> Vector3<f64> {
+        if self.mass[b] > 0.0 {
+            self.first[b] / self.mass[b]
+        } else {
+            let rest = &self.anim.rest;
+            rest.iter().sum::<Vector3<f64>>() / rest.len() as f64
+        }
+    }
+
+    /// Where bones a < b meet at rest: Σᵢ min(w_ia, w_ib) vᵢ / Σᵢ min(w_ia, w_ib), or the
+    /// midpoint of their centroids when no vertex has weight on both.
+    fn seam(&self, a: usize, b: usize) -> Vector3<f64> {
+        match self.seams[a * self.nb + b] {
+            (sum, mass) if mass > 0.0 => sum / mass,
+            _ => 0.5 * (self.centroid(a) + self.centroid(b)),
+        }
+    }
+}
+
+/// Union–find over bones.
+struct DisjointSets {
+    parent: Vec<usize>,
+}
+
+impl DisjointSets {
+    fn new(n: usize) -> Self {
+        Self {
+            parent: (0..n).collect(),
+        }
+    }
+
+    fn find(&mut self, mut x: usize) -> usize {
+        while self.parent[x] != x {
+            self.parent[x] = self.parent[self.parent[x]];
+            x = self.parent[x];
+        }
+        x
+    }
+
+    /// Joins the sets of a and b; false if they were one already.
+    fn union(&mut self, a: usize, b: usize) -> bool {
+        let (ra, rb) = (self.find(a), self.find(b));
+        if ra == rb {
+            return false;
+        }
+        self.parent[ra.max(rb)] = ra.min(rb);
+        true
+    }
+}
