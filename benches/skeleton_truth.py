@@ -45,9 +45,12 @@ def main():
                         "-B", str(nb), "--topology", topo, "--seed", str(seed)],
                        check=True, stdout=subprocess.DEVNULL)
         truth = np.load(prefix + ".npz")
-        got = json.loads(subprocess.run([a.bin, prefix + ".pc2", prefix + ".obj", str(nb), "4",
-                                         str(a.iterations), str(a.lbfgs_iterations)],
-                                        check=True, capture_output=True, text=True).stdout)
+        out = subprocess.run([a.bin, prefix + ".pc2", prefix + ".obj", str(nb), "4",
+                              str(a.iterations), str(a.lbfgs_iterations)],
+                             check=True, capture_output=True, text=True).stdout
+        with open(prefix + ".skeleton.json", "w") as fh:
+            fh.write(out)
+        got = json.loads(out)
         n = truth["rest"].shape[0]
         wb = np.array(got["weight_bones"]).reshape(n, -1)
         wv = np.array(got["weight_values"]).reshape(n, -1)
@@ -69,6 +72,10 @@ def main():
                 child = name[b] if tp[name[b]] == name[p] else name[p]
                 worst = max(worst, np.linalg.norm(np.array(got["joints"][b]) - truth["heads"][child]) / diag)
         equal = edges == true_edges
+        if not equal:
+            fmt = lambda es: sorted(tuple(sorted(e)) for e in es)  # noqa: E731
+            print(f"  {topo}{nb}: found, not true {fmt(edges - true_edges)}; missed {fmt(true_edges - edges)}",
+                  file=sys.stderr)
         e_free, e_tree = 2 * got["free_erms_diag"], 2 * got["tree_erms_diag"]
         ok &= equal and worst <= 0.01 and e_tree <= 0.5
         print(f"| {topo} | {nb} | {seed} | {'yes' if equal else 'NO'} | {100 * worst:.3f} | {e_free:.3f} | {e_tree:.3f} |")
