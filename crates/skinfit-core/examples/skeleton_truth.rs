@@ -98,7 +98,14 @@ fn main() -> Result<(), Box<dyn Error>> {
     }
     let free = fit(&anim, &opts, None, &|_| {})?.skinning;
     let found = skeleton::find(&anim, &free);
-    let (tree, sk, _) = skeleton::solve(&anim, free.clone(), &found, &opts, &mut |_| {})?;
+    let (tree, sk, _) = skeleton::solve(
+        &anim,
+        free.clone(),
+        &found,
+        opts.max_influences,
+        &skeleton::RefitOptions::default(),
+        &mut |_| {},
+    )?;
     let list = |v: Vec<String>| format!("[{}]", v.join(","));
     let vec3 = |v: &Vector3<f64>| format!("[{},{},{}]", v.x, v.y, v.z);
     let parents = sk

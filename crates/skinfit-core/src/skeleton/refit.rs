@@ -29,7 +29,6 @@ use crate::animation::Animation;
 use crate::error::{Error, Result};
 use crate::fit::{squared_error, IterationRecord, Phase, Stop};
 use crate::linear::RMS_FLOOR;
-use crate::options::FitOptions;
 use crate::procrustes::rotation_maximising;
 use crate::skinning::Skinning;
 use crate::transform::BoneTransform;
@@ -44,15 +43,36 @@ pub const START_SWEEPS: usize = 6;
 /// Relative ridge of the joint update.
 const JOINT_RIDGE: f64 = 1e-6;
 
-/// Re-fits `start` (any fit with `skeleton.num_bones()` rigid bones) under the joint constraint
-/// of `skeleton`, whose joints are refined too. Runs up to `opts.iterations` iterations with the
-/// linear method's stopping test (`tolerance`, `patience`, [`RMS_FLOOR`]); `record` sees each.
-/// Returns the best constrained model, its skeleton and why it stopped.
+/// When the re-fit stops.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RefitOptions {
+    /// Most iterations (default 100: the alternation converges more slowly than the free
+    /// fit's, the joints and weights being coupled).
+    pub iterations: usize,
+    /// Stop when the relative decrease of the squared error over one iteration is below
+    /// this (default 10⁻⁵).
+    pub tolerance: f64,
+}
+
+impl Default for RefitOptions {
+    fn default() -> Self {
+        Self {
+            iterations: 100,
+            tolerance: 1e-5,
+        }
+    }
+}
+
+/// Re-fits `start` (any fit with `skeleton.num_bones()` rigid bones, K = `k` influences) under
+/// the joint constraint of `skeleton`, whose joints are refined too, until `opts` says stop (or
+/// the error is below [`RMS_FLOOR`]); `record` sees each iteration. Returns the best
+/// constrained model, its skeleton and why it stopped.
 pub fn solve(
     anim: &Animation,
     start: Skinning,
     skeleton: &Skeleton,
-    opts: &FitOptions,
+    k: usize,
+    opts: &RefitOptions,
     record: &mut dyn FnMut(IterationRecord),
 ) -> Result<(Skinning, Skeleton, Stop)> {
     if skeleton.num_bones() != start.num_bones {
@@ -74,10 +94,9 @@ pub fn solve(
     record(first);
     let mut best = (error, s.clone(), sk.clone());
     let diag = anim.rest_diagonal();
-    let mut stalled = 0;
     let mut stop = Stop::IterationCap;
     for it in 1..=opts.iterations {
-        weights::update(anim, &mut s, opts.max_influences, None);
+        weights::update(anim, &mut s, k, None);
         rotations(anim, &mut s, &sk, SWEEPS);
         let sq_error = update_joints(anim, &mut s, &mut sk)?;
         let decrease = if error > 0.0 {
@@ -94,12 +113,7 @@ pub fn solve(
             best = (sq_error, s.clone(), sk.clone());
         }
         error = sq_error;
-        stalled = if decrease < opts.tolerance {
-            stalled + 1
-        } else {
-            0
-        };
-        if stalled >= opts.patience.max(1) || r.erms / 100.0 <= RMS_FLOOR * diag {
+        if decrease < opts.tolerance || r.erms / 100.0 <= RMS_FLOOR * diag {
             stop = Stop::Converged;
             break;
         }

@@ -210,7 +210,15 @@ fn a_generated_hierarchy_is_found_again() {
     };
     let free = fit(&truth.anim, &opts, None, &|_| {}).unwrap().skinning;
     let found = find(&truth.anim, &free);
-    let (s, sk, _) = solve(&truth.anim, free.clone(), &found, &opts, &mut |_| {}).unwrap();
+    let (s, sk, _) = solve(
+        &truth.anim,
+        free.clone(),
+        &found,
+        3,
+        &RefitOptions::default(),
+        &mut |_| {},
+    )
+    .unwrap();
     let name = match_bones(&truth, &s);
     let mut sorted = name.clone();
     sorted.sort();
@@ -259,7 +267,15 @@ fn constrained_fit_keeps_local_translations_constant() {
     };
     let free = fit(&truth.anim, &opts, None, &|_| {}).unwrap().skinning;
     let found = find(&truth.anim, &free);
-    let (s, sk, _) = solve(&truth.anim, free, &found, &opts, &mut |_| {}).unwrap();
+    let (s, sk, _) = solve(
+        &truth.anim,
+        free,
+        &found,
+        3,
+        &RefitOptions::default(),
+        &mut |_| {},
+    )
+    .unwrap();
     assert_eq!(sk.parents.iter().filter(|p| p.is_none()).count(), 1);
     for b in 0..nb {
         let (_, t0) = sk.local(&s, 0, b);
@@ -340,7 +356,15 @@ fn rotation_free_axis_turns_keep_unit_quaternions() {
     .unwrap()
     .skinning;
     let sk = find(&truth.anim, &free);
-    let (s, _, _) = solve(&truth.anim, free, &sk, &FitOptions::default(), &mut |_| {}).unwrap();
+    let (s, _, _) = solve(
+        &truth.anim,
+        free,
+        &sk,
+        2,
+        &RefitOptions::default(),
+        &mut |_| {},
+    )
+    .unwrap();
     for t in &s.transforms {
         assert!((t.m.transpose() * t.m - Matrix3::identity()).norm() < 1e-9);
     }
