@@ -6,6 +6,7 @@ use crate::error::{Error, Result};
 use crate::io::ReadOptions;
 use crate::pipeline::CompressOptions;
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use skinfit_core::skeleton::RefitOptions;
 use skinfit_core::{BoneModel, FitOptions, Init, LbfgsOptions, Method, MAX_INFLUENCES};
 use std::path::PathBuf;
 
@@ -146,6 +147,13 @@ pub struct CompressArgs {
     /// Seed of every random choice.
     #[arg(long, default_value_t = FitOptions::default().seed)]
     pub seed: u64,
+    /// Find a joint hierarchy over the bones and re-fit under it: the file gets a rig (joints
+    /// in a tree, fixed bone lengths, rotation tracks below the root). Rigid bones only.
+    #[arg(long)]
+    pub skeleton: bool,
+    /// Most iterations of the --skeleton re-fit.
+    #[arg(long, default_value_t = RefitOptions::default().iterations)]
+    pub skeleton_iterations: usize,
     /// Worker threads (default: all cores).
     #[arg(short = 'j', long, value_parser = at_least_one)]
     pub threads: Option<usize>,
@@ -225,6 +233,10 @@ impl CompressArgs {
             fit: self.fit_options(),
             read: self.read.read_options(),
             force: self.force,
+            skeleton: self.skeleton.then_some(RefitOptions {
+                iterations: self.skeleton_iterations,
+                ..RefitOptions::default()
+            }),
         }
     }
 

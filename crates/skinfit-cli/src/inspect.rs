@@ -193,6 +193,7 @@ fn document_summary(src: &Source, s: &mut String) -> Result<()> {
             name(skin),
             count(joints, "joint", "joints")
         );
+        joint_tree(json, skin, s);
     }
     let animations = list("animations");
     let _ = writeln!(s, "{}", count(animations.len(), "animation", "animations"));
@@ -219,6 +220,78 @@ fn document_summary(src: &Source, s: &mut String) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// A skin's joint hierarchy, when some joint hangs from another: the parent of each joint
+/// (by its place in the skin's list, – for a root), the bone lengths (the length of each
+/// non-root joint's rest translation) and how many joints have a translation track.
+fn joint_tree(json: &Value, skin: &Value, s: &mut String) {
+    let joints: Vec<usize> = skin["joints"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|j| j.as_u64())
+                .map(|j| j as usize)
+                .collect()
+        })
+        .unwrap_or_default();
+    let nodes = json["nodes"].as_array().cloned().unwrap_or_default();
+    let mut parent_node = BTreeMap::new();
+    for (n, node) in nodes.iter().enumerate() {
+        for c in node["children"].as_array().into_iter().flatten() {
+            if let Some(c) = c.as_u64() {
+                parent_node.insert(c as usize, n);
+            }
+        }
+    }
+    let place: BTreeMap<usize, usize> = joints.iter().enumerate().map(|(k, &j)| (j, k)).collect();
+    let parents: Vec<Option<usize>> = joints
+        .iter()
+        .map(|j| parent_node.get(j).and_then(|p| place.get(p)).copied())
+        .collect();
+    if parents.iter().all(Option::is_none) {
+        return;
+    }
+    let length = |j: usize| {
+        nodes
+            .get(j)
+            .and_then(|n| n["translation"].as_array())
+            .map_or(0.0, |t| {
+                t.iter()
+                    .filter_map(Value::as_f64)
+                    .map(|x| x * x)
+                    .sum::<f64>()
+                    .sqrt()
+            })
+    };
+    let moving: std::collections::HashSet<usize> = json["animations"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .flat_map(|a| a["channels"].as_array().cloned().unwrap_or_default())
+        .filter(|c| c["target"]["path"] == "translation")
+        .filter_map(|c| c["target"]["node"].as_u64().map(|n| n as usize))
+        .collect();
+    let roots = parents.iter().filter(|p| p.is_none()).count();
+    let list: Vec<String> = parents
+        .iter()
+        .map(|p| p.map_or("–".into(), |p| p.to_string()))
+        .collect();
+    let lengths: Vec<String> = joints
+        .iter()
+        .zip(&parents)
+        .map(|(&j, p)| p.map_or("–".into(), |_| format!("{:.4}", length(j))))
+        .collect();
+    let tracked = joints.iter().filter(|j| moving.contains(j)).count();
+    let _ = writeln!(
+        s,
+        "    a tree with {}; parents {}\n    bone lengths {}\n    {} of {} joints have a translation track",
+        count(roots, "root", "roots"),
+        list.join(" "),
+        lengths.join(" "),
+        tracked,
+        joints.len()
+    );
 }
 
 /// The groups `compress` would fit, their clips, and the bandwidth it would save.

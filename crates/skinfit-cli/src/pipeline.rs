@@ -23,9 +23,12 @@ use crate::io::source::Source;
 use crate::io::{self, ReadOptions};
 use crate::memory;
 use crate::output::{check_output, PendingFile};
-use crate::report::{Bandwidth, Bytes, GroupReport, HistoryEntry, PhaseStop, Report};
+use crate::report::{
+    Bandwidth, Bytes, GroupReport, HistoryEntry, PhaseStop, Report, SkeletonReport,
+};
 use skinfit_core::metrics::{measure_fit, ErrorAccumulator, ErrorReport};
-use skinfit_core::{FitOptions, IterationRecord, Skinning};
+use skinfit_core::skeleton::{self, RefitOptions};
+use skinfit_core::{BoneModel, FitOptions, IterationRecord, Phase, Skeleton, Skinning};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -39,6 +42,9 @@ pub struct CompressOptions {
     pub read: ReadOptions,
     /// Overwrite an existing output.
     pub force: bool,
+    /// Find a joint hierarchy over the fitted bones and re-fit under it (`--skeleton`): the
+    /// file gets a rig with rotation tracks below its root. `None`: free bones.
+    pub skeleton: Option<RefitOptions>,
 }
 
 /// Sees a job's progress: each phase as it starts and each solver iteration as it ends.
@@ -75,6 +81,12 @@ pub fn compress(
     check_output(first, output, opts.force)?;
     let format = Format::from_path(output)?;
     let fit_opts = &opts.fit;
+    if opts.skeleton.is_some() && fit_opts.bone_model == BoneModel::Affine {
+        return Err(Error::Usage(
+            "--skeleton needs rigid bones (a rig turns its joints): drop --bone-model affine"
+                .into(),
+        ));
+    }
     let mut warnings = Vec::new();
     if fit_opts.max_influences > 4 {
         warnings.push(format!(
@@ -102,6 +114,7 @@ pub fn compress(
     let mut fits = Vec::with_capacity(src.groups.len());
     let mut groups = Vec::with_capacity(src.groups.len());
     let mut history = Vec::new();
+    let mut skeletons: Vec<Option<Skeleton>> = Vec::with_capacity(src.groups.len());
     for g in &src.groups {
         observer.phase(&format!(
             "fitting {} ({} vertices)",
@@ -124,9 +137,33 @@ pub fn compress(
                 g.name
             ));
         }
-        let fitted =
+        let mut fitted =
             skinfit_core::fit(&g.animation, &group_opts, given, &|r| observer.iteration(r))
                 .map_err(|e| contextualise(first, e))?;
+        let rig = match &opts.skeleton {
+            None => None,
+            Some(refit) => {
+                observer.phase(&format!("finding the skeleton of {}", g.name));
+                let found = skeleton::find(&g.animation, &fitted.skinning);
+                let mut records = Vec::new();
+                let (s, sk, stop) = skeleton::solve(
+                    &g.animation,
+                    fitted.skinning,
+                    &found,
+                    group_opts.max_influences,
+                    refit,
+                    &mut |r| {
+                        observer.iteration(&r);
+                        records.push(r);
+                    },
+                )
+                .map_err(|e| contextualise(first, e))?;
+                fitted.skinning = s;
+                fitted.history.extend(records);
+                fitted.stops.push((Phase::Skeleton, stop));
+                Some(sk)
+            }
+        };
         let fit_error = measure_fit(&g.animation, &fitted.skinning);
         let entries: Vec<HistoryEntry> = fitted.history.iter().map(HistoryEntry::from).collect();
         history.extend(entries.iter().cloned());
@@ -137,13 +174,15 @@ pub fn compress(
             fit_error: fit_error.metrics.into(),
             stopped: PhaseStop::of(&fitted),
             history: entries,
+            skeleton: rig.as_ref().map(SkeletonReport::new),
         });
         fits.push(fitted.skinning);
+        skeletons.push(rig);
     }
 
     // The file is measured from its bytes before it is written, so that it is on disk only
     // for the moment of writing and renaming.
-    let bytes = write::write_skinned(&src, &fits, format)?;
+    let bytes = write::write_rigged(&src, &fits, &skeletons, format)?;
     observer.phase("measuring the written file");
     let read_opts = ReadOptions {
         fps: opts.read.fps,
@@ -173,7 +212,13 @@ pub fn compress(
         seconds: started.elapsed().as_secs_f64(),
         error: error_detail.metrics.into(),
         fit_error: fit_error(&src, &fits).metrics.into(),
-        bandwidth: Bandwidth::new(src.num_vertices(), bones),
+        bandwidth: Bandwidth::of_floats(
+            src.num_vertices(),
+            fits.iter()
+                .zip(&skeletons)
+                .map(|(f, sk)| Bandwidth::skin_floats(f.num_bones, sk.is_some()))
+                .sum(),
+        ),
         bytes: Bytes {
             input: io::input_bytes(inputs, &opts.read, &src),
             output: bytes.len() as u64,

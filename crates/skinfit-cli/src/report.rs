@@ -2,7 +2,7 @@
 
 use serde::Serialize;
 use skinfit_core::metrics::ErrorMetrics;
-use skinfit_core::{FitResult, IterationRecord, Phase, Stop};
+use skinfit_core::{FitResult, IterationRecord, Phase, Skeleton, Stop};
 use std::fmt::Write as _;
 
 /// Frames per second and bits per number of the streaming comparison (as in the original work).
@@ -39,20 +39,35 @@ impl From<ErrorMetrics> for ErrorFigures {
 pub struct Bandwidth {
     /// 3N numbers a frame.
     pub mesh_floats_per_frame: u64,
-    /// 12B numbers a frame (a 3×4 matrix per bone).
+    /// 12B numbers a frame (a 3×4 matrix per bone); with `--skeleton` 7 + 4(B − 1) (the
+    /// root's rotation and translation, a rotation per other joint).
     pub skin_floats_per_frame: u64,
     /// 3N · 64 bit · 24 fps.
     pub mesh_bits_per_second: u64,
-    /// 12B · 64 bit · 24 fps.
+    /// skin floats · 64 bit · 24 fps.
     pub skin_bits_per_second: u64,
     /// mesh / skin.
     pub ratio: f64,
 }
 
 impl Bandwidth {
+    /// Free bones: 12 numbers (a 3×4 matrix) per bone a frame.
     pub fn new(vertices: usize, bones: usize) -> Self {
+        Self::of_floats(vertices, Self::skin_floats(bones, false))
+    }
+
+    /// The numbers a frame of `bones` bones streams: 12 each when free; as a rig, a
+    /// quaternion each (4) and the root's translation (3).
+    pub fn skin_floats(bones: usize, rig: bool) -> u64 {
+        match (rig, bones) {
+            (false, _) | (true, 0) => 12 * bones as u64,
+            (true, b) => 3 + 4 * b as u64,
+        }
+    }
+
+    /// Streaming `vertices` positions against `skin` numbers a frame.
+    pub fn of_floats(vertices: usize, skin: u64) -> Self {
         let mesh = 3 * vertices as u64;
-        let skin = 12 * bones as u64;
         Self {
             mesh_floats_per_frame: mesh,
             skin_floats_per_frame: skin,
@@ -103,6 +118,7 @@ pub fn phase_name(p: Phase) -> &'static str {
     match p {
         Phase::Linear => "linear",
         Phase::Lbfgs => "lbfgs",
+        Phase::Skeleton => "skeleton",
     }
 }
 
@@ -117,6 +133,51 @@ pub struct GroupReport {
     /// How each solver phase stopped.
     pub stopped: Vec<PhaseStop>,
     pub history: Vec<HistoryEntry>,
+    /// The joint hierarchy (`--skeleton` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub skeleton: Option<SkeletonReport>,
+}
+
+/// A group's joint tree: bone b hangs from `parents[b]` (null: the root) at its rest joint
+/// `joints[b]`, `bone_lengths[b]` = ‖j_b − j_parent‖ from it.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SkeletonReport {
+    pub root: usize,
+    pub parents: Vec<Option<usize>>,
+    pub bone_lengths: Vec<Option<f64>>,
+    pub joints: Vec<[f64; 3]>,
+    /// Bones dropped for explaining too little (none are: every fitted bone is kept).
+    pub pruned: usize,
+}
+
+impl SkeletonReport {
+    pub fn new(sk: &Skeleton) -> Self {
+        Self {
+            root: sk.root(),
+            parents: sk.parents.clone(),
+            bone_lengths: (0..sk.num_bones()).map(|b| sk.bone_length(b)).collect(),
+            joints: sk.joints.iter().map(|j| [j.x, j.y, j.z]).collect(),
+            pruned: 0,
+        }
+    }
+
+    /// "root 3; parents 3 0 – 1 …; bone lengths 0.12–0.48".
+    pub fn line(&self) -> String {
+        let parents: Vec<String> = self
+            .parents
+            .iter()
+            .map(|p| p.map_or("–".into(), |p| p.to_string()))
+            .collect();
+        let lengths: Vec<f64> = self.bone_lengths.iter().flatten().copied().collect();
+        let lo = lengths.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = lengths.iter().copied().fold(0.0, f64::max);
+        let range = if lengths.is_empty() {
+            String::new()
+        } else {
+            format!("; bone lengths {lo:.4}–{hi:.4}")
+        };
+        format!("root {}; parents {}{range}", self.root, parents.join(" "))
+    }
 }
 
 /// How one solver phase of a group stopped.
@@ -255,6 +316,20 @@ impl Report {
                 format!("{}, {:.2} s", self.iterations, self.seconds),
             ),
             ("stopped", self.stopped_line()),
+        ];
+        let mut rows: Vec<(String, String)> =
+            rows.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+        for g in &self.groups {
+            if let Some(sk) = &g.skeleton {
+                let label = if self.groups.len() == 1 {
+                    "skeleton".to_string()
+                } else {
+                    format!("skeleton {}", g.name)
+                };
+                rows.push((label, sk.line()));
+            }
+        }
+        let tail: Vec<(&str, String)> = vec![
             ("ERMS", format!("{:.4}", e.erms)),
             ("DisPer", format!("{:.4} %", e.disper)),
             ("MaxAvgDist", format!("{:.6}", e.max_avg_dist)),
@@ -279,6 +354,7 @@ impl Report {
                 format!("{} → {} bytes", self.bytes.input, self.bytes.output),
             ),
         ];
+        rows.extend(tail.into_iter().map(|(k, v)| (k.to_string(), v)));
         let width = rows
             .iter()
             .map(|(k, _)| k.chars().count())

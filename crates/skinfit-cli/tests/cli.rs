@@ -289,3 +289,94 @@ fn verbose_lbfgs_progress_says_f_and_the_decrease() {
     let summary = String::from_utf8_lossy(&r.stdout);
     assert!(summary.contains("lbfgs: iteration cap (20)"), "{summary}");
 }
+
+/// The JSON chunk of a .glb file.
+fn glb_json(path: &Path) -> serde_json::Value {
+    let bytes = std::fs::read(path).unwrap();
+    let len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+    serde_json::from_slice(&bytes[20..20 + len]).unwrap()
+}
+
+#[test]
+fn skeleton_writes_a_rig_with_rotation_tracks_below_one_root() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rig.glb");
+    let json = dir.path().join("rig.json");
+    let input = samples().join("dembones-bone.glb");
+    let r = skinfit(&[
+        "compress",
+        s(&input),
+        s(&out),
+        "--bones",
+        "6",
+        "--skeleton",
+        "--skeleton-iterations",
+        "20",
+        "--report",
+        s(&json),
+        "-q",
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let rep = report(&json);
+    let sk = &rep["groups"][0]["skeleton"];
+    let parents = sk["parents"].as_array().unwrap();
+    assert_eq!(parents.len(), 6);
+    assert_eq!(parents.iter().filter(|p| p.is_null()).count(), 1);
+    assert_eq!(rep["bandwidth"]["skin_floats_per_frame"], 7 + 4 * 5);
+    // the file plays the constrained model: its error is the fit's, up to f32 rounding
+    let (written, fitted) = (
+        rep["error"]["erms_diag"].as_f64().unwrap(),
+        rep["fit_error"]["erms_diag"].as_f64().unwrap(),
+    );
+    assert!((written - fitted).abs() < 0.01 * fitted, "{written} vs {fitted}");
+    assert!(written < 10.0, "erms_diag {written}");
+    // the nodes: the skin's joints in the reported tree, one translation track (the root)
+    let doc = glb_json(&out);
+    let joints: Vec<u64> = doc["skins"][0]["joints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j.as_u64().unwrap())
+        .collect();
+    for (b, p) in parents.iter().enumerate() {
+        if let Some(p) = p.as_u64() {
+            let children = doc["nodes"][joints[p as usize] as usize]["children"].clone();
+            assert!(
+                children.as_array().unwrap().contains(&joints[b].into()),
+                "joint {b} is not a child of joint {p}"
+            );
+        }
+    }
+    let moved: Vec<u64> = doc["animations"][0]["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["target"]["path"] == "translation")
+        .map(|c| c["target"]["node"].as_u64().unwrap())
+        .collect();
+    let root = sk["root"].as_u64().unwrap() as usize;
+    assert_eq!(moved, vec![joints[root]]);
+    let text = skinfit(&["inspect", s(&out)]);
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(text.contains("a tree with 1 root"), "{text}");
+    assert!(text.contains("1 of 6 joints have a translation track"), "{text}");
+}
+
+#[test]
+fn skeleton_with_affine_bones_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rig.glb");
+    let input = samples().join("dembones-bone.glb");
+    let r = skinfit(&[
+        "compress",
+        s(&input),
+        s(&out),
+        "--skeleton",
+        "--bone-model",
+        "affine",
+        "-q",
+    ]);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("--skeleton needs rigid bones"));
+    assert!(!out.exists());
+}

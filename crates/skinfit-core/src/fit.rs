@@ -11,6 +11,8 @@ use crate::{init, lbfgs, linear};
 pub enum Phase {
     Linear,
     Lbfgs,
+    /// The constrained re-fit under a joint hierarchy ([`crate::skeleton::solve`]).
+    Skeleton,
 }
 
 /// The state after one solver iteration.

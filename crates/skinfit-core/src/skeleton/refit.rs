@@ -90,7 +90,7 @@ pub fn solve(
     sk.constrain(&mut s);
     rotations(anim, &mut s, &sk, START_SWEEPS);
     let mut error = update_joints(anim, &mut s, &mut sk)?;
-    let first = IterationRecord::new(anim, error, Phase::Linear, 0);
+    let first = IterationRecord::new(anim, error, Phase::Skeleton, 0);
     record(first);
     let mut best = (error, s.clone(), sk.clone());
     let diag = anim.rest_diagonal();
@@ -106,7 +106,7 @@ pub fn solve(
         };
         let r = IterationRecord {
             decrease: Some(decrease),
-            ..IterationRecord::new(anim, sq_error, Phase::Linear, it)
+            ..IterationRecord::new(anim, sq_error, Phase::Skeleton, it)
         };
         record(r);
         if sq_error < best.0 {

@@ -5,11 +5,17 @@
 //! joint's local matrix at frame p is L_bᵖ = T_bᵖ·translate(c_b); then L_bᵖ·IBM_b = T_bᵖ and the
 //! glTF skin reproduces v' = Σ_b w_b T_bᵖ v. glTF joints are TRS, so an affine T_bᵖ = (M, t)
 //! is written as translation T_bᵖ(c_b) and the closest R·S (rotation R, diagonal S) to M.
+//!
+//! With a [`Skeleton`] (`--skeleton`) the joints are a rig instead ([`SkeletonPose::rig`]):
+//! joint b sits at its rest joint j_b, hangs from its parent's node with the constant local
+//! translation j_b − j_π(b) and animates its local rotation R_π(b)ᵖᵀ R_bᵖ only; the root alone
+//! has a translation track (T_rᵖ j_r). IBM_b = translate(−c_b), c_b the sum of the written
+//! local translations from the root down (the rest pose as a viewer chains it).
 
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 use skinfit_core::transform::nearest_rotation;
-use skinfit_core::{BoneTransform, Skinning};
+use skinfit_core::{BoneTransform, Skeleton, Skinning};
 
 /// ‖MᵀM − I‖_max below this for every transform (and det M > 0) means rigid bones.
 const RIGID_TOLERANCE: f64 = 1e-5;
@@ -19,7 +25,8 @@ const TRS_ITERATIONS: usize = 30;
 /// One joint's animation: P samples of each track.
 #[derive(Debug, Clone, PartialEq)]
 pub struct JointTrack {
-    pub translations: Vec<[f32; 3]>,
+    /// `None` below the root of a rig: the translation is the node's constant rest one.
+    pub translations: Option<Vec<[f32; 3]>>,
     /// Unit quaternions [x, y, z, w], sign-continuous along the frames.
     pub rotations: Vec<[f32; 4]>,
     /// Present for affine bones only.
@@ -31,6 +38,10 @@ pub struct JointTrack {
 pub struct SkeletonPose {
     /// c_b, the rest position of each joint (f32, as written: IBM_b = translate(−c_b)).
     pub centers: Vec<[f32; 3]>,
+    /// The parent joint of each joint; `None`: it hangs from the skeleton's root node.
+    pub parents: Vec<Option<usize>>,
+    /// The node's rest translation (relative to its parent).
+    pub rest_translations: Vec<[f32; 3]>,
     /// One track per bone.
     pub tracks: Vec<JointTrack>,
 }
@@ -72,13 +83,67 @@ impl SkeletonPose {
                     scales.push([s.x as f32, s.y as f32, s.z as f32]);
                 }
                 JointTrack {
-                    translations,
+                    translations: Some(translations),
                     rotations,
                     scales: (!rigid).then_some(scales),
                 }
             })
             .collect();
-        Self { centers, tracks }
+        Self {
+            rest_translations: centers.clone(),
+            centers,
+            parents: vec![None; b_count],
+            tracks,
+        }
+    }
+
+    /// The rig of a fit under the joint constraint of `sk` (rigid bones): local rotations
+    /// Q_bᵖ = R_π(b)ᵖᵀ R_bᵖ below the root, whose local translations are constant.
+    pub fn rig(fit: &Skinning, sk: &Skeleton) -> Self {
+        let nb = fit.num_bones;
+        let frames = fit.num_frames();
+        let f32s = |v: &Vector3<f64>| [v.x as f32, v.y as f32, v.z as f32];
+        let rest_translations: Vec<[f32; 3]> = (0..nb)
+            .map(|b| match sk.parents[b] {
+                Some(q) => f32s(&(sk.joints[b] - sk.joints[q])),
+                None => f32s(&sk.joints[b]),
+            })
+            .collect();
+        // world rest positions as a viewer chains the written translations
+        let mut world = vec![Vector3::zeros(); nb];
+        for b in sk.order() {
+            let own = Vector3::from(rest_translations[b].map(|x| x as f64));
+            world[b] = sk.parents[b].map_or(own, |q| world[q] + own);
+        }
+        let tracks = (0..nb)
+            .into_par_iter()
+            .map(|b| {
+                let mut previous: Option<UnitQuaternion<f64>> = None;
+                let mut rotations = Vec::with_capacity(frames);
+                let mut translations = Vec::with_capacity(frames);
+                for p in 0..frames {
+                    let (q, t) = sk.local(fit, p, b);
+                    translations.push(f32s(&t));
+                    let mut q = UnitQuaternion::from_rotation_matrix(&closest_rotation(&q));
+                    if previous.is_some_and(|prev| prev.coords.dot(&q.coords) < 0.0) {
+                        q = UnitQuaternion::new_unchecked(-q.into_inner());
+                    }
+                    previous = Some(q);
+                    rotations.push(quaternion_f32(&q));
+                }
+                JointTrack {
+                    translations: sk.parents[b].is_none().then_some(translations),
+                    rotations,
+                    scales: None,
+                }
+            })
+            .collect();
+        Self {
+            centers: world.iter().map(f32s).collect(),
+            parents: sk.parents.clone(),
+            rest_translations,
+            tracks,
+        }
     }
 }
 
@@ -275,7 +340,8 @@ mod tests {
                 let uq = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
                     q[3], q[0], q[1], q[2],
                 ));
-                let t = Vector3::from_iterator(track.translations[p].iter().map(|&x| x as f64));
+                let t = track.translations.as_ref().unwrap()[p];
+                let t = Vector3::from_iterator(t.iter().map(|&x| x as f64));
                 // L·IBM applied to a rest point x: R (x − c) + t must equal T(x).
                 let x = Vector3::new(0.3, -2.0, 1.0);
                 let want = fit.transform(p, b).apply(&x);

@@ -14,12 +14,12 @@
 //! [`crate::io::gltf::pack`].
 
 use crate::error::{Error, Result};
-use crate::io::gltf::joints::SkeletonPose;
+use crate::io::gltf::joints::{JointTrack, SkeletonPose};
 use crate::io::gltf::pack::{array, array_mut, index, pack};
 use crate::io::source::{AnimatedGroup, SkeletonParent, Source};
 use serde_json::{json, Map, Value};
 use skinfit_core::skinning::canonical_order;
-use skinfit_core::Skinning;
+use skinfit_core::{Skeleton, Skinning};
 use std::collections::{BTreeMap, BTreeSet};
 
 pub use crate::io::gltf::pack::Format;
@@ -31,7 +31,28 @@ const ARRAY_BUFFER: u32 = 34962;
 
 /// The whole output file for `src` skinned by `fits` (`fits[g]` for `src.groups[g]`).
 pub fn write_skinned(src: &Source, fits: &[Skinning], format: Format) -> Result<Vec<u8>> {
+    write_rigged(src, fits, &vec![None; fits.len()], format)
+}
+
+/// [`write_skinned`], the groups with a skeleton (`skeletons[g]`, a fit under its joint
+/// constraint) written as a rig: joints in its hierarchy, rotation tracks below the root.
+pub fn write_rigged(
+    src: &Source,
+    fits: &[Skinning],
+    skeletons: &[Option<Skeleton>],
+    format: Format,
+) -> Result<Vec<u8>> {
     check(src, fits)?;
+    if skeletons.len() != fits.len()
+        || fits
+            .iter()
+            .zip(skeletons)
+            .any(|(f, s)| s.as_ref().is_some_and(|s| s.num_bones() != f.num_bones))
+    {
+        return Err(Error::Internal(
+            "the skeletons do not match the fits".into(),
+        ));
+    }
     let mut w = Writer {
         src,
         json: src.doc.json.clone(),
@@ -48,7 +69,11 @@ pub fn write_skinned(src: &Source, fits: &[Skinning], format: Format) -> Result<
         .groups
         .iter()
         .zip(fits)
-        .map(|(g, fit)| SkeletonPose::new(&g.animation.rest, fit))
+        .zip(skeletons)
+        .map(|((g, fit), sk)| match sk {
+            Some(sk) => SkeletonPose::rig(fit, sk),
+            None => SkeletonPose::new(&g.animation.rest, fit),
+        })
         .collect();
     let scenes_before = SceneMembership::new(&w.json);
     for (g, group) in src.groups.iter().enumerate() {
@@ -291,16 +316,18 @@ impl Writer<'_> {
             }
         };
         let mut joints = Vec::with_capacity(fit.num_bones);
-        for (b, c) in pose.centers.iter().enumerate() {
+        for (b, t) in pose.rest_translations.iter().enumerate() {
             let j = self.add_node(json!({
                 "name": format!("{}_bone{b}", group.name),
-                "translation": c.map(|x| x as f64),
+                "translation": t.map(|x| x as f64),
             }));
             joints.push(j);
         }
-        let root_node = &mut array_mut(&mut self.json, "nodes")[root];
-        let children = array_mut(root_node, "children");
-        children.extend(joints.iter().map(|&j| Value::from(j)));
+        for (b, &j) in joints.iter().enumerate() {
+            let parent = pose.parents[b].map_or(root, |q| joints[q]);
+            let parent_node = &mut array_mut(&mut self.json, "nodes")[parent];
+            array_mut(parent_node, "children").push(Value::from(j));
+        }
 
         let ibm: Vec<f32> = pose
             .centers
@@ -533,28 +560,42 @@ impl Writer<'_> {
             for (g, pose) in poses.iter().enumerate() {
                 let joints = self.group_joints[g].clone();
                 let n = frames.len();
-                let t: Vec<f32> = pose
-                    .tracks
-                    .iter()
-                    .flat_map(|tr| tr.translations[frames.clone()].iter().flatten().copied())
-                    .collect();
-                let r: Vec<f32> = pose
-                    .tracks
-                    .iter()
-                    .flat_map(|tr| tr.rotations[frames.clone()].iter().flatten().copied())
-                    .collect();
-                let s: Option<Vec<f32>> = pose.tracks.iter().try_fold(Vec::new(), |mut acc, tr| {
-                    acc.extend(tr.scales.as_ref()?[frames.clone()].iter().flatten());
-                    Some(acc)
+                // the joints with each kind of track, and their samples
+                let kind = |f: &dyn Fn(&JointTrack) -> Option<Vec<f32>>| {
+                    let mut with = Vec::new();
+                    let mut values = Vec::new();
+                    for (b, tr) in pose.tracks.iter().enumerate() {
+                        if let Some(v) = f(tr) {
+                            with.push(joints[b]);
+                            values.extend(v);
+                        }
+                    }
+                    (with, values)
+                };
+                let window = |v: &[[f32; 3]]| v[frames.clone()].iter().flatten().copied().collect();
+                let t = kind(&|tr| tr.translations.as_deref().map(window));
+                let r = kind(&|tr| {
+                    Some(
+                        tr.rotations[frames.clone()]
+                            .iter()
+                            .flatten()
+                            .copied()
+                            .collect(),
+                    )
                 });
-                let mut tracks = vec![("translation", "VEC3", 3, t), ("rotation", "VEC4", 4, r)];
-                if let Some(s) = s {
-                    tracks.push(("scale", "VEC3", 3, s));
-                }
-                for (path, ty, width, values) in tracks {
+                let s = kind(&|tr| tr.scales.as_deref().map(window));
+                let tracks = [
+                    ("translation", "VEC3", 3, t),
+                    ("rotation", "VEC4", 4, r),
+                    ("scale", "VEC3", 3, s),
+                ];
+                for (path, ty, width, (with, values)) in tracks {
+                    if with.is_empty() {
+                        continue;
+                    }
                     // One view per track kind, an accessor per joint inside it.
                     let view = self.add_view(&f32_bytes(&values), None);
-                    for (b, &joint) in joints.iter().enumerate() {
+                    for (b, &joint) in with.iter().enumerate() {
                         let output = self.add_accessor(view, b * n * width * 4, FLOAT, ty, n);
                         let a = &mut array_mut(&mut self.json, "animations")[anim];
                         let samplers = array_mut(a, "samplers");
