@@ -40,25 +40,28 @@ use rayon::prelude::*;
 pub const SWEEPS: usize = 2;
 /// Sweeps before the first iteration (after the free fit is projected onto the constraint).
 pub const START_SWEEPS: usize = 6;
+/// Iterations in a row below the tolerance before the re-fit stops (an iteration may also
+/// lose a little where the K-truncation of the weights bites).
+pub const PATIENCE: usize = 3;
 /// Relative ridge of the joint update.
 const JOINT_RIDGE: f64 = 1e-6;
 
 /// When the re-fit stops.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RefitOptions {
-    /// Most iterations (default 100: the alternation converges more slowly than the free
+    /// Most iterations (default 200: the alternation converges more slowly than the free
     /// fit's, the joints and weights being coupled).
     pub iterations: usize,
-    /// Stop when the relative decrease of the squared error over one iteration is below
-    /// this (default 10⁻⁵).
+    /// Stop when the relative decrease of the squared error over one iteration stays below
+    /// this (default 10⁻⁶) for [`PATIENCE`] iterations in a row.
     pub tolerance: f64,
 }
 
 impl Default for RefitOptions {
     fn default() -> Self {
         Self {
-            iterations: 100,
-            tolerance: 1e-5,
+            iterations: 200,
+            tolerance: 1e-6,
         }
     }
 }
@@ -95,6 +98,7 @@ pub fn solve(
     let mut best = (error, s.clone(), sk.clone());
     let diag = anim.rest_diagonal();
     let mut stop = Stop::IterationCap;
+    let mut stalled = 0;
     for it in 1..=opts.iterations {
         weights::update(anim, &mut s, k, None);
         rotations(anim, &mut s, &sk, SWEEPS);
@@ -113,7 +117,12 @@ pub fn solve(
             best = (sq_error, s.clone(), sk.clone());
         }
         error = sq_error;
-        if decrease < opts.tolerance || r.erms / 100.0 <= RMS_FLOOR * diag {
+        stalled = if decrease < opts.tolerance {
+            stalled + 1
+        } else {
+            0
+        };
+        if stalled >= PATIENCE || r.erms / 100.0 <= RMS_FLOOR * diag {
             stop = Stop::Converged;
             break;
         }
