@@ -328,7 +328,10 @@ fn skeleton_writes_a_rig_with_rotation_tracks_below_one_root() {
         rep["error"]["erms_diag"].as_f64().unwrap(),
         rep["fit_error"]["erms_diag"].as_f64().unwrap(),
     );
-    assert!((written - fitted).abs() < 0.01 * fitted, "{written} vs {fitted}");
+    assert!(
+        (written - fitted).abs() < 0.01 * fitted,
+        "{written} vs {fitted}"
+    );
     assert!(written < 10.0, "erms_diag {written}");
     // the nodes: the skin's joints in the reported tree, one translation track (the root)
     let doc = glb_json(&out);
@@ -359,7 +362,10 @@ fn skeleton_writes_a_rig_with_rotation_tracks_below_one_root() {
     let text = skinfit(&["inspect", s(&out)]);
     let text = String::from_utf8_lossy(&text.stdout);
     assert!(text.contains("a tree with 1 root"), "{text}");
-    assert!(text.contains("1 of 6 joints have a translation track"), "{text}");
+    assert!(
+        text.contains("1 of 6 joints have a translation track"),
+        "{text}"
+    );
 }
 
 #[test]

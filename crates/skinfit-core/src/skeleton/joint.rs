@@ -90,7 +90,7 @@ mod tests {
             // lower = up ∘ (turn about the elbow)
             let local = BoneTransform::new(*lower.matrix(), elbow - lower * elbow);
             transforms.push(up);
-            transforms.push(up.compose(&local));
+            transforms.push(crate::skeleton::tests::compose(&up, &local));
         }
         Skinning {
             num_bones: 2,
