@@ -1,7 +1,10 @@
 """Blender plays a skinned glTF: imports it headless, describes its armatures and writes the
 world-space positions of every skinned mesh at each keyframe as PC2 (glTF axes, Y up).
 
-    blender -b --factory-startup --python benches/blender_play.py -- IN.glb OUT.pc2 [OUT.json]
+    blender -b --factory-startup --python benches/blender_play.py -- IN.glb OUT.pc2 [OUT.json] [HEURISTIC]
+
+HEURISTIC is the importer's bone_heuristic (BLENDER, TEMPERANCE: a bone with one child has its
+tail on the child's head, FORTUNE); default TEMPERANCE.
 
 The JSON (or stdout) says how many armatures came in, each bone's parent, whether Blender marked
 it connected (use_connect) and how far its head lies from its parent's tail.
@@ -22,7 +25,8 @@ def main():
     argv = sys.argv[sys.argv.index("--") + 1:]
     glb, out_pc2 = argv[0], argv[1]
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_scene.gltf(filepath=glb)
+    heuristic = argv[3] if len(argv) > 3 else "TEMPERANCE"
+    bpy.ops.import_scene.gltf(filepath=glb, bone_heuristic=heuristic)
     scene = bpy.context.scene
     armatures = [o for o in scene.objects if o.type == "ARMATURE"]
     bones = []
@@ -57,7 +61,7 @@ def main():
     with open(out_pc2, "wb") as fh:
         fh.write(b"POINTCACHE2\0" + struct.pack("<iiffi", 1, data.shape[1], 0.0, 1.0, data.shape[0]))
         fh.write(data.tobytes())
-    summary = {"armatures": len(armatures), "bones": len(bones), "frames": len(frames),
+    summary = {"bone_heuristic": heuristic, "armatures": len(armatures), "bones": len(bones), "frames": len(frames),
                "vertices": int(data.shape[1]),
                "connected": sum(b["use_connect"] for b in bones),
                "roots": sum(b["parent"] is None for b in bones),

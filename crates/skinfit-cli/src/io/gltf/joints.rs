@@ -42,6 +42,10 @@ pub struct SkeletonPose {
     pub parents: Vec<Option<usize>>,
     /// The node's rest translation (relative to its parent).
     pub rest_translations: Vec<[f32; 3]>,
+    /// The node's rest rotation (relative to its parent); `None`: the identity.
+    pub rest_rotations: Option<Vec<[f32; 4]>>,
+    /// Each joint's world rest rotation (IBM_b = (bind rotation, c_b)⁻¹).
+    pub bind_rotations: Vec<[f32; 4]>,
     /// One track per bone.
     pub tracks: Vec<JointTrack>,
 }
@@ -93,27 +97,53 @@ impl SkeletonPose {
             rest_translations: centers.clone(),
             centers,
             parents: vec![None; b_count],
+            rest_rotations: None,
+            bind_rotations: vec![[0.0, 0.0, 0.0, 1.0]; b_count],
             tracks,
         }
     }
 
-    /// The rig of a fit under the joint constraint of `sk` (rigid bones): local rotations
-    /// Q_bᵖ = R_π(b)ᵖᵀ R_bᵖ below the root, whose local translations are constant.
+    /// The rig of a fit under the joint constraint of `sk` (rigid bones). Joint b's rest
+    /// frame W_b = (B_b, j_b) turns its +Y axis toward its children (the mean of their joints;
+    /// a leaf continues its parent's direction), so that viewers which draw a bone along +Y
+    /// (Blender) draw it from joint to child joint. With N_bᵖ = T_bᵖ ∘ W_b the animated node
+    /// (N_bᵖ·IBM_b = T_bᵖ, IBM_b = W_b⁻¹), the local transform N_π(b)ᵖ⁻¹ N_bᵖ has the constant
+    /// translation B_π(b)ᵀ(j_b − j_π(b)) and the rotation B_π(b)ᵀ R_π(b)ᵖᵀ R_bᵖ B_b; the root's
+    /// is (R_rᵖ B_r, T_rᵖ j_r).
     pub fn rig(fit: &Skinning, sk: &Skeleton) -> Self {
         let nb = fit.num_bones;
         let frames = fit.num_frames();
         let f32s = |v: &Vector3<f64>| [v.x as f32, v.y as f32, v.z as f32];
+        let axes = bone_axes(sk);
         let rest_translations: Vec<[f32; 3]> = (0..nb)
             .map(|b| match sk.parents[b] {
-                Some(q) => f32s(&(sk.joints[b] - sk.joints[q])),
+                Some(q) => f32s(&(axes[q].inverse() * (sk.joints[b] - sk.joints[q]))),
                 None => f32s(&sk.joints[b]),
             })
             .collect();
-        // world rest positions as a viewer chains the written translations
-        let mut world = vec![Vector3::zeros(); nb];
+        let rest_rotations: Vec<[f32; 4]> = (0..nb)
+            .map(|b| match sk.parents[b] {
+                Some(q) => quaternion_f32(&(axes[q].inverse() * axes[b])),
+                None => quaternion_f32(&axes[b]),
+            })
+            .collect();
+        // the world rest frames as a viewer chains the written (f32) rest TRS
+        let as_f64 = |q: &[f32; 4]| {
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                q[3] as f64,
+                q[0] as f64,
+                q[1] as f64,
+                q[2] as f64,
+            ))
+        };
+        let mut world = vec![(UnitQuaternion::identity(), Vector3::zeros()); nb];
         for b in sk.order() {
-            let own = Vector3::from(rest_translations[b].map(|x| x as f64));
-            world[b] = sk.parents[b].map_or(own, |q| world[q] + own);
+            let t = Vector3::from(rest_translations[b].map(|x| x as f64));
+            let r = as_f64(&rest_rotations[b]);
+            world[b] = match sk.parents[b] {
+                Some(q) => (world[q].0 * r, world[q].1 + world[q].0 * t),
+                None => (r, t),
+            };
         }
         let tracks = (0..nb)
             .into_par_iter()
@@ -121,10 +151,12 @@ impl SkeletonPose {
                 let mut previous: Option<UnitQuaternion<f64>> = None;
                 let mut rotations = Vec::with_capacity(frames);
                 let mut translations = Vec::with_capacity(frames);
+                let into = sk.parents[b].map_or(UnitQuaternion::identity(), |q| axes[q].inverse());
                 for p in 0..frames {
                     let (q, t) = sk.local(fit, p, b);
                     translations.push(f32s(&t));
-                    let mut q = UnitQuaternion::from_rotation_matrix(&closest_rotation(&q));
+                    let turn = UnitQuaternion::from_rotation_matrix(&closest_rotation(&q));
+                    let mut q = into * turn * axes[b];
                     if previous.is_some_and(|prev| prev.coords.dot(&q.coords) < 0.0) {
                         q = UnitQuaternion::new_unchecked(-q.into_inner());
                     }
@@ -139,12 +171,76 @@ impl SkeletonPose {
             })
             .collect();
         Self {
-            centers: world.iter().map(f32s).collect(),
+            centers: world.iter().map(|w| f32s(&w.1)).collect(),
+            bind_rotations: world.iter().map(|w| quaternion_f32(&w.0)).collect(),
             parents: sk.parents.clone(),
             rest_translations,
+            rest_rotations: Some(rest_rotations),
             tracks,
         }
     }
+
+    /// IBM_b = W_b⁻¹, W_b = (bind rotation, centre): column-major 4×4.
+    pub fn inverse_bind(&self, b: usize) -> [f32; 16] {
+        let q = self.bind_rotations[b];
+        let r = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            q[3] as f64,
+            q[0] as f64,
+            q[1] as f64,
+            q[2] as f64,
+        ))
+        .inverse();
+        let c = Vector3::from(self.centers[b].map(|x| x as f64));
+        let m = r.to_rotation_matrix();
+        let t = -(m * c);
+        let m = m.matrix();
+        [
+            m[(0, 0)] as f32,
+            m[(1, 0)] as f32,
+            m[(2, 0)] as f32,
+            0.,
+            m[(0, 1)] as f32,
+            m[(1, 1)] as f32,
+            m[(2, 1)] as f32,
+            0.,
+            m[(0, 2)] as f32,
+            m[(1, 2)] as f32,
+            m[(2, 2)] as f32,
+            0.,
+            t.x as f32,
+            t.y as f32,
+            t.z as f32,
+            1.,
+        ]
+    }
+}
+
+/// B_b, the rest orientation of each joint of a rig: +Y toward the mean of its children's
+/// joints, or for a leaf along its parent's joint → its own; the identity where neither exists.
+fn bone_axes(sk: &Skeleton) -> Vec<UnitQuaternion<f64>> {
+    let children = sk.children();
+    (0..sk.num_bones())
+        .map(|b| {
+            let j = sk.joints[b];
+            let toward = if children[b].is_empty() {
+                sk.parents[b].map(|q| j - sk.joints[q])
+            } else {
+                let mean = children[b]
+                    .iter()
+                    .map(|&c| sk.joints[c])
+                    .sum::<Vector3<f64>>()
+                    / children[b].len() as f64;
+                Some(mean - j)
+            };
+            toward
+                .filter(|d| d.norm() > 0.0)
+                .map_or(UnitQuaternion::identity(), |d| {
+                    UnitQuaternion::rotation_between(&Vector3::y(), &d).unwrap_or_else(|| {
+                        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+                    })
+                })
+        })
+        .collect()
 }
 
 /// Per bone: the weighted centroid c_b = Σᵢ w_ib vᵢ / Σᵢ w_ib (rounded to f32) and the

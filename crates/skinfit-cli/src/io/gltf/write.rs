@@ -317,10 +317,14 @@ impl Writer<'_> {
         };
         let mut joints = Vec::with_capacity(fit.num_bones);
         for (b, t) in pose.rest_translations.iter().enumerate() {
-            let j = self.add_node(json!({
+            let mut node = json!({
                 "name": format!("{}_bone{b}", group.name),
                 "translation": t.map(|x| x as f64),
-            }));
+            });
+            if let Some(r) = &pose.rest_rotations {
+                node["rotation"] = json!(r[b].map(|x| x as f64));
+            }
+            let j = self.add_node(node);
             joints.push(j);
         }
         for (b, &j) in joints.iter().enumerate() {
@@ -329,14 +333,8 @@ impl Writer<'_> {
             array_mut(parent_node, "children").push(Value::from(j));
         }
 
-        let ibm: Vec<f32> = pose
-            .centers
-            .iter()
-            .flat_map(|c| {
-                [
-                    1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1., 0., -c[0], -c[1], -c[2], 1.,
-                ]
-            })
+        let ibm: Vec<f32> = (0..fit.num_bones)
+            .flat_map(|b| pose.inverse_bind(b))
             .collect();
         let ibm = self.add_floats(&ibm, "MAT4", 16, None, false);
         let skins = array_mut(&mut self.json, "skins");
