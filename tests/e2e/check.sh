@@ -18,6 +18,7 @@ cases=(
   "samples/RiggedSimple/RiggedSimple.glb|--bones 2 --max-influences 2"
   "samples/RiggedSimple/RiggedSimple.glb|--init given-bones --max-influences 4"
   "samples/AnimatedMorphCube/AnimatedMorphCube.gltf|--bones 6 --max-influences 4"
+  "samples/dembones-bone.glb|--bones 6 --skeleton --skeleton-iterations 30"
 )
 passed=0 failed=0
 for c in "${cases[@]}"; do
