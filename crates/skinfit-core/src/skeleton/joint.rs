@@ -9,15 +9,18 @@
 //!
 //! a 3×3 linear system (Σ D_pᵀD_p + λI) x = λ x₀ − Σ D_pᵀ d_p. Where the relative motion leaves
 //! x undetermined — a hinge turns about a line, bones that do not turn relative to each other
-//! leave every point alike — the small ridge λ = 10⁻⁶·tr(Σ D_pᵀD_p)/3 + tiny puts the joint at the
-//! point of that set nearest the prior x₀ (the seam between the bones); elsewhere it moves the
-//! answer by a relative 10⁻⁶ (more where the motion barely fixes it).
+//! leave every point alike — or barely fixes it (a nearly planar turn slides the joint along
+//! the axis with the noise), the ridge λ = 10⁻³·tr(Σ D_pᵀD_p)/3 + tiny puts the joint at the
+//! point of that set nearest the prior x₀ (the seam between the bones); where the motion fixes
+//! x it moves the answer by a relative 10⁻³. A small relative *translation* looks like a turn
+//! about a far point; so the joint is also kept within `reach` of the prior (a trust region:
+//! λ is raised, by bisection on log λ, until ‖x − x₀‖ = reach).
 
 use crate::skinning::Skinning;
 use nalgebra::{Matrix3, Vector3};
 
 /// Relative size of the ridge toward the prior.
-const RIDGE: f64 = 1e-6;
+const RIDGE: f64 = 1e-3;
 
 /// The joint of a pair of bones and how well it explains their motion.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -31,8 +34,9 @@ pub struct PairJoint {
     pub turn: f64,
 }
 
-/// The joint of bones `a` and `b` of `s`, nearest `prior` where the motion leaves it free.
-pub fn solve(s: &Skinning, a: usize, b: usize, prior: &Vector3<f64>) -> PairJoint {
+/// The joint of bones `a` and `b` of `s`, nearest `prior` where the motion leaves it free and
+/// at most `reach` from it.
+pub fn solve(s: &Skinning, a: usize, b: usize, prior: &Vector3<f64>, reach: f64) -> PairJoint {
     let frames = s.num_frames();
     // about the prior, for accuracy far from the origin: x = x₀ + y, d′ = D x₀ + d
     let mut ata = Matrix3::zeros();
@@ -46,10 +50,29 @@ pub fn solve(s: &Skinning, a: usize, b: usize, prior: &Vector3<f64>) -> PairJoin
         atd += d.transpose() * dd;
         cos_sum += 1.0 - d.norm_squared() / 4.0;
     }
-    let lambda = RIDGE * ata.trace() / 3.0 + f64::MIN_POSITIVE.sqrt();
-    let y = (ata + Matrix3::identity() * lambda)
-        .try_inverse()
-        .map_or(Vector3::zeros(), |inv| -(inv * atd));
+    let step = |lambda: f64| {
+        (ata + Matrix3::identity() * lambda)
+            .try_inverse()
+            .map_or(Vector3::zeros(), |inv| -(inv * atd))
+    };
+    let mut lambda = RIDGE * ata.trace() / 3.0 + f64::MIN_POSITIVE.sqrt();
+    let mut y = step(lambda);
+    if y.norm() > reach {
+        // ‖y(λ)‖ falls as λ grows: bisect log λ between λ and a λ that lands inside
+        let mut hi = lambda.max(1e-300);
+        while step(hi).norm() > reach && hi < 1e300 {
+            hi *= 1e3;
+        }
+        for _ in 0..60 {
+            let mid = (lambda * hi).sqrt();
+            if step(mid).norm() > reach {
+                lambda = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        y = step(hi);
+    }
     let position = prior + y;
     let mut sq = 0.0;
     for p in 0..frames {
@@ -103,14 +126,15 @@ mod tests {
     fn recovers_the_elbow_of_a_two_bone_limb() {
         let elbow = Vector3::new(3.0, 1.0, -2.0);
         let s = limb(elbow);
-        // a prior a whole bone length away: the data, not the prior, decide
-        let j = solve(&s, 0, 1, &Vector3::new(0.0, 0.0, 0.0));
-        assert!((j.position - elbow).norm() < 1e-3, "{}", j.position);
+        // a prior 0.37 off the elbow: the data, not the prior, decide (the ridge keeps a pull
+        // of about 10⁻³ of the offset, more along the axis the motion fixes least)
+        let j = solve(&s, 0, 1, &(elbow + Vector3::new(0.3, 0.2, -0.1)), 10.0);
+        assert!((j.position - elbow).norm() < 5e-3, "{}", j.position);
         assert!(j.gap < 1e-3, "gap {}", j.gap);
         assert!(j.turn > 0.1, "turn {}", j.turn);
         // the same pair the other way round
-        let k = solve(&s, 1, 0, &Vector3::new(10.0, 0.0, 0.0));
-        assert!((k.position - elbow).norm() < 1e-3, "{}", k.position);
+        let k = solve(&s, 1, 0, &(elbow - Vector3::new(0.2, 0.3, 0.0)), 10.0);
+        assert!((k.position - elbow).norm() < 5e-3, "{}", k.position);
     }
 
     #[test]
@@ -129,7 +153,7 @@ mod tests {
             transforms,
             weights: Weights::zeros(1, 1),
         };
-        let j = solve(&s, 0, 1, &Vector3::new(1.5, 2.5, 0.7));
+        let j = solve(&s, 0, 1, &Vector3::new(1.5, 2.5, 0.7), 10.0);
         assert!(
             (j.position - Vector3::new(1.0, 2.0, 0.7)).norm() < 1e-3,
             "{}",
@@ -154,7 +178,7 @@ mod tests {
             transforms,
             weights: Weights::zeros(1, 1),
         };
-        let j = solve(&s, 0, 1, &Vector3::zeros());
+        let j = solve(&s, 0, 1, &Vector3::zeros(), 10.0);
         // RMS of 0.1·p over p = 0..5
         let want = ((0..6).map(|p| (0.1 * p as f64).powi(2)).sum::<f64>() / 6.0).sqrt();
         assert!((j.gap - want).abs() < 1e-9, "{} vs {want}", j.gap);

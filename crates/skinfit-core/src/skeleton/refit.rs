@@ -19,8 +19,9 @@
 //! Gauss–Seidel over the bones. For fixed rotations the model is linear in the joints, with
 //! ∂v̂ᵢ/∂j_e = W_ie (R_π(e) − R_e) for every non-root e: one linear least-squares problem of
 //! 3(B − 1) unknowns over all frames, whose normal matrix has blocks
-//! Σᵢ W_ie W_if · Σ_p (R_π(e)ᵖ − R_eᵖ)ᵀ(R_π(f)ᵖ − R_fᵖ). A ridge of 10⁻⁶ of its largest diagonal
-//! keeps a hinge's joint where it is along the hinge's axis. The weights are solved by the
+//! Σᵢ W_ie W_if · Σ_p (R_π(e)ᵖ − R_eᵖ)ᵀ(R_π(f)ᵖ − R_fᵖ). A penalty λ Σ_e ‖j_e − ĵ_e‖² toward the
+//! joints ĵ the topology found, λ = 10⁻⁶ of the matrix's largest diagonal, holds a joint the
+//! motion leaves free (a hinge's along its axis) where the pair's own solve put it. The weights are solved by the
 //! free fit's own update ([`crate::weights::update`]): it takes any transforms. Each step
 //! cannot increase the error (up to the weights' K-truncation); the best state is returned.
 
@@ -43,8 +44,8 @@ pub const START_SWEEPS: usize = 6;
 /// Iterations in a row below the tolerance before the re-fit stops (an iteration may also
 /// lose a little where the K-truncation of the weights bites).
 pub const PATIENCE: usize = 3;
-/// Relative ridge of the joint update.
-const JOINT_RIDGE: f64 = 1e-6;
+/// λ of the joint update's penalty toward the found joints, relative to its largest diagonal.
+const JOINT_ANCHOR: f64 = 1e-6;
 
 /// When the re-fit stops.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -92,7 +93,7 @@ pub fn solve(
     let mut s = start;
     sk.constrain(&mut s);
     rotations(anim, &mut s, &sk, START_SWEEPS);
-    let mut error = update_joints(anim, &mut s, &mut sk)?;
+    let mut error = update_joints(anim, &mut s, &mut sk, &skeleton.joints)?;
     let first = IterationRecord::new(anim, error, Phase::Skeleton, 0);
     record(first);
     let mut best = (error, s.clone(), sk.clone());
@@ -102,7 +103,7 @@ pub fn solve(
     for it in 1..=opts.iterations {
         weights::update(anim, &mut s, k, None);
         rotations(anim, &mut s, &sk, SWEEPS);
-        let sq_error = update_joints(anim, &mut s, &mut sk)?;
+        let sq_error = update_joints(anim, &mut s, &mut sk, &skeleton.joints)?;
         let decrease = if error > 0.0 {
             (error - sq_error) / error
         } else {
@@ -261,9 +262,14 @@ fn rotations(anim: &Animation, s: &mut Skinning, sk: &Skeleton, sweeps: usize) -
 }
 
 /// Re-solves the non-root joints for the rotations and root positions of `s` (one linear
-/// least-squares problem over all frames), updates `sk` and the translations of `s`, and
-/// returns the squared error.
-fn update_joints(anim: &Animation, s: &mut Skinning, sk: &mut Skeleton) -> Result<f64> {
+/// least-squares problem over all frames, penalised toward `anchor`), updates `sk` and the
+/// translations of `s`, and returns the squared error.
+fn update_joints(
+    anim: &Animation,
+    s: &mut Skinning,
+    sk: &mut Skeleton,
+    anchor: &[Vector3<f64>],
+) -> Result<f64> {
     let nb = s.num_bones;
     let root = sk.root();
     // unknown index of each non-root bone
@@ -338,12 +344,19 @@ fn update_joints(anim: &Animation, s: &mut Skinning, sk: &mut Skeleton) -> Resul
             }
         }
     }
+    // (JᵀJ + λI) Δ = Jᵀr − λ (j − ĵ)
     let maxd = (0..dim).map(|j| a[(j, j)]).fold(0.0, f64::max);
-    let ridge = JOINT_RIDGE * maxd + f64::MIN_POSITIVE.sqrt();
+    let lambda = JOINT_ANCHOR * maxd + f64::MIN_POSITIVE.sqrt();
     for j in 0..dim {
-        a[(j, j)] += ridge;
+        a[(j, j)] += lambda;
     }
-    let b = DVector::from_iterator(dim, rhs.iter().flat_map(|r| [r.x, r.y, r.z]));
+    let b = DVector::from_iterator(
+        dim,
+        free.iter().zip(&rhs).flat_map(|(&e, r)| {
+            let pull = r - lambda * (sk.joints[e] - anchor[e]);
+            [pull.x, pull.y, pull.z]
+        }),
+    );
     let step = a
         .cholesky()
         .ok_or_else(|| {

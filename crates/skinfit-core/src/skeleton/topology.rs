@@ -1,7 +1,7 @@
 //! Which bone hangs from which: a minimum spanning tree over bone pairs.
 //!
 //! Every pair (a, b) gets its joint ([`super::joint::solve`], prior: the seam between the two
-//! bones) and the cost
+//! bones, reach: the distance between their centroids) and the cost
 //!
 //! ```text
 //! c_ab = gap_ab + μ·θ_ab·diag
@@ -45,7 +45,10 @@ pub fn find(anim: &Animation, s: &Skinning) -> Skeleton {
     let diag = anim.rest_diagonal();
     let joints: Vec<PairJoint> = pairs
         .par_iter()
-        .map(|&(a, b)| joint::solve(s, a, b, &moments.seam(a, b)))
+        .map(|&(a, b)| {
+            let reach = (moments.centroid(a) - moments.centroid(b)).norm();
+            joint::solve(s, a, b, &moments.seam(a, b), reach)
+        })
         .collect();
     let mut edges: Vec<(bool, f64, usize)> = pairs
         .iter()
