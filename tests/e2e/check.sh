@@ -21,6 +21,7 @@ cases=(
   "samples/AnimatedMorphCube/AnimatedMorphCube.gltf|--bones 6 --max-influences 4"
   "samples/dembones-bone.glb|--max-error 0.5%"
   "samples/dembones-bone.glb|--max-distance 3%"
+  "samples/dembones-bone.glb|--bones 6 --skeleton --skeleton-iterations 30"
 )
 passed=0 failed=0
 for c in "${cases[@]}"; do

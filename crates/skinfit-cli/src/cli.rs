@@ -8,6 +8,7 @@ use crate::pipeline::{BoneSearch, CompressOptions, DEFAULT_MAX_BONES};
 use crate::units::ErrorBound;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use skinfit_core::options::{CountRange, RealRange};
+use skinfit_core::skeleton::RefitOptions;
 use skinfit_core::{BoneModel, FitOptions, Init, LbfgsOptions, Method, Target};
 use std::path::PathBuf;
 
@@ -163,6 +164,13 @@ pub struct CompressArgs {
     /// Seed of every random choice.
     #[arg(long, default_value_t = FitOptions::default().seed)]
     pub seed: u64,
+    /// Find a joint hierarchy over the bones and re-fit under it: the file gets a rig (joints
+    /// in a tree, fixed bone lengths, rotation tracks below the root). Rigid bones only.
+    #[arg(long)]
+    pub skeleton: bool,
+    /// Most iterations of the --skeleton re-fit.
+    #[arg(long, default_value_t = RefitOptions::default().iterations)]
+    pub skeleton_iterations: usize,
     /// Worker threads (default: all cores).
     #[arg(short = 'j', long, value_parser = count(THREADS_RANGE))]
     pub threads: Option<usize>,
@@ -243,6 +251,10 @@ impl CompressArgs {
             read: self.read.read_options(),
             force: self.force,
             search: self.search(),
+            skeleton: self.skeleton.then_some(RefitOptions {
+                iterations: self.skeleton_iterations,
+                ..RefitOptions::default()
+            }),
         }
     }
 

@@ -26,11 +26,14 @@ use crate::mesh_view::Mesh;
 use crate::output::{check_output, PendingFile};
 use crate::report::{
     Bandwidth, Bytes, CurveEntry, GroupReport, HistoryEntry, PhaseStop, Report, SearchReport,
-    SearchedSkeleton,
+    SearchedSkeleton, SkeletonReport,
 };
 use nalgebra::Vector3;
 use skinfit_core::metrics::{ErrorAccumulator, ErrorReport};
-use skinfit_core::{Bound, FitOptions, IterationRecord, Skinning, Target};
+use skinfit_core::skeleton::{self, RefitOptions};
+use skinfit_core::{
+    BoneModel, Bound, FitOptions, IterationRecord, Phase, Skeleton, Skinning, Target,
+};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -46,6 +49,9 @@ pub struct CompressOptions {
     pub force: bool,
     /// Search B for an error target instead of fitting `fit.bones` (see [`BoneSearch`]).
     pub search: Option<BoneSearch>,
+    /// Find a joint hierarchy over the fitted bones and re-fit under it (`--skeleton`): the
+    /// file gets a rig with rotation tracks below its root. `None`: free bones.
+    pub skeleton: Option<RefitOptions>,
 }
 
 /// Fit the fewest bones that meet `target` (at most `max_bones` a skeleton), judged on the
@@ -99,6 +105,12 @@ pub fn compress(
     check_output(first, output, opts.force)?;
     let format = Format::from_path(output)?;
     let fit_opts = &opts.fit;
+    if opts.skeleton.is_some() && fit_opts.bone_model == BoneModel::Affine {
+        return Err(Error::Usage(
+            "--skeleton needs rigid bones (a rig turns its joints): drop --bone-model affine"
+                .into(),
+        ));
+    }
     let mut warnings = Vec::new();
     if fit_opts.max_influences > 4 {
         warnings.push(format!(
@@ -128,6 +140,7 @@ pub fn compress(
     let mut history = Vec::new();
     let world_diag = world_rest_diagonal(&src);
     let mut searched = Vec::new();
+    let mut skeletons: Vec<Option<Skeleton>> = Vec::with_capacity(src.groups.len());
     for g in &src.groups {
         observer.phase(&format!(
             "fitting {} ({} vertices)",
@@ -151,7 +164,7 @@ pub fn compress(
             ));
         }
         let observe = |r: &IterationRecord| observer.iteration(r);
-        let fitted = match &opts.search {
+        let mut fitted = match &opts.search {
             None => skinfit_core::fit(&g.animation, &group_opts, given, &observe),
             Some(search) => {
                 let target = group_target(&search.target, world_diag, g);
@@ -174,10 +187,35 @@ pub fn compress(
             }
         }
         .map_err(|e| contextualise(first, e))?;
+        let rig = match &opts.skeleton {
+            None => None,
+            Some(refit) => {
+                observer.phase(&format!("finding the skeleton of {}", g.name));
+                let found = skeleton::find(&g.animation, &fitted.skinning);
+                let mut records = Vec::new();
+                let (s, sk, stop) = skeleton::solve(
+                    &g.animation,
+                    fitted.skinning,
+                    &found,
+                    group_opts.max_influences,
+                    refit,
+                    &mut |r| {
+                        observer.iteration(&r);
+                        records.push(r);
+                    },
+                )
+                .map_err(|e| contextualise(first, e))?;
+                fitted.skinning = s;
+                fitted.history.extend(records);
+                fitted.stops.push((Phase::Skeleton, stop));
+                Some(sk)
+            }
+        };
         let entries: Vec<HistoryEntry> = fitted.history.iter().map(HistoryEntry::from).collect();
         history.extend(entries.iter().cloned());
         solved.push((PhaseStop::of(&fitted), entries));
         fits.push(fitted.skinning);
+        skeletons.push(rig);
     }
     let (group_errors, fit_error) = fit_errors(&src, &fits);
     let groups: Vec<GroupReport> = src
@@ -186,19 +224,21 @@ pub fn compress(
         .zip(&fits)
         .zip(solved)
         .zip(group_errors)
-        .map(|(((g, s), (stopped, entries)), e)| GroupReport {
+        .zip(&skeletons)
+        .map(|((((g, s), (stopped, entries)), e), sk)| GroupReport {
             name: g.name.clone(),
             vertices: g.animation.num_vertices(),
             bones: s.num_bones,
             fit_error: e.metrics.into(),
             stopped,
             history: entries,
+            skeleton: sk.as_ref().map(SkeletonReport::new),
         })
         .collect();
 
     // The file is measured from its bytes before it is written, so that it is on disk only
     // for the moment of writing and renaming.
-    let bytes = write::write_skinned(&src, &fits, format)?;
+    let bytes = write::write_rigged(&src, &fits, &skeletons, format)?;
     observer.phase("measuring the written file");
     let read_opts = ReadOptions {
         fps: opts.read.fps,
@@ -237,7 +277,13 @@ pub fn compress(
         seconds: started.elapsed().as_secs_f64(),
         error: error_detail.metrics.into(),
         fit_error: fit_error.metrics.into(),
-        bandwidth: Bandwidth::new(src.num_vertices(), bones),
+        bandwidth: Bandwidth::of_floats(
+            src.num_vertices(),
+            fits.iter()
+                .zip(&skeletons)
+                .map(|(f, sk)| Bandwidth::skin_floats(f.num_bones, sk.is_some()))
+                .sum(),
+        ),
         bytes: Bytes {
             input: io::input_bytes(inputs, &opts.read, &src),
             output: bytes.len() as u64,

@@ -55,6 +55,7 @@ pub mod metrics;
 pub mod options;
 pub mod procrustes;
 pub mod search;
+pub mod skeleton;
 pub mod skinning;
 pub mod transform;
 pub mod weights;
@@ -65,6 +66,7 @@ pub use fit::{fit, fit_from, FitResult, IterationRecord, Phase, Stop};
 pub use metrics::ErrorMetrics;
 pub use options::{BoneModel, FitOptions, Init, LbfgsOptions, Method};
 pub use search::{search, Bound, SearchResult, Target};
+pub use skeleton::Skeleton;
 pub use skinning::{Skinning, Weights, MAX_INFLUENCES};
 pub use transform::BoneTransform;
 
