@@ -1,5 +1,6 @@
-//! criterion benchmarks of the linear method: whole fits on the real data sets, and the inner
-//! kernels (initial clustering, one weight update, one bone update) on horse-gallop.
+//! criterion benchmarks of the linear and the reduced (default) method: whole fits on the real
+//! data sets, and the inner kernels on horse-gallop (initial clustering; one weight update and
+//! one bone update of each method; the trajectory basis).
 //!
 //! The data sets are read from `../shared/data` beside the checkout (or `$SKINFIT_DATA`); a
 //! missing one is skipped with a message. Sample sizes are kept small: 2 cores.
@@ -7,7 +8,10 @@
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use skinfit_cli::meshseq::read_point_cache;
-use skinfit_core::{bones, init, linear, weights, Animation, BoneModel, FitOptions};
+use skinfit_core::basis::Basis;
+use skinfit_core::{
+    bones, init, linear, reduced, weights, Animation, BoneModel, FitOptions, Method,
+};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -37,33 +41,39 @@ fn load(rel: &str) -> Option<Animation> {
     source.groups.into_iter().next().map(|g| g.animation)
 }
 
-fn options(bones: usize) -> FitOptions {
+fn options(bones: usize, method: Method) -> FitOptions {
     FitOptions {
         bones,
         max_influences: 4,
+        method,
         ..FitOptions::default()
     }
 }
 
-/// The whole linear method with the default options (clustering, then ALS to convergence).
+/// Each method whole with its default options (clustering, then iterations to convergence).
 fn fits(c: &mut Criterion) {
-    let mut group = c.benchmark_group("linear-fit");
-    group.sample_size(10).warm_up_time(Duration::from_secs(1));
-    group.measurement_time(Duration::from_secs(10));
-    for (name, rel, b) in CASES {
-        let Some(anim) = load(rel) else { continue };
-        let opts = options(b);
-        group.bench_function(name, |bench| {
-            bench.iter(|| skinfit_core::fit(&anim, &opts, None, &|_| {}).unwrap())
-        });
+    for (group_name, method) in [
+        ("linear-fit", Method::Linear),
+        ("reduced-fit", Method::Reduced),
+    ] {
+        let mut group = c.benchmark_group(group_name);
+        group.sample_size(10).warm_up_time(Duration::from_secs(1));
+        group.measurement_time(Duration::from_secs(10));
+        for (name, rel, b) in CASES {
+            let Some(anim) = load(rel) else { continue };
+            let opts = options(b, method);
+            group.bench_function(name, |bench| {
+                bench.iter(|| skinfit_core::fit(&anim, &opts, None, &|_| {}).unwrap())
+            });
+        }
+        group.finish();
     }
-    group.finish();
 }
 
 /// One step of each kernel on horse-gallop (B = 20, K = 4), from the clustering's start.
 fn kernels(c: &mut Criterion) {
     let Some(anim) = load(CASES[0].1) else { return };
-    let opts = options(CASES[0].2);
+    let opts = options(CASES[0].2, Method::Reduced);
     let start = init::initialise(&anim, &opts, None).unwrap();
     let mut group = c.benchmark_group("kernels");
     group.sample_size(10).warm_up_time(Duration::from_secs(1));
@@ -86,6 +96,30 @@ fn kernels(c: &mut Criterion) {
             || start.clone(),
             |mut s| {
                 bones::update(&anim, &mut s, BoneModel::Rigid, linear::RIGID_SWEEPS).unwrap();
+                s
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    let basis = Basis::new(&anim, opts.basis_tolerance, opts.seed);
+    group.bench_function("basis", |bench| {
+        bench.iter(|| Basis::new(&anim, opts.basis_tolerance, opts.seed))
+    });
+    group.bench_function("weight-update-reduced", |bench| {
+        bench.iter_batched(
+            || start.clone(),
+            |mut s| {
+                weights::update_reduced(&anim, &basis, &mut s, opts.max_influences, None);
+                s
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    group.bench_function("bone-update-reduced", |bench| {
+        bench.iter_batched(
+            || start.clone(),
+            |mut s| {
+                reduced::update_rigid(&anim, &basis, &mut s, reduced::SWEEPS);
                 s
             },
             BatchSize::SmallInput,

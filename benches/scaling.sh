@@ -1,17 +1,18 @@
 #!/usr/bin/env bash
 # How `skinfit compress` scales: wall time and peak memory as N·P grows (synthetic exact LBS
-# animations, B = 20, K = 4), then the BrainStem case (34,159 vertices × 1,309 frames).
+# animations, K = 4, B = 20 up to 10⁷ vertex-frames and B = 40 at 10⁸), then the BrainStem case (34,159 vertices × 1,309 frames).
 # Writes the sections "scaling" and "brainstem" of docs/benchmarks.md.
 #
 # usage: benches/scaling.sh
-# env:   SIZES      "N×P N×P ..." (default "2000×50 5000×100 10000×200 20000×500")
+# env:   SIZES      "N×P[×B] ..." (default "2000×50 5000×100 10000×200 20000×500 50000×2000×40";
+#                   B defaults to 20)
 #        PY         a Python with numpy (default ~/.cache/skinfit-peers/venv/bin/python, else
 #                   benches/peers/.venv/bin/python from compare.sh)
 #        TOOLS      the folder of make_lbs_anim.py (default ../shared/tools)
 #        SKINFIT_DATA  the data folder (default ../shared/data); BrainStem is skipped without it
 #        CACHE      where generated inputs are kept (default /tmp/skinfit-scaling)
 #        THREADS    (default 2);  BRAINSTEM=0 skips BrainStem
-#        METHOD     skinfit's --method (default linear)
+#        METHOD     skinfit's --method (default: none, skinfit's default method)
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(cd "$here/.." && pwd)
@@ -19,9 +20,11 @@ tools=${TOOLS:-$root/../shared/tools}
 data=${SKINFIT_DATA:-$root/../shared/data}
 cache=${CACHE:-/tmp/skinfit-scaling}
 threads=${THREADS:-2}
-method=${METHOD:-linear}
+method=${METHOD:-}
 export METHOD=$method
-sizes=${SIZES:-"2000×50 5000×100 10000×200 20000×500"}
+method_args=()
+[ -z "$method" ] || method_args=(--method "$method")
+sizes=${SIZES:-"2000×50 5000×100 10000×200 20000×500 50000×2000×40"}
 py=${PY:-$HOME/.cache/skinfit-peers/venv/bin/python}
 [ -x "$py" ] || py=$here/peers/.venv/bin/python
 doc=$root/docs/benchmarks.md
@@ -45,7 +48,7 @@ run() {
   shift
   local t0 t1 rss
   t0=$(date +%s.%N)
-  /usr/bin/time -v -o "$work/$name.time" "$skinfit" compress "$@" --method "$method" -j "$threads" \
+  /usr/bin/time -v -o "$work/$name.time" "$skinfit" compress "$@" ${method_args[@]+"${method_args[@]}"} -j "$threads" \
     --report "$work/$name.report.json" -f -q || true
   t1=$(date +%s.%N)
   rss=$(sed -n 's/.*Maximum resident set size (kbytes): //p' "$work/$name.time")
@@ -56,13 +59,17 @@ run() {
 
 names=()
 for size in $sizes; do
-  n=${size%×*} p=${size#*×}
-  prefix=$cache/lbs-$n-$p
-  [ -f "$prefix.pc2" ] || "$py" "$tools/make_lbs_anim.py" --out "$prefix" -N "$n" -P "$p" -B 20 -K 4 >/dev/null
-  echo "== N≈$n × P=$p"
-  run "lbs-$n-$p" "$prefix.pc2" "$work/lbs-$n-$p.glb" --mesh "$prefix.obj" --bones 20 --max-influences 4
-  rm -f "$work/lbs-$n-$p.glb"
-  names+=("lbs-$n-$p")
+  IFS='×' read -r n p b <<<"$size"
+  b=${b:-20}
+  name=lbs-$n-$p-$b
+  prefix=$cache/$name
+  # make_lbs_anim.py's animation, written a frame at a time (the same bytes; see the script)
+  [ -f "$prefix.pc2" ] ||
+    "$py" "$here/lbs_anim_stream.py" "$tools" --out "$prefix" -N "$n" -P "$p" -B "$b" -K 4 >/dev/null
+  echo "== N≈$n × P=$p, B=$b"
+  run "$name" "$prefix.pc2" "$work/$name.glb" --mesh "$prefix.obj" --bones "$b" --max-influences 4
+  rm -f "$work/$name.glb"
+  names+=("$name")
 done
 
 brainstem=$data/gltf/BrainStem/BrainStem.glb
@@ -70,7 +77,7 @@ if [ "${BRAINSTEM:-1}" != 0 ] && [ -f "$brainstem" ]; then
   echo "== BrainStem"
   # -v names each phase on stderr; monitor.py stamps it with the time and memory of the moment
   python3 "$here/monitor.py" "$work/brainstem.log" "$work/brainstem.run.json" -- \
-    "$skinfit" compress "$brainstem" "$work/brainstem.glb" --bones 18 --max-influences 4 --method "$method" \
+    "$skinfit" compress "$brainstem" "$work/brainstem.glb" --bones 18 --max-influences 4 ${method_args[@]+"${method_args[@]}"} \
     -j "$threads" --report "$work/brainstem.report.json" -f -v || true
   rm -f "$work/brainstem.glb"
 elif [ "${BRAINSTEM:-1}" != 0 ]; then

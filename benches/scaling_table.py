@@ -39,6 +39,12 @@ def f32_bytes(rep):
     return rep["vertices"] * rep["frames"] * 12
 
 
+def stopped(rep):
+    """How each solver phase ended, e.g. "reduced: converged (31)"."""
+    return "; ".join(f"{s['phase']}: {s['by']} ({s['iterations']})"
+                     for g in rep.get("groups", []) for s in g.get("stopped", []))
+
+
 def machine(threads):
     cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")),
                platform.machine())
@@ -54,22 +60,25 @@ def failure(rep, run):
 
 def main():
     doc, workdir, threads, names = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
-    method = os.environ.get("METHOD", "linear")
+    method = os.environ.get("METHOD", "")
+    flag = f" --method {method}" if method else ""
     rows = [
-        "| N | P | N·P | wall (s) | fit + I/O in-process (s) | peak RSS (MiB) | RSS / f32 positions | E_RMS_r |",
-        "|---|---|---|---|---|---|---|---|",
+        "| N | P | N·P | B | wall (s) | fit + I/O in-process (s) | peak RSS (MiB) | RSS / f32 positions "
+        "| E_RMS_r | stopped |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     points = []
     for name in names:
         rep, run = load(workdir, name, "report"), load(workdir, name, "run")
         if rep is None or rep.get("status") != "ok":
-            rows.append(f"| {name} | | | failed: {failure(rep, run)} | | | | |")
+            rows.append(f"| {name} | | | | failed: {failure(rep, run)} | | | | | |")
             continue
         np_ = rep["vertices"] * rep["frames"]
         rss = run["max_rss_kib"] * 1024
         rows.append(
-            f"| {rep['vertices']} | {rep['frames']} | {np_:.3g} | {run['wall_seconds']:.2f} | {rep['seconds']:.2f} "
-            f"| {rss / 2**20:.0f} | {rss / f32_bytes(rep):.2f} | {2 * rep['error']['erms_diag']:.4f} |"
+            f"| {rep['vertices']} | {rep['frames']} | {np_:.3g} | {rep['bones']} | {run['wall_seconds']:.2f} "
+            f"| {rep['seconds']:.2f} | {rss / 2**20:.0f} | {rss / f32_bytes(rep):.2f} "
+            f"| {2 * rep['error']['erms_diag']:.4f} | {stopped(rep)} |"
         )
         points.append((np_, run["wall_seconds"], rss))
     fit = ""
@@ -78,14 +87,14 @@ def main():
         t_exp = slope(xs, [p[1] for p in points])
         m_exp = slope(xs, [p[2] for p in points])
         fit = (f"Least-squares fit over the {len(points)} sizes ({min(xs):.3g} to {max(xs):.3g} vertex-frames): "
-               f"**time ∝ (N·P)^{t_exp:.2f}** (goal ≤ ~1.1), peak RSS ∝ (N·P)^{m_exp:.2f}. "
+               f"**time ∝ (N·P)^{t_exp:.2f}** (goal ≤ 1.0), peak RSS ∝ (N·P)^{m_exp:.2f}. "
                "The small sizes carry a fixed start-up cost (process, reading, writing), which lowers the exponent.")
     splice_section(doc, "scaling", "\n".join([
         "## Scaling with N·P",
         "",
         machine(threads) + " Inputs: exact LBS animations from `make_lbs_anim.py` (random bone tree, "
-        "B = 20, K = 4, frame 0 = rest) fitted with `skinfit compress IN.pc2 OUT.glb --mesh IN.obj "
-        f"--bones 20 --max-influences 4 --method {method}`; wall = the whole process, peak RSS from `/usr/bin/time -v`. "
+        "K = 4, frame 0 = rest, B as in the table) fitted with `skinfit compress IN.pc2 OUT.glb --mesh IN.obj "
+        f"--bones B --max-influences 4{flag}`; wall = the whole process, peak RSS from `/usr/bin/time -v`. "
         "Regenerate with `benches/scaling.sh`.",
         "",
         *rows,
@@ -96,19 +105,18 @@ def main():
     rep, run = load(workdir, "brainstem", "report"), load(workdir, "brainstem", "run")
     if run is None:
         return
-    goal = 2 * 34159 * 1309 * 12
     if rep is None or rep.get("status") != "ok":
-        body = [f"`skinfit compress BrainStem.glb --bones 18 --max-influences 4 --method {method}` failed: {failure(rep, run)}; "
+        body = [f"`skinfit compress BrainStem.glb --bones 18 --max-influences 4{flag}` failed: {failure(rep, run)}; "
                 f"peak RSS {run['max_rss_kib'] / 1024:.0f} MiB."]
     else:
         rss = run["max_rss_kib"] * 1024
-        goal = 2 * f32_bytes(rep)
+        wall = run["wall_seconds"]
         body = [
-            "| N × P | wall (s) | peak RSS (MiB) | goal: 2 × f32 positions (MiB) | met | E_RMS_r | DisPer % |",
-            "|---|---|---|---|---|---|---|",
-            f"| {rep['vertices']} × {rep['frames']} | {run['wall_seconds']:.1f} | {rss / 2**20:.0f} "
-            f"| {goal / 2**20:.0f} | {'yes' if rss <= goal else '**no**'} | {2 * rep['error']['erms_diag']:.4f} "
-            f"| {rep['error']['disper']:.4f} |",
+            "| N × P | wall (s) | goal ≤ 30 s | peak RSS (MiB) | goal ≤ 600 MiB | E_RMS_r | DisPer % | stopped |",
+            "|---|---|---|---|---|---|---|---|",
+            f"| {rep['vertices']} × {rep['frames']} | {wall:.1f} | {'yes' if wall <= 30 else '**no**'} "
+            f"| {rss / 2**20:.0f} | {'yes' if rss <= 600 * 2**20 else '**no**'} "
+            f"| {2 * rep['error']['erms_diag']:.4f} | {rep['error']['disper']:.4f} | {stopped(rep)} |",
         ]
     log_path = os.path.join(workdir, "brainstem.log")
     if os.path.exists(log_path):
@@ -119,7 +127,7 @@ def main():
     splice_section(doc, "brainstem", "\n".join([
         "## BrainStem: 44.7 M vertex-frames",
         "",
-        machine(threads) + f" `skinfit compress BrainStem.glb OUT.glb --bones 18 --max-influences 4 --method {method}` "
+        machine(threads) + f" `skinfit compress BrainStem.glb OUT.glb --bones 18 --max-influences 4{flag}` "
         "(skinned input: baked to world-space positions, then re-fitted).",
         "",
         *body,

@@ -7,7 +7,7 @@
 #        SKINFIT_DATA the data folder (default ../shared/data beside the repository)
 #        THREADS      threads for both tools (default 2)
 #        KEEP=1       keep the work folder (outputs, JSON) and print its path
-#        METHOD       skinfit's --method (default linear: the method of the issue's goals)
+#        METHOD       skinfit's --method (default: none, skinfit's default method)
 #        OMP_WAIT_POLICY  Dem Bones' OpenMP waiting (default PASSIVE: on a shared, loaded machine
 #                     the default spin-waiting roughly triples its wall and CPU time)
 set -euo pipefail
@@ -16,7 +16,9 @@ root=$(cd "$here/../.." && pwd)
 venv=${PEERS_VENV:-$here/.venv}
 data=${SKINFIT_DATA:-$root/../shared/data}
 threads=${THREADS:-2}
-method=${METHOD:-linear}
+method=${METHOD:-}
+method_args=()
+[ -z "$method" ] || method_args=(--method "$method")
 export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
 doc=$root/docs/benchmarks.md
 skinfit=$root/target/release/skinfit
@@ -70,7 +72,7 @@ for c in "${cases[@]}"; do
     --threads "$threads" >"$work/$name.dembones.json"
   t0=$(date +%s.%N)
   ${timer[@]+"${timer[@]}" "$work/$name.time"} "$skinfit" compress "$data/$anim" "$work/$name.glb" \
-    --mesh "$data/$mesh" --bones "$bones" --max-influences "$k" --method "$method" -j "$threads" \
+    --mesh "$data/$mesh" --bones "$bones" --max-influences "$k" ${method_args[@]+"${method_args[@]}"} -j "$threads" \
     --report "$work/$name.report.json" -f -q
   t1=$(date +%s.%N)
   rss=$(sed -n 's/.*Maximum resident set size (kbytes): //p' "$work/$name.time" 2>/dev/null || true)

@@ -29,8 +29,21 @@ def erms_r(err, diag=None):
     return 2000.0 * err["rms"] / (diag or err["diag"])
 
 
+def stopped(rep):
+    """How each solver phase ended, e.g. "reduced: converged (31)"."""
+    return "; ".join(f"{s['phase']}: {s['by']} ({s['iterations']})"
+                     for g in rep.get("groups", []) for s in g.get("stopped", []))
+
+
 def verdict(ok):
     return "yes" if ok else "**no**"
+
+
+def method_words(meta, workdir, names):
+    """`--method M` when the run asked for one, else the default's name from a report."""
+    if meta.get("method"):
+        return f"`--method {meta['method']}`"
+    return f"its default method (`{load(workdir, names[0], 'report')['method']}`, no method option)"
 
 
 def main():
@@ -38,13 +51,14 @@ def main():
     meta = json.load(open(os.path.join(workdir, "meta.json")))
     timing = [
         "| input | N × P | B, K | Dem Bones solve (s) | skinfit whole process (s) | skinfit / Dem Bones "
-        "| goal ≤ 0.5 | CPU s Dem Bones | CPU s skinfit | CPU ratio | skinfit peak RSS (MiB) |",
+        "| goal ≤ 0.15 | CPU s Dem Bones | CPU s skinfit | CPU ratio | skinfit peak RSS (MiB) |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     errors = [
-        "| input | E_RMS_r Dem Bones | E_RMS_r skinfit (report) | E_RMS_r skinfit (three.js) | ratio | goal ≤ 0.9 "
-        "| DisPer % Dem Bones | DisPer % skinfit | ratio | MaxAvgDist Dem Bones | MaxAvgDist skinfit | ratio |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| input | E_RMS_r Dem Bones | E_RMS_r skinfit (report) | E_RMS_r skinfit (three.js) | ratio | goal ≤ 0.6 "
+        "| DisPer % Dem Bones | DisPer % skinfit | ratio | MaxAvgDist Dem Bones | MaxAvgDist skinfit | ratio "
+        "| skinfit stopped |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     notes = []
     for name in names:
@@ -54,16 +68,16 @@ def main():
         wall_ratio = run["wall_seconds"] / db["seconds"]
         timing.append(
             f"| {name} | {db['vertices']} × {db['frames']} | {rep['bones']}, {rep['max_influences']} "
-            f"| {db['seconds']:.2f} | {run['wall_seconds']:.2f} | {wall_ratio:.3f} | {verdict(wall_ratio <= 0.5)} "
+            f"| {db['seconds']:.2f} | {run['wall_seconds']:.2f} | {wall_ratio:.3f} | {verdict(wall_ratio <= 0.15)} "
             f"| {db['cpu_seconds']:.2f} | {run['cpu_seconds']:.2f} | {run['cpu_seconds'] / db['cpu_seconds']:.3f} "
             f"| {run['max_rss_kib'] / 1024:.0f} |"
         )
         e_ratio = erms_r(se) / erms_r(de)
         errors.append(
             f"| {name} | {erms_r(de):.4f} | {erms_r(rep['error']):.4f} | {erms_r(se):.4f} | {e_ratio:.3f} "
-            f"| {verdict(e_ratio <= 0.9)} | {de['disper']:.4f} | {se['disper']:.4f} "
+            f"| {verdict(e_ratio <= 0.6)} | {de['disper']:.4f} | {se['disper']:.4f} "
             f"| {se['disper'] / de['disper']:.3f} | {de['max_avg_dist']:.5f} | {se['max_avg_dist']:.5f} "
-            f"| {se['max_avg_dist'] / de['max_avg_dist']:.3f} |"
+            f"| {se['max_avg_dist'] / de['max_avg_dist']:.3f} | {stopped(rep)} |"
         )
         if db["bones"] != db["bones_requested"]:
             notes.append(f"- {name}: Dem Bones ended with {db['bones']} of the {db['bones_requested']} bones asked for.")
@@ -80,7 +94,7 @@ def main():
         f"Measured {meta['date']} on {meta['machine']}, load average {meta['load']} at the start; "
         f"skinfit {meta['commit']}, {meta['dembones']}. Both with {meta['threads']} threads, rigid bones, "
         f"the same B and K; Dem Bones with nIters 30, OMP_WAIT_POLICY={meta.get('omp_wait', 'unset')} and its other "
-        f"defaults, skinfit with `--method {meta.get('method', '?')}` and its other defaults. "
+        f"defaults, skinfit with {method_words(meta, workdir, names)} and its other defaults. "
         "Regenerate with `benches/peers/compare.sh`.",
         "",
         "Time: Dem Bones' solve alone (`compute()`, input already in memory) against skinfit's whole "

@@ -81,6 +81,7 @@ pub enum MethodArg {
     Linear,
     Lbfgs,
     Both,
+    Reduced,
 }
 
 #[derive(Debug, Args)]
@@ -105,8 +106,9 @@ pub struct CompressArgs {
     /// Rigid bones (exact in glTF) or affine 3×4 bones (written as the closest TRS).
     #[arg(long, value_enum, default_value_t = BoneModelArg::Rigid)]
     pub bone_model: BoneModelArg,
-    /// Solver: linear (alternating least squares), lbfgs, or both (linear, then L-BFGS).
-    #[arg(long, value_enum, default_value_t = MethodArg::Both)]
+    /// Solver: reduced (alternating least squares in a reduced trajectory basis), linear
+    /// (alternating least squares), lbfgs, or both (linear, then L-BFGS).
+    #[arg(long, value_enum, default_value_t = MethodArg::Reduced)]
     pub method: MethodArg,
     /// Most iterations of the linear method.
     #[arg(long, default_value_t = FitOptions::default().iterations)]
@@ -117,6 +119,13 @@ pub struct CompressArgs {
     /// Iterations in a row below --tolerance before stopping.
     #[arg(long, default_value_t = FitOptions::default().patience)]
     pub patience: usize,
+    /// Stop the reduced method when the error's relative decrease per iteration (mean over 5)
+    /// is below this.
+    #[arg(long, default_value_t = FitOptions::default().reduced_tolerance)]
+    pub reduced_tolerance: f64,
+    /// The reduced method's basis leaves out at most this share of the motion.
+    #[arg(long, default_value_t = FitOptions::default().basis_tolerance)]
+    pub basis_tolerance: f64,
     /// L-BFGS stops when (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ FTOL.
     #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().ftol)]
     pub ftol: f64,
@@ -176,10 +185,13 @@ impl CompressArgs {
                 MethodArg::Linear => Method::Linear,
                 MethodArg::Lbfgs => Method::Lbfgs,
                 MethodArg::Both => Method::Both,
+                MethodArg::Reduced => Method::Reduced,
             },
             iterations: self.iterations,
             tolerance: self.tolerance,
             patience: self.patience,
+            reduced_tolerance: self.reduced_tolerance,
+            basis_tolerance: self.basis_tolerance,
             seed: self.seed,
             smooth: self.smooth,
             lbfgs: LbfgsOptions {
@@ -229,6 +241,6 @@ mod tests {
             panic!("not the compress command");
         };
         assert_eq!(args.fit_options(), FitOptions::default());
-        assert_eq!(FitOptions::default().method, Method::Both);
+        assert_eq!(FitOptions::default().method, Method::Reduced);
     }
 }

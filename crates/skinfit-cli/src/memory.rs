@@ -24,7 +24,7 @@ pub fn estimate_compress(vertices: usize, frames: usize, opts: &FitOptions) -> u
     let bones = p * b * 96 * 2;
     let per_vertex = n * (b * 64 + k * 16 + 64);
     let lbfgs = match opts.method {
-        Method::Linear => 0,
+        Method::Linear | Method::Reduced => 0,
         Method::Lbfgs | Method::Both => {
             let dof = match opts.bone_model {
                 BoneModel::Rigid => 6,

@@ -40,7 +40,13 @@ impl Pc2 {
 
 /// Reads a PC2 file, checking the header and that the data is complete.
 pub fn read_pc2(path: &Path) -> Result<Pc2> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    use std::io::Read;
+    let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut bytes = Vec::with_capacity(32);
+    (&mut file)
+        .take(32)
+        .read_to_end(&mut bytes)
+        .map_err(|e| Error::io(path, e))?;
     let bad = |m: String| Error::input(path, m);
     if bytes.len() < 32 {
         return Err(bad(format!(
@@ -69,19 +75,25 @@ pub fn read_pc2(path: &Path) -> Result<Pc2> {
         )));
     }
     let expected = 32 + points as u128 * samples as u128 * 12;
-    if (bytes.len() as u128) < expected {
+    let size = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    if (size as u128) < expected {
         return Err(bad(format!(
-            "{points} points × {samples} samples need {expected} bytes, the file has {}",
-            bytes.len()
+            "{points} points × {samples} samples need {expected} bytes, the file has {size}"
         )));
     }
-    let frames = bytes[32..expected as usize]
-        .chunks_exact(12)
-        .map(|c| {
+    // straight into the positions, a block at a time: the file's bytes are never all held
+    let count = points as usize * samples as usize;
+    let mut frames = Vec::with_capacity(count);
+    let mut block = vec![0u8; 12 << 16];
+    while frames.len() < count {
+        let take = (count - frames.len()).min(1 << 16);
+        file.read_exact(&mut block[..12 * take])
+            .map_err(|e| Error::io(path, e))?;
+        frames.extend(block[..12 * take].chunks_exact(12).map(|c| {
             let f = |o: usize| f32::from_le_bytes([c[o], c[o + 1], c[o + 2], c[o + 3]]);
             [f(0), f(4), f(8)]
-        })
-        .collect();
+        }));
+    }
     Ok(Pc2 {
         frames,
         points: points as usize,
@@ -143,14 +155,25 @@ pub fn pc2_bytes(
 fn source_from(
     file: &Path,
     mesh: &ObjMesh,
-    positions: &[[f32; 3]],
+    positions: Vec<[f32; 3]>,
     points: usize,
     times: Vec<f64>,
 ) -> Result<Source> {
-    let frames: Vec<[f32; 3]> = positions
-        .chunks_exact(points)
-        .flat_map(|f| mesh.position_of.iter().map(move |&i| f[i as usize]))
-        .collect();
+    // the mesh's vertices are the cache's points in order (no split seams): no copy
+    let same = mesh.position_of.len() == points
+        && mesh
+            .position_of
+            .iter()
+            .enumerate()
+            .all(|(i, &p)| p as usize == i);
+    let frames: Vec<[f32; 3]> = if same {
+        positions
+    } else {
+        positions
+            .chunks_exact(points)
+            .flat_map(|f| mesh.position_of.iter().map(move |&i| f[i as usize]))
+            .collect()
+    };
     let n = mesh.position_of.len();
     let rest = frames[..n]
         .iter()
@@ -217,7 +240,7 @@ pub fn read_point_cache(pc2: &Path, obj: &Path, fps: Option<f64>) -> Result<Sour
     let times = (0..cache.samples())
         .map(|k| k as f64 * step / fps)
         .collect();
-    source_from(pc2, &mesh, &cache.frames, cache.points, times)
+    source_from(pc2, &mesh, cache.frames, cache.points, times)
 }
 
 /// The OBJ files of a sequence: several `inputs` as given; for a single directory, its .obj
@@ -336,5 +359,5 @@ pub fn read_obj_sequence(inputs: &[PathBuf], fps: Option<f64>) -> Result<Source>
         positions.extend(m.positions.iter().map(|v| v.map(|c| c as f32)));
     }
     let times = (0..files.len()).map(|k| k as f64 / fps).collect();
-    source_from(&files[0], &first, &positions, points, times)
+    source_from(&files[0], &first, positions, points, times)
 }

@@ -104,6 +104,7 @@ pub fn phase_name(p: Phase) -> &'static str {
         Phase::Init => "init",
         Phase::Linear => "linear",
         Phase::Lbfgs => "lbfgs",
+        Phase::Reduced => "reduced",
     }
 }
 

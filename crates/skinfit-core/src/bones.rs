@@ -36,13 +36,13 @@ pub fn refit(anim: &Animation, s: &mut Skinning, model: BoneModel, sweeps: usize
 
 /// The non-zero weights of each bone: bone b's (vertex, weight) pairs at
 /// `entries[offsets[b]..offsets[b + 1]]`, vertices increasing.
-struct BoneLists {
+pub(crate) struct BoneLists {
     offsets: Vec<usize>,
     entries: Vec<(u32, f64)>,
 }
 
 impl BoneLists {
-    fn new(w: &Weights, nb: usize) -> Self {
+    pub(crate) fn new(w: &Weights, nb: usize) -> Self {
         let n = w.num_vertices();
         let mut offsets = vec![0usize; nb + 1];
         for i in 0..n {
@@ -68,7 +68,7 @@ impl BoneLists {
         Self { offsets, entries }
     }
 
-    fn bone(&self, b: usize) -> &[(u32, f64)] {
+    pub(crate) fn bone(&self, b: usize) -> &[(u32, f64)] {
         &self.entries[self.offsets[b]..self.offsets[b + 1]]
     }
 }

@@ -4,7 +4,7 @@ use crate::animation::Animation;
 use crate::error::{Error, Result};
 use crate::options::{FitOptions, Init, Method};
 use crate::skinning::Skinning;
-use crate::{init, lbfgs, linear};
+use crate::{init, lbfgs, linear, reduced};
 
 /// Which solver produced an iteration record.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -12,6 +12,7 @@ pub enum Phase {
     Init,
     Linear,
     Lbfgs,
+    Reduced,
 }
 
 /// The state after one solver iteration.
@@ -37,7 +38,8 @@ pub struct IterationRecord {
 pub enum Stop {
     /// By its own test: linear, the relative decrease below `tolerance` for `patience`
     /// iterations (or the error at [`crate::linear::RMS_FLOOR`]); L-BFGS, the ftol test of a
-    /// round followed by a swap that gains no more than ftol (or a vanishing gradient).
+    /// round followed by a swap that gains no more than ftol (or a vanishing gradient);
+    /// reduced, see [`crate::reduced`].
     Converged,
     /// At the iteration cap (`iterations`, `lbfgs.max_iterations`).
     IterationCap,
@@ -72,15 +74,20 @@ pub fn fit(
         observe(&r);
         history.push(r);
     };
+    let smooths = linear::smooths(anim, opts);
     let run_lbfgs = match opts.method {
-        Method::Linear => false,
+        Method::Linear | Method::Reduced => false,
         Method::Lbfgs => true,
         // L-BFGS has no smoothness term and would undo it: when smoothing, linear alone
-        Method::Both => !linear::smooths(anim, opts),
+        Method::Both => !smooths,
     };
     let mut stops = Vec::new();
     let mut skinning = start;
-    if opts.method != Method::Lbfgs {
+    if opts.method == Method::Reduced && !smooths {
+        let (s, stop) = reduced::solve(anim, skinning, opts, &mut record)?;
+        stops.push((Phase::Reduced, stop));
+        skinning = s;
+    } else if opts.method != Method::Lbfgs {
         let (s, stop) = linear::solve(anim, skinning, opts, &mut record)?;
         stops.push((Phase::Linear, stop));
         skinning = s;
@@ -134,6 +141,18 @@ fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) 
         return bad(
             "tolerance",
             format!("{} must be a positive number", opts.tolerance),
+        );
+    }
+    if !(opts.reduced_tolerance.is_finite() && opts.reduced_tolerance > 0.0) {
+        return bad(
+            "reduced-tolerance",
+            format!("{} must be a positive number", opts.reduced_tolerance),
+        );
+    }
+    if !(opts.basis_tolerance.is_finite() && opts.basis_tolerance >= 0.0) {
+        return bad(
+            "basis-tolerance",
+            format!("{} must be a non-negative number", opts.basis_tolerance),
         );
     }
     if !(opts.lbfgs.ftol.is_finite() && opts.lbfgs.ftol > 0.0) {

@@ -44,7 +44,9 @@
 //! # Ok::<(), skinfit_core::Error>(())
 //! ```
 
+pub mod anderson;
 pub mod animation;
+pub mod basis;
 pub mod bones;
 pub mod error;
 pub mod fit;
@@ -54,6 +56,7 @@ pub mod linear;
 pub mod metrics;
 pub mod options;
 pub mod procrustes;
+pub mod reduced;
 pub mod skinning;
 pub mod transform;
 pub mod weights;

@@ -107,6 +107,33 @@ pub fn solve(
 /// Returns whether it moved a bone.
 pub fn reseed(anim: &Animation, s: &mut Skinning, opts: &FitOptions) -> Result<bool> {
     use rayon::prelude::*;
+    let errors = |s: &Skinning| -> Vec<f64> {
+        (0..anim.num_vertices())
+            .into_par_iter()
+            .with_min_len(crate::CHUNK)
+            .map(|i| {
+                (0..anim.num_frames())
+                    .map(|p| {
+                        (s.deform_vertex(p, i, &anim.rest[i]) - anim.position(p, i)).norm_squared()
+                    })
+                    .sum()
+            })
+            .collect()
+    };
+    if !reseed_weights(anim, s, &errors) {
+        return Ok(false);
+    }
+    bones::refit(anim, s, opts.bone_model, 4 * RIGID_SWEEPS)?;
+    Ok(true)
+}
+
+/// The weight part of [`reseed`]: finds the ghost bone and, if there is one, seeds it at the
+/// vertex of largest `errors(s)` (one error per vertex). The bones are left to the caller.
+pub fn reseed_weights(
+    anim: &Animation,
+    s: &mut Skinning,
+    errors: &dyn Fn(&Skinning) -> Vec<f64>,
+) -> bool {
     let n = anim.num_vertices();
     let nb = s.num_bones;
     let mut total = vec![0.0; nb];
@@ -119,20 +146,9 @@ pub fn reseed(anim: &Animation, s: &mut Skinning, opts: &FitOptions) -> Result<b
         .min_by(|&a, &b| total[a].total_cmp(&total[b]))
         .unwrap_or(0);
     if nb < 2 || total[ghost] >= GHOST * n as f64 / nb as f64 {
-        return Ok(false);
+        return false;
     }
-    let pc = anim.num_frames();
-    let err: Vec<f64> = (0..n)
-        .into_par_iter()
-        .with_min_len(crate::CHUNK)
-        .map(|i| {
-            (0..pc)
-                .map(|p| {
-                    (s.deform_vertex(p, i, &anim.rest[i]) - anim.position(p, i)).norm_squared()
-                })
-                .sum()
-        })
-        .collect();
+    let err = errors(s);
     let worst = (0..n)
         .max_by(|&i, &j| err[i].total_cmp(&err[j]).then(j.cmp(&i)))
         .unwrap_or(0);
@@ -162,8 +178,7 @@ pub fn reseed(anim: &Animation, s: &mut Skinning, opts: &FitOptions) -> Result<b
         }
         s.weights.set_vertex(i, &pairs);
     }
-    bones::refit(anim, s, opts.bone_model, 4 * RIGID_SWEEPS)?;
-    Ok(true)
+    true
 }
 
 #[cfg(test)]

@@ -31,11 +31,14 @@ pub enum Method {
     Linear,
     /// L-BFGS on weights and bones together, from the initialisation.
     Lbfgs,
-    /// Linear to convergence, then L-BFGS to refine (the default: lower error on
+    /// Linear to convergence, then L-BFGS to refine (lower error than linear on
     /// horse-gallop and dembones-bone, see docs/methods.md). With weight smoothness
     /// (`smooth` > 0) the L-BFGS phase is skipped: it has no smoothness term.
-    #[default]
     Both,
+    /// Alternating least squares against a reduced trajectory basis, to convergence (the
+    /// default: see [`crate::reduced`]). With weight smoothness the linear method runs instead.
+    #[default]
+    Reduced,
 }
 
 /// Parameters of the non-linear (L-BFGS) method.
@@ -85,6 +88,12 @@ pub struct FitOptions {
     pub tolerance: f64,
     /// See `tolerance` (default 1).
     pub patience: usize,
+    /// The reduced method stops when its error fell by less than this per iteration (relative,
+    /// on average over [`crate::reduced::WINDOW`] iterations; default 1e-3).
+    pub reduced_tolerance: f64,
+    /// The reduced method's basis leaves out at most this share of the motion,
+    /// ‖V − UC‖ ≤ ε ‖V − V̄‖ (default 1e-4; see [`crate::basis`]).
+    pub basis_tolerance: f64,
     /// Seed of every random choice (default 0).
     pub seed: u64,
     /// Weight smoothness: λ of a Laplacian term over mesh neighbours, 0 = off (default).
@@ -100,10 +109,12 @@ impl Default for FitOptions {
             max_influences: 4,
             init: Init::Auto,
             bone_model: BoneModel::Rigid,
-            method: Method::Both,
+            method: Method::Reduced,
             iterations: 30,
             tolerance: 1e-4,
             patience: 1,
+            reduced_tolerance: 1e-3,
+            basis_tolerance: 1e-4,
             seed: 0,
             smooth: 0.0,
             lbfgs: LbfgsOptions::default(),

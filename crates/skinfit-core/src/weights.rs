@@ -21,8 +21,10 @@
 //! update): λ dᵢ ‖wᵢ − w̄ᵢ‖², dᵢ the number of neighbours. See [`Smoothing`].
 
 use crate::animation::Animation;
+use crate::basis::Basis;
 use crate::skinning::{Skinning, Weights};
 use crate::CHUNK;
+use nalgebra::DMatrix;
 use rayon::prelude::*;
 
 /// The ten (k, l), k ≤ l, index pairs of a symmetric 4×4 quadratic form.
@@ -91,15 +93,45 @@ pub struct Smoothing<'a> {
 /// Solves the weights of every vertex for the bones in `s` (in place), with at most `k`
 /// influences. The current weights warm-start each vertex. Deterministic, parallel.
 pub fn update(anim: &Animation, s: &mut Skinning, k: usize, smooth: Option<Smoothing>) {
+    let rows = row_transforms(s);
+    solve_all(anim, s, k, smooth, &rows, Source::Frames(&rows));
+}
+
+/// [`update`] against the trajectories in `basis` (vᵢ ≈ U cᵢ): u_b = Σ_p T̃_bᵖᵀ vᵢᵖ becomes
+/// (T_bᵀU) cᵢ, 4Br per vertex instead of 12BP, and ‖vᵢ‖² becomes ‖cᵢ‖² (the part of vᵢ outside
+/// the basis adds the same constant to every choice of weights).
+pub fn update_reduced(
+    anim: &Animation,
+    basis: &Basis,
+    s: &mut Skinning,
+    k: usize,
+    smooth: Option<Smoothing>,
+) {
+    let rows = row_transforms(s);
+    let proj = DMatrix::from_row_slice(
+        4 * s.num_bones,
+        basis.rank,
+        &project_rows(&rows, s.num_bones, basis),
+    );
+    solve_all(anim, s, k, smooth, &rows, Source::Basis { basis, proj });
+}
+
+fn solve_all(
+    anim: &Animation,
+    s: &mut Skinning,
+    k: usize,
+    smooth: Option<Smoothing>,
+    rows: &[f64],
+    source: Source,
+) {
     let nb = s.num_bones;
     let n = anim.num_vertices();
-    let rows = row_transforms(s);
-    let coef = pair_moments(&rows, nb, s.num_frames());
+    let coef = pair_moments(rows, nb, s.num_frames());
     let ctx = Context {
         anim,
         nb,
         k,
-        rows,
+        source,
         coef,
         old: &s.weights,
         smooth,
@@ -111,16 +143,59 @@ pub fn update(anim: &Animation, s: &mut Skinning, k: usize, smooth: Option<Smoot
         .enumerate()
         .for_each(|(chunk, (bones, values))| {
             let mut sc = Scratch::new(nb);
-            for (j, (ob, ow)) in bones.chunks_mut(k).zip(values.chunks_mut(k)).enumerate() {
-                ctx.solve_vertex(chunk * CHUNK + j, &mut sc, ob, ow);
+            let first = chunk * CHUNK;
+            let len = bones.len() / k;
+            let slots = bones.chunks_mut(k).zip(values.chunks_mut(k)).enumerate();
+            match &ctx.source {
+                Source::Frames(rows) => {
+                    for (j, (ob, ow)) in slots {
+                        let vv = ctx.linear_term(rows, first + j, &mut sc.u);
+                        ctx.solve_vertex(first + j, vv, &mut sc, ob, ow);
+                    }
+                }
+                Source::Basis { basis, proj } => {
+                    // the chunk's u columns at once: (4B × r)·(r × chunk), a GEMM
+                    let r = basis.rank;
+                    let c = &basis.coef[first * r..(first + len) * r];
+                    let c = DMatrix::from_column_slice(r, len, c);
+                    let u = proj * &c;
+                    for (j, (ob, ow)) in slots {
+                        sc.u.copy_from_slice(u.column(j).as_slice());
+                        let vv = c.column(j).norm_squared();
+                        ctx.solve_vertex(first + j, vv, &mut sc, ob, ow);
+                    }
+                }
             }
         });
     s.weights = out;
 }
 
+/// P_b = T_bᵀ U (4 × r) for every bone, from [`row_transforms`]' layout: row 4b + k of the
+/// 4B × r row-major result is Σ_p Σ_d (T̃_bᵖ)_dk U_(3p+d)·.
+pub(crate) fn project_rows(rows: &[f64], nb: usize, basis: &Basis) -> Vec<f64> {
+    let r = basis.rank;
+    let w = 4 * nb;
+    let mut out = vec![0.0; w * r];
+    out.par_chunks_mut(4 * r).enumerate().for_each(|(b, pb)| {
+        for p in 0..rows.len() / (3 * w) {
+            let u = basis.frame_rows(p);
+            for d in 0..3 {
+                let t = &rows[p * 3 * w + d * w + 4 * b..p * 3 * w + d * w + 4 * b + 4];
+                let ud = &u[d * r..(d + 1) * r];
+                for (k, tk) in t.iter().enumerate() {
+                    for (o, x) in pb[k * r..(k + 1) * r].iter_mut().zip(ud) {
+                        *o += tk * x;
+                    }
+                }
+            }
+        }
+    });
+    out
+}
+
 /// Frame p's transforms as three rows of 4B numbers: entry 4b + k of row d is (T̃_bᵖ)_dk, so
 /// Σ_p T̃_bᵖᵀ v for all b is three contiguous multiply-adds per frame. Frame-major.
-fn row_transforms(s: &Skinning) -> Vec<f64> {
+pub(crate) fn row_transforms(s: &Skinning) -> Vec<f64> {
     let nb = s.num_bones;
     let mut out = vec![0.0; 12 * nb * s.num_frames()];
     for (p, frame) in out.chunks_mut(12 * nb).enumerate() {
@@ -140,7 +215,7 @@ fn row_transforms(s: &Skinning) -> Vec<f64> {
 /// M_bc = Σ_p T̃_bᵖᵀ T̃_cᵖ (4×4, (M)_kl = Σ_p col_k(T̃_bᵖ)·col_l(T̃_cᵖ)), folded so that
 /// r̃ᵀ M_bc r̃ = Σ_{(k,l) ∈ PAIRS} coef[k,l] r̃_k r̃_l. Row-major over (b, c); O(B²P). `rows`
 /// is [`row_transforms`]' layout: (T̃_bᵖ)_dk at `rows[p·12B + d·4B + 4b + k]`.
-fn pair_moments(rows: &[f64], nb: usize, p_count: usize) -> Vec<[f64; 10]> {
+pub(crate) fn pair_moments(rows: &[f64], nb: usize, p_count: usize) -> Vec<[f64; 10]> {
     let at = |p: usize, b: usize, d: usize, k: usize| rows[p * 12 * nb + d * 4 * nb + 4 * b + k];
     let per_bone: Vec<Vec<[f64; 10]>> = (0..nb)
         .into_par_iter()
@@ -169,12 +244,31 @@ fn pair_moments(rows: &[f64], nb: usize, p_count: usize) -> Vec<[f64; 10]> {
     per_bone.into_iter().flatten().collect()
 }
 
+/// Where each vertex's u_b = Σ_p T̃_bᵖᵀ vᵢᵖ and ‖vᵢ‖² come from.
+enum Source<'a> {
+    /// The frames: O(PB) per vertex; [`row_transforms`]' layout.
+    Frames(&'a [f64]),
+    /// A trajectory basis: u = P cᵢ with P = [`project_rows`] (4B × r), ‖vᵢ‖² ≈ ‖cᵢ‖².
+    Basis {
+        basis: &'a Basis,
+        proj: DMatrix<f64>,
+    },
+}
+
+/// r̃ᵀ M r̃ for a folded 4×4 form (see [`pair_moments`]) and r̃ = [x; 1].
+pub(crate) fn quad_form(c: &[f64; 10], rt: &[f64; 4]) -> f64 {
+    c.iter()
+        .zip(PAIRS.iter())
+        .map(|(m, &(k, l))| m * rt[k] * rt[l])
+        .sum()
+}
+
 /// Everything the per-vertex solves share.
 struct Context<'a> {
     anim: &'a Animation,
     nb: usize,
     k: usize,
-    rows: Vec<f64>,
+    source: Source<'a>,
     coef: Vec<[f64; 10]>,
     old: &'a Weights,
     smooth: Option<Smoothing<'a>>,
@@ -211,27 +305,40 @@ impl Scratch {
 }
 
 impl Context<'_> {
-    fn solve_vertex(&self, i: usize, sc: &mut Scratch, out_b: &mut [u32], out_w: &mut [f64]) {
-        let nb = self.nb;
+    /// Writes u_b = Σ_p T̃_bᵖᵀ vᵢᵖ (at 4b..4b+4) into `u` and returns ‖vᵢ‖², over the frames:
+    /// the O(PB) part, with `rows` as [`row_transforms`].
+    fn linear_term(&self, rows: &[f64], i: usize, u: &mut [f64]) -> f64 {
         let anim = self.anim;
         let n = anim.num_vertices();
-        let r = anim.rest[i];
-        let rt = [r.x, r.y, r.z, 1.0];
-        // u_b = Σ_p T̃_bᵖᵀ vᵢᵖ and ‖v‖² = Σ_p ‖vᵢᵖ‖²: the O(PB) part
-        sc.u.iter_mut().for_each(|u| *u = 0.0);
+        let w = 4 * self.nb;
+        u.iter_mut().for_each(|u| *u = 0.0);
         let mut vv = 0.0;
-        let w = 4 * nb;
         for p in 0..anim.num_frames() {
             let v = anim.frames[p * n + i];
             let (x, y, z) = (v[0] as f64, v[1] as f64, v[2] as f64);
             vv += x * x + y * y + z * z;
-            let rows = &self.rows[p * 3 * w..(p + 1) * 3 * w];
+            let rows = &rows[p * 3 * w..(p + 1) * 3 * w];
             let (r0, rest) = rows.split_at(w);
             let (r1, r2) = rest.split_at(w);
-            for (((u, a), b), c) in sc.u.iter_mut().zip(r0).zip(r1).zip(r2) {
+            for (((u, a), b), c) in u.iter_mut().zip(r0).zip(r1).zip(r2) {
                 *u += a * x + b * y + c * z;
             }
         }
+        vv
+    }
+
+    /// Vertex i's weights into its K slots, from `sc.u` (u_b at 4b..4b+4) and vv = ‖vᵢ‖².
+    fn solve_vertex(
+        &self,
+        i: usize,
+        vv: f64,
+        sc: &mut Scratch,
+        out_b: &mut [u32],
+        out_w: &mut [f64],
+    ) {
+        let nb = self.nb;
+        let r = self.anim.rest[i];
+        let rt = [r.x, r.y, r.z, 1.0];
         let mut rr = [0.0; 10];
         for (o, &(k, l)) in rr.iter_mut().zip(PAIRS.iter()) {
             *o = rt[k] * rt[l];

@@ -1,0 +1,416 @@
+//! The reduced method (the default): alternating least squares against a trajectory basis.
+//!
+//! The animation is first projected onto a [`Basis`] U (vᵢ ≈ U cᵢ, rank r). Then each
+//! iteration solves the weights for fixed bones ([`weights::update_reduced`]: O(Br) per vertex)
+//! and the rigid bones for fixed weights ([`update_rigid`]: no pass over the vertices per
+//! frame), so an iteration costs O(N(B + K²)r + PB(r + B)), never O(NP). The true error is
+//! measured once, on the result.
+//!
+//! The rigid bone update works from moments. With ãᵢ = [vᵢᴿ − o; 1] (o the rest centroid) and
+//! T_b = [M_b | t′_b] (3 × 4, t′ = t + M o), frame p's error is
+//!
+//! ```text
+//! Eᵖ = ‖Vᵖ‖² − 2 Σ_b ⟨T_b, R_b⟩ + Σ_b Σ_c ⟨T_b S_bc, T_c⟩,
+//! S_bc = Σᵢ w_ib w_ic ãᵢ ãᵢᵀ (4 × 4, once per update),   R_b = Σᵢ w_ib vᵢᵖ ãᵢᵀ = Uᵖ Z_b,
+//! Z_b = Σᵢ w_ib cᵢ ãᵢᵀ (r × 4, once per update; Uᵖ the three rows of U for frame p).
+//! ```
+//!
+//! For bone b with the others fixed (Gauss–Seidel), G = R_b − Σ_{c≠b} T_c S_cb and, with
+//! s₀ = (S_bb)₃₃, s₁ = (S_bb)_{0..3,3}, g = G₍·,₃₎: t′ = (g − M s₁)/s₀ and M is the rotation
+//! maximising tr(Mᵀ H), H = G₍·,0..3₎ − g s₁ᵀ/s₀ (the Procrustes problem of the bone).
+//!
+//! The bones are a fixed point of one iteration x ↦ G(x) (weights, then bones, from bones x);
+//! [`Anderson`] acceleration extrapolates from the last [`DEPTH`] iterates (rotations projected
+//! back to the nearest rotation). A step whose error is not the lowest so far is undone: the
+//! run goes on from the best state with an empty history.
+//!
+//! Stopping: the error estimate (the error against U C plus the part of V outside U) is
+//! recorded every iteration. The run has converged when the best error fell by less than
+//! `reduced_tolerance` per iteration (relative, on average) over the last [`WINDOW`]
+//! iterations, when the RMS error is below [`linear::RMS_FLOOR`] of the diagonal, or when the
+//! error is within 10× the squared norm the basis leaves out (finer progress cannot show).
+
+use crate::anderson::Anderson;
+use crate::animation::Animation;
+use crate::basis::Basis;
+use crate::bones::{self, BoneLists};
+use crate::error::Result;
+use crate::fit::{IterationRecord, Phase, Stop};
+use crate::linear::{self, RESEEDS};
+use crate::options::{BoneModel, FitOptions};
+use crate::procrustes::rotation_maximising;
+use crate::skinning::Skinning;
+use crate::transform::BoneTransform;
+use crate::weights::{self, pair_moments, project_rows, row_transforms};
+use crate::CHUNK;
+use nalgebra::{Matrix3, Matrix3x4, Matrix4, Vector3};
+use rayon::prelude::*;
+
+/// Iterations the stopping test looks back over.
+pub const WINDOW: usize = 5;
+/// Gauss–Seidel sweeps over the bones per rigid update (each costs O(PB²), not O(NP)).
+pub const SWEEPS: usize = 2;
+/// Differences the Anderson acceleration of the bones mixes.
+pub const DEPTH: usize = 4;
+/// The most iterations, a guard only: the stopping test ends the run.
+pub const MAX_ITERATIONS: usize = 2000;
+
+/// Alternates reduced weight and bone updates from `start` until the stopping test (see the
+/// module) or the error floor of the linear method; returns the state of least error and why
+/// it stopped.
+pub fn solve(
+    anim: &Animation,
+    start: Skinning,
+    opts: &FitOptions,
+    record: &mut dyn FnMut(IterationRecord),
+) -> Result<(Skinning, Stop)> {
+    let basis = Basis::new(anim, opts.basis_tolerance, opts.seed);
+    let k = opts.max_influences;
+    let diag = anim.rest_diagonal();
+    let mut s = start;
+    let first = bone_update(anim, &basis, &mut s, opts.bone_model, 0)?;
+    record(IterationRecord::new(anim, first, Phase::Reduced, 0));
+    let mut best = (first, s.clone());
+    let mut bests = vec![first];
+    let mut reseeds = 0;
+    let mut stop = Stop::IterationCap;
+    let frame = Frame::new(anim, opts.bone_model);
+    let mut accel = Anderson::new(DEPTH);
+    for it in 1..=MAX_ITERATIONS {
+        let x = frame.pack(&s.transforms);
+        weights::update_reduced(anim, &basis, &mut s, k, None);
+        let sq_error = bone_update(anim, &basis, &mut s, opts.bone_model, SWEEPS)?;
+        let prev = *bests.last().unwrap_or(&first);
+        let r = IterationRecord {
+            decrease: Some(if prev > 0.0 {
+                (prev - sq_error) / prev
+            } else {
+                0.0
+            }),
+            ..IterationRecord::new(anim, sq_error, Phase::Reduced, it)
+        };
+        record(r);
+        let improved = sq_error < best.0;
+        if improved {
+            best = (sq_error, s.clone());
+        }
+        bests.push(best.0);
+        let rms = r.erms / 100.0;
+        let before = bests[bests.len().saturating_sub(WINDOW + 1)];
+        let window = bests.len() > WINDOW
+            && before - best.0 < WINDOW as f64 * opts.reduced_tolerance * before;
+        if window || rms <= linear::RMS_FLOOR * diag || sq_error <= 10.0 * basis.residual {
+            stop = Stop::Converged;
+            break;
+        }
+        if reseeds < RESEEDS && linear::reseed_weights(anim, &mut s, &|s| errors(&basis, anim, s)) {
+            reseeds += 1;
+            bone_update(anim, &basis, &mut s, opts.bone_model, 4 * SWEEPS)?;
+            // a re-seed starts a new descent: the window and the acceleration start again
+            bests.clear();
+            bests.push(best.0);
+            accel.reset();
+        } else if improved {
+            let next = accel.step(x, frame.pack(&s.transforms));
+            frame.unpack(&next, &mut s.transforms);
+        } else {
+            // the extrapolation did not pay: on from the best state, plainly
+            accel.reset();
+            s = best.1.clone();
+        }
+    }
+    Ok((best.1, stop))
+}
+
+/// The bone transforms as one vector for [`Anderson`]: per bone and frame the 9 entries of M
+/// and t′/σ (t′ = t + M o, o the rest centroid, σ the rest diagonal: all entries of one scale).
+struct Frame {
+    origin: Vector3<f64>,
+    scale: f64,
+    rigid: bool,
+}
+
+impl Frame {
+    fn new(anim: &Animation, model: BoneModel) -> Self {
+        let n = anim.num_vertices() as f64;
+        Self {
+            origin: anim.rest.iter().sum::<Vector3<f64>>() / n,
+            scale: anim.rest_diagonal().max(1e-300),
+            rigid: model == BoneModel::Rigid,
+        }
+    }
+
+    fn pack(&self, tf: &[BoneTransform]) -> Vec<f64> {
+        let mut x = Vec::with_capacity(12 * tf.len());
+        for t in tf {
+            x.extend(t.m.iter());
+            x.extend(((t.t + t.m * self.origin) / self.scale).iter());
+        }
+        x
+    }
+
+    /// Back from [`Self::pack`]; rigid bones get the rotation nearest to M (polar factor).
+    fn unpack(&self, x: &[f64], tf: &mut [BoneTransform]) {
+        for (t, v) in tf.iter_mut().zip(x.chunks_exact(12)) {
+            let m = Matrix3::from_column_slice(&v[..9]);
+            let m = if self.rigid {
+                rotation_maximising(&m.transpose()).unwrap_or(t.m)
+            } else {
+                m
+            };
+            let tp = Vector3::from_column_slice(&v[9..]) * self.scale;
+            *t = BoneTransform::new(m, tp - m * self.origin);
+        }
+    }
+}
+
+/// The bone update of the reduced method: rigid bones from moments ([`update_rigid`], `sweeps`
+/// sweeps; 0 only measures), affine bones by the exact solve over the frames. Returns the
+/// squared error estimate of the result.
+fn bone_update(
+    anim: &Animation,
+    basis: &Basis,
+    s: &mut Skinning,
+    model: BoneModel,
+    sweeps: usize,
+) -> Result<f64> {
+    match model {
+        BoneModel::Rigid => Ok(update_rigid(anim, basis, s, sweeps)),
+        BoneModel::Affine if sweeps == 0 => Ok(crate::fit::squared_error(anim, s)),
+        BoneModel::Affine => bones::update(anim, s, model, 1),
+    }
+}
+
+/// Rigid bones by `sweeps` Gauss–Seidel sweeps per frame on the moments of the module doc;
+/// returns Σ_p Eᵖ for the updated bones (with the basis' residual: the error estimate).
+pub fn update_rigid(anim: &Animation, basis: &Basis, s: &mut Skinning, sweeps: usize) -> f64 {
+    let nb = s.num_bones;
+    let r = basis.rank;
+    let n = anim.num_vertices();
+    let o = anim.rest.iter().sum::<Vector3<f64>>() / n as f64;
+    let a = |i: usize| -> [f64; 4] {
+        let x = anim.rest[i] - o;
+        [x.x, x.y, x.z, 1.0]
+    };
+    // S_bc, dense B × B (sequential: deterministic), and each bone's coupled bones
+    let mut pair = vec![Matrix4::<f64>::zeros(); nb * nb];
+    for i in 0..n {
+        let ai = a(i);
+        let outer = Matrix4::from_fn(|k, l| ai[k] * ai[l]);
+        for (b, wb) in s.weights.vertex(i).filter(|x| x.1 > 0.0) {
+            for (c, wc) in s.weights.vertex(i).filter(|x| x.1 > 0.0) {
+                pair[b * nb + c] += (wb * wc) * outer;
+            }
+        }
+    }
+    let coupled: Vec<Vec<usize>> = (0..nb)
+        .map(|b| {
+            (0..nb)
+                .filter(|&c| c != b && pair[b * nb + c][(3, 3)] > 0.0)
+                .collect()
+        })
+        .collect();
+    // Z_b (4 × r: row k = Σᵢ w_ib ã_ik cᵢ), in parallel over bones
+    let lists = BoneLists::new(&s.weights, nb);
+    let z: Vec<Vec<f64>> = (0..nb)
+        .into_par_iter()
+        .map(|b| {
+            let mut zb = vec![0.0; 4 * r];
+            for &(i, w) in lists.bone(b) {
+                let ai = a(i as usize);
+                let c = basis.vertex(i as usize);
+                for (k, row) in zb.chunks_exact_mut(r.max(1)).enumerate().take(4) {
+                    let f = w * ai[k];
+                    for (x, ci) in row.iter_mut().zip(c) {
+                        *x += f * ci;
+                    }
+                }
+            }
+            zb
+        })
+        .collect();
+    let errors: Vec<f64> = s
+        .transforms
+        .par_chunks_mut(nb)
+        .enumerate()
+        .map(|(p, tf)| {
+            let u = basis.frame_rows(p);
+            let rb: Vec<Matrix3x4<f64>> = z
+                .iter()
+                .map(|zb| {
+                    Matrix3x4::from_fn(|d, k| {
+                        let (ud, zk) = (&u[d * r..(d + 1) * r], &zb[k * r..(k + 1) * r]);
+                        ud.iter().zip(zk).map(|(x, y)| x * y).sum()
+                    })
+                })
+                .collect();
+            // T_b = [M | t + M o]
+            let mut t: Vec<Matrix3x4<f64>> = tf
+                .iter()
+                .map(|x| {
+                    let mut m = Matrix3x4::zeros();
+                    m.fixed_view_mut::<3, 3>(0, 0).copy_from(&x.m);
+                    m.set_column(3, &(x.t + x.m * o));
+                    m
+                })
+                .collect();
+            for _ in 0..sweeps {
+                for b in 0..nb {
+                    let sbb = &pair[b * nb + b];
+                    let s0 = sbb[(3, 3)];
+                    if s0 <= 0.0 {
+                        continue;
+                    }
+                    let mut g = rb[b];
+                    for &c in &coupled[b] {
+                        g -= t[c] * pair[c * nb + b];
+                    }
+                    let s1 = Vector3::new(sbb[(0, 3)], sbb[(1, 3)], sbb[(2, 3)]);
+                    let gt: Vector3<f64> = g.column(3).into();
+                    let h: Matrix3<f64> = g.fixed_view::<3, 3>(0, 0) - gt * (s1 / s0).transpose();
+                    let prior: Matrix3<f64> = t[b].fixed_view::<3, 3>(0, 0).into();
+                    let norm = h.norm();
+                    let m = if norm > 0.0 && norm.is_finite() {
+                        let bias = h.transpose() + (1e-9 * norm) * prior.transpose();
+                        rotation_maximising(&bias).unwrap_or(prior)
+                    } else {
+                        prior
+                    };
+                    t[b].fixed_view_mut::<3, 3>(0, 0).copy_from(&m);
+                    t[b].set_column(3, &((gt - m * s1) / s0));
+                }
+            }
+            let mut e = basis.frame_norms[p];
+            for b in 0..nb {
+                e -= 2.0 * t[b].dot(&rb[b]);
+                let mut tb_s = t[b] * pair[b * nb + b];
+                for &c in &coupled[b] {
+                    tb_s += t[c] * pair[c * nb + b];
+                }
+                e += tb_s.dot(&t[b]);
+            }
+            for (x, tb) in tf.iter_mut().zip(&t) {
+                let m: Matrix3<f64> = tb.fixed_view::<3, 3>(0, 0).into();
+                let tp: Vector3<f64> = tb.column(3).into();
+                *x = BoneTransform::new(m, tp - m * o);
+            }
+            e
+        })
+        .collect();
+    errors.iter().sum::<f64>().max(0.0)
+}
+
+/// Each vertex's error against its coordinates in the basis, ‖Σ_b w_ib T_b r̃ᵢ − U cᵢ‖²
+/// = Σ_bc w_b w_c r̃ᵀ M_bc r̃ − 2 Σ_b w_b r̃·(P_b cᵢ) + ‖cᵢ‖² (for picking where to re-seed).
+fn errors(basis: &Basis, anim: &Animation, s: &Skinning) -> Vec<f64> {
+    let nb = s.num_bones;
+    let rows = row_transforms(s);
+    let coef = pair_moments(&rows, nb, s.num_frames());
+    let proj = project_rows(&rows, nb, basis);
+    let rank = basis.rank;
+    (0..anim.num_vertices())
+        .into_par_iter()
+        .with_min_len(CHUNK)
+        .map(|i| {
+            let v = anim.rest[i];
+            let rt = [v.x, v.y, v.z, 1.0];
+            let c = basis.vertex(i);
+            let mut e: f64 = c.iter().map(|x| x * x).sum();
+            for (b, wb) in s.weights.vertex(i).filter(|x| x.1 > 0.0) {
+                let mut h = 0.0;
+                for (k, rk) in rt.iter().enumerate() {
+                    let row = &proj[(4 * b + k) * rank..(4 * b + k + 1) * rank];
+                    h += rk * row.iter().zip(c).map(|(x, y)| x * y).sum::<f64>();
+                }
+                e -= 2.0 * wb * h;
+                for (c2, wc) in s.weights.vertex(i).filter(|x| x.1 > 0.0) {
+                    e += wb * wc * weights::quad_form(&coef[b * nb + c2], &rt);
+                }
+            }
+            e
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bones::tests::synthetic;
+    use crate::options::{Init, Method};
+
+    fn opts(bones: usize, k: usize) -> FitOptions {
+        FitOptions {
+            bones,
+            max_influences: k,
+            method: Method::Reduced,
+            tolerance: 1e-6,
+            ..FitOptions::default()
+        }
+    }
+
+    #[test]
+    fn rigid_update_matches_the_update_over_the_frames() {
+        // with a full basis the moment form is the Procrustes update of `bones`, sweep for sweep
+        let (anim, truth) = synthetic(15, 300, 5, 6, 3, false);
+        let mut s = truth.clone();
+        s.weights = crate::init::truncate_weights(&truth.weights, 1);
+        let basis = Basis::new(&anim, 0.0, 0);
+        let mut a = s.clone();
+        let e = update_rigid(&anim, &basis, &mut a, 1);
+        let mut b = s.clone();
+        let want = bones::update_rigid(&anim, &mut b, 1);
+        assert!((e - want).abs() < 1e-8 * want, "{e} vs {want}");
+        for (x, y) in a.transforms.iter().zip(&b.transforms) {
+            assert!((x.m - y.m).norm() + (x.t - y.t).norm() < 1e-8);
+        }
+        // the estimate is the true error of the result
+        let exact = crate::fit::squared_error(&anim, &a);
+        assert!((e - exact).abs() < 1e-8 * exact, "{e} vs {exact}");
+    }
+
+    #[test]
+    fn recovers_exact_lbs() {
+        let (anim, _) = synthetic(31, 600, 6, 10, 3, false);
+        let r = crate::fit(&anim, &opts(6, 3), None, &|_| {}).unwrap();
+        let e = crate::metrics::measure_fit(&anim, &r.skinning)
+            .metrics
+            .erms_diag;
+        assert!(e <= 0.05, "erms_diag {e}");
+        assert_eq!(r.stops, vec![(Phase::Reduced, Stop::Converged)]);
+    }
+
+    #[test]
+    fn given_bones_recover_the_weights_through_the_basis() {
+        let (anim, truth) = synthetic(41, 400, 5, 8, 3, false);
+        let basis = Basis::new(&anim, 1e-9, 0);
+        let mut s = truth.clone();
+        s.weights = crate::skinning::Weights::zeros(400, 3);
+        weights::update_reduced(&anim, &basis, &mut s, 3, None);
+        let worst = (0..400)
+            .map(|i| {
+                let mut d = [0.0f64; 5];
+                s.weights.vertex(i).for_each(|(b, w)| d[b] += w);
+                truth.weights.vertex(i).for_each(|(b, w)| d[b] -= w);
+                d.iter().fold(0.0f64, |m, x| m.max(x.abs()))
+            })
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-6, "largest weight error {worst}");
+    }
+
+    #[test]
+    fn same_result_for_any_thread_count() {
+        let (anim, _) = synthetic(43, 700, 5, 6, 3, false);
+        let o = FitOptions {
+            init: Init::Auto,
+            ..opts(5, 3)
+        };
+        let run = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| crate::fit(&anim, &o, None, &|_| {}).unwrap().skinning)
+        };
+        assert_eq!(run(1), run(3));
+    }
+}
