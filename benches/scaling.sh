@@ -12,6 +12,8 @@
 #        SKINFIT_DATA  the data folder (default ../shared/data); BrainStem is skipped without it
 #        CACHE      where generated inputs are kept (default /tmp/skinfit-scaling)
 #        THREADS    (default 2);  BRAINSTEM=0 skips BrainStem
+#        WORK       keep the runs in this folder (default: a temporary one); the tables list
+#                   every run in it, so sizes measured in separate invocations share one table
 #        METHOD     skinfit's --method (default: none, skinfit's default method)
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
@@ -39,8 +41,8 @@ if [ ! -f "$tools/make_lbs_anim.py" ]; then
 fi
 (cd "$root" && cargo build --release -q -p skinfit-cli)
 mkdir -p "$cache" "$root/docs"
-work=$(mktemp -d)
-trap 'rm -rf "$work"' EXIT
+if [ -n "${WORK:-}" ]; then work=$WORK && mkdir -p "$work"; else
+  work=$(mktemp -d) && trap 'rm -rf "$work"' EXIT; fi
 
 # run NAME ARGS...: `skinfit compress ARGS`, timed, into $work/NAME.{time,report.json,run.json}
 run() {
@@ -57,7 +59,6 @@ run() {
     >"$work/$name.run.json"
 }
 
-names=()
 for size in $sizes; do
   IFS='×' read -r n p b <<<"$size"
   b=${b:-20}
@@ -69,7 +70,6 @@ for size in $sizes; do
   echo "== N≈$n × P=$p, B=$b"
   run "$name" "$prefix.pc2" "$work/$name.glb" --mesh "$prefix.obj" --bones "$b" --max-influences 4
   rm -f "$work/$name.glb"
-  names+=("$name")
 done
 
 brainstem=$data/gltf/BrainStem/BrainStem.glb
@@ -84,5 +84,8 @@ elif [ "${BRAINSTEM:-1}" != 0 ]; then
   echo "skip BrainStem: $brainstem is absent"
 fi
 
-python3 "$here/scaling_table.py" "$doc" "$work" "$threads" "${names[@]}"
+# every synthetic run in the work folder, smallest N·P first
+mapfile -t names < <(cd "$work" && ls lbs-*.report.json 2>/dev/null | sed 's/\.report\.json$//' |
+  awk -F- '{ print $2 * $3, $0 }' | sort -n | cut -d' ' -f2)
+python3 "$here/scaling_table.py" "$doc" "$work" "$threads" ${names[@]+"${names[@]}"}
 sed -n '/<!-- BEGIN scaling -->/,/<!-- END brainstem -->/p' "$doc"

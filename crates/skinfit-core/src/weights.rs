@@ -27,6 +27,10 @@ use crate::CHUNK;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 
+/// The reduced weight update tries, besides a vertex's current bones, the CANDIDATES·K bones
+/// that fit it best alone (Q_bb); the linear method's tries all.
+pub const CANDIDATES: usize = 3;
+
 /// The ten (k, l), k ≤ l, index pairs of a symmetric 4×4 quadratic form.
 const PAIRS: [(usize, usize); 10] = [
     (0, 0),
@@ -127,11 +131,16 @@ fn solve_all(
     let nb = s.num_bones;
     let n = anim.num_vertices();
     let coef = pair_moments(rows, nb, s.num_frames());
+    let candidates = match source {
+        Source::Frames(_) => None,
+        Source::Basis { .. } => Some(CANDIDATES * k),
+    };
     let ctx = Context {
         anim,
         nb,
         k,
         source,
+        candidates,
         coef,
         old: &s.weights,
         smooth,
@@ -269,6 +278,9 @@ struct Context<'a> {
     nb: usize,
     k: usize,
     source: Source<'a>,
+    /// `Some(m)`: each vertex's QP runs on its current bones and the m bones of least
+    /// single-bone error (Q_bb) only; `None`: on all bones.
+    candidates: Option<usize>,
     coef: Vec<[f64; 10]>,
     old: &'a Weights,
     smooth: Option<Smoothing<'a>>,
@@ -283,7 +295,9 @@ struct Scratch {
     diag: Vec<f64>,
     /// Linear term c of the QP (the smoothness pull λ w̄).
     c: Vec<f64>,
-    all: Vec<usize>,
+    /// The bones the QP may use, and a buffer to rank them.
+    cand: Vec<usize>,
+    order: Vec<usize>,
     keep: Vec<usize>,
     pairs: Vec<(usize, f64)>,
     qp: SimplexQp,
@@ -296,7 +310,8 @@ impl Scratch {
             h: vec![0.0; nb],
             diag: vec![0.0; nb],
             c: vec![0.0; nb],
-            all: (0..nb).collect(),
+            cand: Vec::with_capacity(nb),
+            order: Vec::with_capacity(nb),
             keep: Vec::with_capacity(nb),
             pairs: Vec::with_capacity(nb),
             qp: SimplexQp::new(nb),
@@ -371,20 +386,37 @@ impl Context<'_> {
         }
         // the Gram subtraction loses ~1e-16·G; the ridge stays above that noise
         let floor = 1e-13 * gscale + 1e-250;
-        let (coef, h) = (&self.coef, &sc.h);
-        let mut column = |c: usize, out: &mut [f64]| {
-            // coef is symmetric in (b, c): row c is column c
-            for ((o, m), hj) in out.iter_mut().zip(&coef[c * nb..(c + 1) * nb]).zip(h) {
-                *o = quad(m) - hj - h[c] + vv;
-            }
-            out[c] += lambda;
-        };
         sc.pairs.clear();
         sc.pairs
             .extend(self.old.vertex(i).filter(|&(_, w)| w > 0.0));
+        // candidates: all bones, or the current ones and the `m` of least error alone
+        sc.cand.clear();
+        match self.candidates {
+            Some(m) if m + self.k < nb => {
+                sc.order.clear();
+                sc.order.extend(0..nb);
+                let diag = &sc.diag;
+                sc.order.select_nth_unstable_by(m - 1, |&a, &b| {
+                    diag[a].total_cmp(&diag[b]).then(a.cmp(&b))
+                });
+                sc.cand.extend_from_slice(&sc.order[..m]);
+                sc.cand.extend(sc.pairs.iter().map(|p| p.0));
+                sc.cand.sort_unstable();
+                sc.cand.dedup();
+            }
+            _ => sc.cand.extend(0..nb),
+        }
+        let (coef, h, cand) = (&self.coef, &sc.h, &sc.cand);
+        let mut column = |c: usize, out: &mut [f64]| {
+            // coef is symmetric in (b, c): row c is column c; only the candidates are read
+            for &j in cand {
+                out[j] = quad(&coef[c * nb + j]) - h[j] - h[c] + vv;
+            }
+            out[c] += lambda;
+        };
         sc.qp.reset();
         sc.qp
-            .solve(&sc.diag, &sc.c, &mut column, floor, &sc.all, &sc.pairs);
+            .solve(&sc.diag, &sc.c, &mut column, floor, cand, &sc.pairs);
         sc.pairs.clear();
         sc.pairs.extend(sc.qp.support());
         if sc.pairs.len() > self.k {
