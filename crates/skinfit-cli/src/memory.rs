@@ -4,7 +4,7 @@ use crate::error::{Error, Result};
 use skinfit_core::{BoneModel, FitOptions, Method};
 
 /// Positions of the written file decoded at a time when measuring it (bytes of f32).
-pub const MEASURE_BLOCK_BYTES: usize = 32 << 20;
+pub const MEASURE_BLOCK_BYTES: usize = 16 << 20;
 
 /// Bytes a `compress` job holds at its peak, from its sizes: the input frames (f32), the block
 /// of decoded output frames used to measure the written file (f32, at most

@@ -12,7 +12,7 @@ use std::collections::VecDeque;
 #[derive(Debug, Clone)]
 pub struct Anderson {
     depth: usize,
-    /// (xⱼ, gⱼ), oldest first, at most depth + 1.
+    /// (fⱼ, gⱼ), oldest first, at most depth + 1.
     history: VecDeque<(Vec<f64>, Vec<f64>)>,
 }
 
@@ -35,36 +35,39 @@ impl Anderson {
         if self.history.len() == self.depth + 1 {
             self.history.pop_front();
         }
-        self.history.push_back((x, g));
+        // keep (f, g): x is only needed through f = g − x
+        let mut f = x;
+        f.iter_mut().zip(&g).for_each(|(f, g)| *f = g - *f);
+        self.history.push_back((f, g));
         let m = self.history.len() - 1;
-        let (xk, gk) = &self.history[m];
         if m == 0 {
-            return gk.clone();
+            return self.history[0].1.clone();
         }
-        let f = |j: usize| -> Vec<f64> {
-            let (x, g) = &self.history[j];
-            g.iter().zip(x).map(|(a, b)| a - b).collect()
+        // ΔF_j = f_{j+1} − f_j, formed entry by entry inside the dot products (no copies)
+        let h = &self.history;
+        let df_dot = |i: usize, j: usize| -> f64 {
+            let (a1, a0, b1, b0) = (&h[i + 1].0, &h[i].0, &h[j + 1].0, &h[j].0);
+            (0..a1.len())
+                .map(|e| (a1[e] - a0[e]) * (b1[e] - b0[e]))
+                .sum()
         };
-        let fk: Vec<f64> = gk.iter().zip(xk).map(|(a, b)| a - b).collect();
-        let fs: Vec<Vec<f64>> = (0..=m).map(f).collect();
-        let df: Vec<Vec<f64>> = (0..m)
-            .map(|j| fs[j + 1].iter().zip(&fs[j]).map(|(a, b)| a - b).collect())
-            .collect();
-        let dot = |a: &[f64], b: &[f64]| -> f64 { a.iter().zip(b).map(|(x, y)| x * y).sum() };
-        let mut a = DMatrix::<f64>::from_fn(m, m, |i, j| dot(&df[i], &df[j]));
-        let rhs = DVector::<f64>::from_fn(m, |i, _| dot(&df[i], &fk));
+        let fk = &h[m].0;
+        let mut a = DMatrix::<f64>::from_fn(m, m, |i, j| df_dot(i, j));
+        let rhs = DVector::<f64>::from_fn(m, |i, _| {
+            let (a1, a0) = (&h[i + 1].0, &h[i].0);
+            (0..fk.len()).map(|e| (a1[e] - a0[e]) * fk[e]).sum()
+        });
         let scale = (0..m).map(|i| a[(i, i)]).fold(0.0, f64::max);
         for i in 0..m {
             a[(i, i)] += 1e-10 * scale + 1e-300;
         }
-        let Some(gamma) = a.cholesky().map(|c| c.solve(&rhs)) else {
-            return gk.clone();
-        };
-        let mut next = gk.clone();
-        for (j, gj) in gamma.iter().enumerate() {
-            let (g1, g0) = (&self.history[j + 1].1, &self.history[j].1);
-            for ((n, a), b) in next.iter_mut().zip(g1).zip(g0) {
-                *n -= gj * (a - b);
+        let mut next = h[m].1.clone();
+        if let Some(gamma) = a.cholesky().map(|c| c.solve(&rhs)) {
+            for (j, gj) in gamma.iter().enumerate() {
+                let (g1, g0) = (&h[j + 1].1, &h[j].1);
+                for ((n, a), b) in next.iter_mut().zip(g1).zip(g0) {
+                    *n -= gj * (a - b);
+                }
             }
         }
         next
