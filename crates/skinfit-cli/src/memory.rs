@@ -4,7 +4,7 @@ use crate::error::{Error, Result};
 use skinfit_core::FitOptions;
 
 /// Positions of the written file decoded at a time when measuring it (bytes of f32).
-pub const MEASURE_BLOCK_BYTES: usize = 32 << 20;
+pub const MEASURE_BLOCK_BYTES: usize = 16 << 20;
 
 /// Bytes a `compress` job holds at its peak: what the fit holds
 /// ([`skinfit_core::fit::estimated_bytes`]) plus the block of decoded output frames used to

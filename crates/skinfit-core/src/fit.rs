@@ -4,7 +4,7 @@ use crate::animation::Animation;
 use crate::error::{Error, Result};
 use crate::options::{BoneModel, FitOptions, Init, LbfgsOptions, Method};
 use crate::skinning::Skinning;
-use crate::{init, lbfgs, linear};
+use crate::{init, lbfgs, linear, reduced};
 
 /// Which solver produced an iteration record.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -13,6 +13,8 @@ pub enum Phase {
     Lbfgs,
     /// The constrained re-fit under a joint hierarchy ([`crate::skeleton::solve`]).
     Skeleton,
+    /// The alternation against a reduced trajectory basis ([`crate::reduced`]).
+    Reduced,
 }
 
 /// The state after one solver iteration.
@@ -38,7 +40,8 @@ pub struct IterationRecord {
 pub enum Stop {
     /// By its own test: linear, the relative decrease below `tolerance` for `patience`
     /// iterations (or the error at [`crate::linear::RMS_FLOOR`]); L-BFGS, the ftol test of a
-    /// round followed by a swap that gains no more than ftol (or a vanishing gradient).
+    /// round followed by a swap that gains no more than ftol (or a vanishing gradient);
+    /// reduced, see [`crate::reduced`].
     Converged,
     /// At the iteration cap (`iterations`, `lbfgs.max_iterations`).
     IterationCap,
@@ -85,15 +88,20 @@ pub fn fit_from(
         observe(&r);
         history.push(r);
     };
+    let smooths = linear::smooths(anim, opts);
     let run_lbfgs = match opts.method {
-        Method::Linear => false,
+        Method::Linear | Method::Reduced => false,
         Method::Lbfgs => true,
         // L-BFGS has no smoothness term and would undo it: when smoothing, linear alone
-        Method::Both => !linear::smooths(anim, opts),
+        Method::Both => !smooths,
     };
     let mut stops = Vec::new();
     let mut skinning = start;
-    if opts.method != Method::Lbfgs {
+    if opts.method == Method::Reduced && !smooths {
+        let (s, stop) = reduced::solve(anim, skinning, opts, &mut record)?;
+        stops.push((Phase::Reduced, stop));
+        skinning = s;
+    } else if opts.method != Method::Lbfgs {
         let (s, stop) = linear::solve(anim, skinning, opts, &mut record)?;
         stops.push((Phase::Linear, stop));
         skinning = s;
@@ -127,7 +135,7 @@ pub fn estimated_bytes(vertices: usize, frames: usize, opts: &FitOptions) -> u64
     let bones = p * b * 96 * 2;
     let per_vertex = n * (b * 64 + k * 16 + 64);
     let lbfgs = match opts.method {
-        Method::Linear => 0,
+        Method::Linear | Method::Reduced => 0,
         Method::Lbfgs | Method::Both => {
             let dof = match opts.bone_model {
                 BoneModel::Rigid => 6,
@@ -172,6 +180,16 @@ fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) 
     }
     for (name, range, x) in [
         ("tolerance", FitOptions::TOLERANCE_RANGE, opts.tolerance),
+        (
+            "reduced_tolerance",
+            FitOptions::REDUCED_TOLERANCE_RANGE,
+            opts.reduced_tolerance,
+        ),
+        (
+            "basis_tolerance",
+            FitOptions::BASIS_TOLERANCE_RANGE,
+            opts.basis_tolerance,
+        ),
         ("lbfgs.ftol", LbfgsOptions::FTOL_RANGE, opts.lbfgs.ftol),
         (
             "lbfgs.lambda",

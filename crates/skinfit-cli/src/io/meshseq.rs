@@ -14,7 +14,7 @@ use crate::io::source::{AnimatedGroup, ClipSampling, MeshPart, SkeletonParent, S
 use crate::io::ReadOptions;
 use nalgebra::{Matrix4, Vector3};
 use skinfit_core::{Animation, Clip};
-use std::io::{Read, Write};
+use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 const PC2_MAGIC: &[u8; 12] = b"POINTCACHE2\0";
@@ -126,18 +126,27 @@ pub fn read_pc2_header(path: &Path) -> Result<Pc2Header> {
 pub fn read_pc2(path: &Path, max_bytes: Option<u64>) -> Result<Pc2> {
     let header = read_pc2_header(path)?;
     check_size(path, header.points, header.samples, max_bytes)?;
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let end = 32 + header.points * header.samples * 12;
-    if bytes.len() < end {
-        return Err(Error::input(path, "the file shrank while it was read"));
-    }
-    let frames = bytes[32..end]
-        .chunks_exact(12)
-        .map(|c| {
+    // straight into the positions, a block at a time: the file's bytes are never all held
+    let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    file.seek(SeekFrom::Start(32))
+        .map_err(|e| Error::io(path, e))?;
+    let count = header.points * header.samples;
+    let mut frames = Vec::with_capacity(count);
+    let mut block = vec![0u8; 12 << 16];
+    while frames.len() < count {
+        let take = (count - frames.len()).min(1 << 16);
+        file.read_exact(&mut block[..12 * take])
+            .map_err(|e| match e.kind() {
+                std::io::ErrorKind::UnexpectedEof => {
+                    Error::input(path, "the file shrank while it was read")
+                }
+                _ => Error::io(path, e),
+            })?;
+        frames.extend(block[..12 * take].chunks_exact(12).map(|c| {
             let f = |o: usize| f32::from_le_bytes([c[o], c[o + 1], c[o + 2], c[o + 3]]);
             [f(0), f(4), f(8)]
-        })
-        .collect();
+        }));
+    }
     Ok(Pc2 {
         frames,
         points: header.points,
@@ -199,14 +208,25 @@ pub fn pc2_bytes(
 fn source_from(
     file: &Path,
     mesh: &ObjMesh,
-    positions: &[[f32; 3]],
+    positions: Vec<[f32; 3]>,
     points: usize,
     times: Vec<f64>,
 ) -> Result<Source> {
-    let frames: Vec<[f32; 3]> = positions
-        .chunks_exact(points)
-        .flat_map(|f| mesh.position_of.iter().map(move |&i| f[i as usize]))
-        .collect();
+    // the mesh's vertices are the cache's points in order (no split seams): no copy
+    let same = mesh.position_of.len() == points
+        && mesh
+            .position_of
+            .iter()
+            .enumerate()
+            .all(|(i, &p)| p as usize == i);
+    let frames: Vec<[f32; 3]> = if same {
+        positions
+    } else {
+        positions
+            .chunks_exact(points)
+            .flat_map(|f| mesh.position_of.iter().map(move |&i| f[i as usize]))
+            .collect()
+    };
     let n = mesh.position_of.len();
     let rest = frames[..n]
         .iter()
@@ -273,7 +293,7 @@ pub fn read_point_cache(pc2: &Path, obj: &Path, opts: &ReadOptions) -> Result<So
         1.0
     };
     let times = (0..samples).map(|k| k as f64 * step / fps).collect();
-    source_from(pc2, &mesh, &cache.frames, points, times)
+    source_from(pc2, &mesh, cache.frames, points, times)
 }
 
 /// The OBJ files of a sequence: several `inputs` as given; for a single directory, its .obj
@@ -394,5 +414,5 @@ pub fn read_obj_sequence(inputs: &[PathBuf], opts: &ReadOptions) -> Result<Sourc
         positions.extend(m.positions.iter().map(|v| v.map(|c| c as f32)));
     }
     let times = (0..files.len()).map(|k| k as f64 / fps).collect();
-    source_from(&files[0], &first, &positions, points, times)
+    source_from(&files[0], &first, positions, points, times)
 }
