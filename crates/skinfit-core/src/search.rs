@@ -23,8 +23,8 @@
 //!    miss by more than [`PROOF_BAND`], then B − 1 is not fitted to prove it.
 //!
 //! The answer is thus the plain run's fit at its B. A search is a handful of quick fits, a few
-//! linear phases and two to four exact fits (their L-BFGS phases dominate: 2–5× a plain run,
-//! measured in the README).
+//! linear phases and two or three exact fits (their L-BFGS phases dominate: 2–4.5× a plain
+//! run, measured in the README).
 //! When nothing within `max_bones` meets the target, the result is the exact fit of least r
 //! found, marked as not met.
 //!
