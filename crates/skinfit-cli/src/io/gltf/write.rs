@@ -55,7 +55,7 @@ pub fn write_rigged(
     }
     let mut w = Writer {
         src,
-        json: src.doc.json.clone(),
+        json: src.doc.json().clone(),
         bin: Vec::new(),
         bin_buffer: src.doc.buffers.len(),
         converted: BTreeMap::new(),
@@ -623,7 +623,7 @@ impl Writer<'_> {
         {
             return; // they reference nodes in ways not remapped here
         }
-        let skins_before: BTreeSet<usize> = array(&self.src.doc.json, "nodes")
+        let skins_before: BTreeSet<usize> = array(self.src.doc.json(), "nodes")
             .iter()
             .filter_map(|n| index(n.get("skin")))
             .collect();
