@@ -372,13 +372,21 @@ impl Search<'_> {
         Ok(self.quick[&b].error)
     }
 
-    /// The linear method at the locating tolerance: at B = 1 from the usual start, above
-    /// grown from the largest quick fit below `b`.
+    /// A quick fit at the locating tolerance: at B = 1 from the usual start, above grown from
+    /// the largest quick fit below `b`. The reduced method for `reduced` (the cheaper one),
+    /// else the linear method.
     fn quick_fit(&mut self, b: usize) -> Result<Fitted> {
-        let opts = FitOptions {
-            method: Method::Linear,
-            tolerance: self.opts.tolerance.max(LOCATE_TOLERANCE),
-            ..self.options(b)
+        let opts = if self.opts.method == Method::Reduced {
+            FitOptions {
+                reduced_tolerance: self.opts.reduced_tolerance.max(LOCATE_TOLERANCE),
+                ..self.options(b)
+            }
+        } else {
+            FitOptions {
+                method: Method::Linear,
+                tolerance: self.opts.tolerance.max(LOCATE_TOLERANCE),
+                ..self.options(b)
+            }
         };
         let below = self.quick.range(..b).next_back().map(|(_, f)| &f.fit);
         let fit = match below {
@@ -446,8 +454,15 @@ impl Search<'_> {
         }
     }
 
-    /// The error of the linear phase of a run with `b` bones (made if needed).
+    /// The predictor's error at `b` (made if needed). For `both` it is the linear phase of a
+    /// plain run (about a tenth of the run, continued by the exact fit). Every other method
+    /// has no cheaper phase to stand for it (`reduced` costs less than a linear fit), so the
+    /// predictor is the exact fit itself and the gain ρ is 1.
     fn linear_phase(&mut self, b: usize) -> Result<ErrorMetrics> {
+        if self.opts.method != Method::Both {
+            self.exact_at(b)?;
+            return Ok(self.exact[&b].error);
+        }
         if !self.linear.contains_key(&b) {
             let opts = FitOptions {
                 method: Method::Linear,
@@ -460,27 +475,25 @@ impl Search<'_> {
         Ok(self.linear[&b].error)
     }
 
-    /// The exact fit at `b` (made if needed): whether it meets the target. A run of the
-    /// default method is its linear phase then L-BFGS from there, so the linear phase is
-    /// made (or reused) and continued.
+    /// The exact fit at `b` (made if needed): whether it meets the target. A run of `both` is
+    /// its linear phase then L-BFGS from there, so the linear phase is made (or reused) and
+    /// continued; any other method is fitted as a plain run fits it.
     fn exact_at(&mut self, b: usize) -> Result<bool> {
         if !self.exact.contains_key(&b) {
             let opts = self.options(b);
             let continues =
                 opts.method == Method::Both && !crate::linear::smooths(self.anim, &opts);
-            let f = if opts.method == Method::Linear || continues {
+            let f = if continues {
                 self.linear_phase(b)?;
                 let mut lin = self.linear[&b].fit.clone();
-                if continues {
-                    let lbfgs = FitOptions {
-                        method: Method::Lbfgs,
-                        ..opts
-                    };
-                    let rest = fit_from(self.anim, &lbfgs, lin.skinning, self.observe)?;
-                    lin.skinning = rest.skinning;
-                    lin.history.extend(rest.history);
-                    lin.stops.extend(rest.stops);
-                }
+                let lbfgs = FitOptions {
+                    method: Method::Lbfgs,
+                    ..opts
+                };
+                let rest = fit_from(self.anim, &lbfgs, lin.skinning, self.observe)?;
+                lin.skinning = rest.skinning;
+                lin.history.extend(rest.history);
+                lin.stops.extend(rest.stops);
                 lin
             } else {
                 fit(self.anim, &opts, None, self.observe)?
@@ -618,13 +631,19 @@ mod tests {
     fn exact_lbs_is_found_at_its_own_bone_count() {
         // 5 true bones: a tight target needs all of them, and no more
         let (anim, _) = synthetic(3, 500, 5, 8, 2, false);
-        for method in [Method::Linear, Method::Both] {
+        // the reduced method stops near what its basis leaves out (`basis_tolerance`), so
+        // its target is looser
+        for (method, share) in [
+            (Method::Linear, 1e-4),
+            (Method::Reduced, 1e-3),
+            (Method::Both, 1e-4),
+        ] {
             let o = FitOptions { method, ..opts() };
-            let r = search(&anim, &o, &rms_target(1e-4), 32, &|_| {}).unwrap();
-            assert!(r.met, "{method:?}");
+            let r = search(&anim, &o, &rms_target(share), 32, &|_| {}).unwrap();
+            assert!(r.met, "{method:?}: {:?}", r.curve);
             assert_eq!(r.fit.skinning.num_bones, 5, "{method:?}: {:?}", r.curve);
             let e = measure_fit(&anim, &r.fit.skinning).metrics;
-            assert!(e.rms <= 1e-4 * anim.rest_diagonal(), "{e:?}");
+            assert!(e.rms <= share * anim.rest_diagonal(), "{e:?}");
             // the one below was fitted (exactly, or its linear phase, far off) and misses
             let below: Vec<_> = r
                 .curve
