@@ -30,13 +30,24 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from . import export, glb, rig, runner
 
 _METHODS = [
-    ("both", "Linear + L-BFGS", "Linear method, then L-BFGS refinement: the least error (skinfit's default)"),
-    ("linear", "Linear", "Alternating least squares: 7–10× faster, somewhat more error"),
+    ("reduced", "Reduced", "Alternating least squares in a reduced trajectory basis (skinfit's default)"),
+    ("linear", "Linear", "Plain alternating least squares"),
     ("lbfgs", "L-BFGS", "L-BFGS on weights and bones together"),
+    ("both", "Linear + L-BFGS", "Linear method, then L-BFGS refinement"),
+]
+# how the number of bones is chosen: given, or the fewest that meet an error bound
+_BUDGETS = [
+    ("BONES", "Fixed Bones", "Fit the given number of bones (--bones)"),
+    ("MAX_ERROR", "Max Error", "The fewest bones whose RMS error is at most the bound (--max-error)"),
+    ("MAX_DISTANCE", "Max Distance", "The fewest bones that move no vertex farther than the bound (--max-distance)"),
 ]
 # the options the command line takes, with its defaults
 _OPTIONS = (
+    "budget",
     "bones",
+    "bound",
+    "max_bones",
+    "skeleton",
     "max_influences",
     "method",
     "smooth",
@@ -55,8 +66,31 @@ def _option_properties(skip_save):
     """Annotations for the conversion options (shared by the operator and the scene settings)."""
     opts = {"options": {"SKIP_SAVE"}} if skip_save else {}
     return {
+        "budget": EnumProperty(name="Bones", items=_BUDGETS, default="BONES", **opts),
         "bones": IntProperty(
             name="Bones", description="Number of bones (--bones)", default=16, min=1, soft_max=200, **opts
+        ),
+        "bound": StringProperty(
+            name="Bound",
+            description="The error bound: 0.5mm, 2cm, a plain number (model units), "
+            "or 0.1% / 1‰ of the rest pose's bounding-box diagonal",
+            default="0.1%",
+            **opts,
+        ),
+        "max_bones": IntProperty(
+            name="Max Bones",
+            description="The most bones the search may give the skeleton (--max-bones)",
+            default=128,
+            min=1,
+            soft_max=256,
+            **opts,
+        ),
+        "skeleton": BoolProperty(
+            name="Skeleton",
+            description="Find a joint hierarchy with fixed bone lengths over the fitted bones and "
+            "re-fit under it (--skeleton)",
+            default=False,
+            **opts,
         ),
         "max_influences": IntProperty(
             name="Influences",
@@ -66,7 +100,7 @@ def _option_properties(skip_save):
             max=8,
             **opts,
         ),
-        "method": EnumProperty(name="Method", items=_METHODS, default="both", **opts),
+        "method": EnumProperty(name="Method", items=_METHODS, default="reduced", **opts),
         "smooth": FloatProperty(
             name="Smoothness",
             description="Laplacian weight smoothness over mesh neighbours (--smooth; linear method only)",
@@ -123,7 +157,13 @@ class SkinfitSettings(bpy.types.PropertyGroup):
 
 def _draw_options(layout, data, scene):
     col = layout.column()
-    col.prop(data, "bones")
+    col.prop(data, "budget", text="")
+    if data.budget == "BONES":
+        col.prop(data, "bones")
+    else:
+        col.prop(data, "bound")
+        col.prop(data, "max_bones")
+    col.prop(data, "skeleton")
     col.prop(data, "max_influences")
     col.prop(data, "method", text="")
     col.prop(data, "smooth")
@@ -325,7 +365,8 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
         self._ran = time.monotonic()
         mesh = None
         try:
-            if job.process.returncode != 0:
+            missed = job.process.returncode == runner.TARGET_MISSED
+            if job.process.returncode != 0 and not missed:
                 raise SkinfitError(job.error_message())
             with open(paths["report"], encoding="utf-8") as f:
                 report = json.load(f)
@@ -371,6 +412,12 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
             for key in _FIGURES:
                 target[f"skinfit_{key}"] = float(err[key])
             target["skinfit_bones"] = int(report["bones"])
+            target["skinfit_skeleton"] = bool(self.skeleton)
+            if report.get("search") is not None:
+                target["skinfit_target"] = str(report["search"]["target"])
+                target["skinfit_target_met"] = bool(report["search"]["met"])
+            if missed:
+                target["skinfit_warning"] = job.target_message()
             target["skinfit_frames"] = int(report["frames"])
             target["skinfit_seconds"] = round(seconds, 3)
             target["skinfit_source"] = obj.name
@@ -380,6 +427,9 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
             o.select_set(False)
         skinned_obj.select_set(True)
         context.view_layer.objects.active = skinned_obj
+        if missed:
+            # the best file found is still imported; the user sees what it reached
+            self.report({"WARNING"}, f"skinfit: {job.target_message()}")
         self.report(
             {"INFO"},
             f"skinfit: '{obj.name}' → {report['bones']} bones over {report['frames']} frames: "
@@ -446,6 +496,11 @@ class VIEW3D_PT_skinfit(bpy.types.Panel):
                 ("Max error", f"{obj['skinfit_max']:.4g}"),
                 ("RMS / diagonal", f"{obj['skinfit_erms_diag']:.4g} ‰"),
             )
+            if "skinfit_target" in obj:
+                met = "met" if obj.get("skinfit_target_met") else "NOT met"
+                rows += (("Target", f"{obj['skinfit_target']} {met}"),)
+            if obj.get("skinfit_skeleton"):
+                rows += (("Rig", "skeleton"),)
             for name, value in rows:
                 split = box.split(factor=0.55)
                 split.label(text=name)

@@ -8,6 +8,8 @@ with a parent (P_j = R_j L_j for a root), L_j the pose bone's local loc/rot/scal
 file moves it by Σ_j w_j S_j with S_j = G_j IBM_j. So P_j = S_j R_j, and
 L_j = (R_parent⁻¹ R_j)⁻¹ P_parent⁻¹ P_j (L_j = R_j⁻¹ P_j for a root), whatever R_j is.
 R_j is the joint's bind pose inv(IBM_j) without scale, so that a bone sits where its joint does.
+A joint with one child on its +Y axis (a `--skeleton` rig turns +Y toward the children) gets
+its tail on the child's head and the child is connected; other bones get a tenth of the diagonal.
 """
 
 import bpy
@@ -43,24 +45,36 @@ def _keys(fcurve, frames, values):
 
 
 def _edit_bones(context, armature_object, skinned, bone_length):
-    """Creates the bones in edit mode; returns their names, joint by joint."""
+    """Creates the bones in edit mode; returns their names, joint by joint. `bone_length` is
+    that of a bone whose tail meets no child."""
     view_layer = context.view_layer
     previous = view_layer.objects.active
     view_layer.objects.active = armature_object
     bpy.ops.object.mode_set(mode="EDIT")
     try:
         bones = armature_object.data.edit_bones
+        rests = [_rest_matrix(ibm) for ibm in skinned.inverse_bind]
+        parents = skinned.joint_parents
+        lengths = [bone_length] * len(rests)
+        child_of = {}  # a joint with one child that sits on its +Y axis: the child is connected
+        for j, rest in enumerate(rests):
+            children = [c for c, p in enumerate(parents) if p == j]
+            if len(children) == 1:
+                offset = rest.inverted() @ rests[children[0]].translation
+                if offset.y > 1e-6 * bone_length and offset.xz.length <= 1e-4 * offset.y:
+                    lengths[j] = offset.y
+                    child_of[j] = children[0]
         edit = []
-        for name, ibm in zip(skinned.joint_names, skinned.inverse_bind):
+        for name, rest, length in zip(skinned.joint_names, rests, lengths):
             bone = bones.new(name)
             bone.head = (0.0, 0.0, 0.0)
-            bone.tail = (0.0, bone_length, 0.0)
-            bone.matrix = _rest_matrix(ibm)
+            bone.tail = (0.0, length, 0.0)
+            bone.matrix = rest
             edit.append(bone)
-        for bone, parent in zip(edit, skinned.joint_parents):
+        for j, parent in enumerate(parents):
             if parent >= 0:
-                bone.parent = edit[parent]
-                bone.use_connect = False
+                edit[j].parent = edit[parent]
+                edit[j].use_connect = child_of.get(parent) == j
         names = [b.name for b in edit]
     finally:
         bpy.ops.object.mode_set(mode="OBJECT")

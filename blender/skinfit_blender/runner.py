@@ -2,7 +2,9 @@
 
 skinfit with `-v` prints each phase (`skinfit: fitting …`) and every solver iteration
 (`skinfit:   linear iteration 3: decrease 1.7e-1, ERMS 1.34`) on stderr; a failure ends with
-one line `skinfit: error: …` and exit status 2 (bad input) or 1 (internal).
+one line `skinfit: error: …` and exit status 2 (bad input) or 1 (internal). An error target
+not met within --max-bones is exit status 3 with one line naming the target and the error
+reached; the best file is still written.
 """
 
 import os
@@ -11,7 +13,14 @@ import shutil
 import subprocess
 import threading
 
-_ITERATION = re.compile(r"^skinfit:\s+(linear|lbfgs)\s+iteration\s+(\d+):.*ERMS\s+([0-9.eE+-]+)")
+_ITERATION = re.compile(r"^skinfit:\s+(reduced|linear|lbfgs|skeleton)\s+iteration\s+(\d+):.*ERMS\s+([0-9.eE+-]+)")
+
+
+# skinfit's default cap of the --skeleton re-fit (--skeleton-iterations)
+SKELETON_ITERATIONS = 200
+
+# the exit status of a run whose error target was not met (the best file is written)
+TARGET_MISSED = 3
 
 
 class BinaryError(Exception):
@@ -35,7 +44,13 @@ def find_binary(setting):
 
 def compress_args(binary, pc2, obj, glb, report, options):
     """The command line for `options` (a mapping with the operator's settings)."""
-    bones = options["bones"]
+    if options["budget"] == "BONES":
+        bones = options["bones"]
+        count = ["--bones", str(bones)]
+    else:
+        bones = options["max_bones"]  # skinfit lowers K to B for each B it tries
+        flag = "--max-error" if options["budget"] == "MAX_ERROR" else "--max-distance"
+        count = [flag, options["bound"].strip(), "--max-bones", str(bones)]
     args = [
         binary,
         "compress",
@@ -45,8 +60,7 @@ def compress_args(binary, pc2, obj, glb, report, options):
         obj,
         "--report",
         report,
-        "--bones",
-        str(bones),
+        *count,
         "--max-influences",
         str(min(options["max_influences"], bones)),
         "--method",
@@ -64,6 +78,8 @@ def compress_args(binary, pc2, obj, glb, report, options):
     ]
     if options["smooth"] > 0:
         args += ["--smooth", repr(float(options["smooth"]))]
+    if options["skeleton"]:
+        args.append("--skeleton")
     return args
 
 
@@ -72,11 +88,19 @@ class Job:
 
     def __init__(self, args, options):
         self.args = args
-        budget = {"linear": options["iterations"], "lbfgs": options["lbfgs_iterations"]}
+        # the reduced method's own stopping test usually ends it well before the linear cap
+        budget = {
+            "reduced": options["iterations"],
+            "linear": options["iterations"],
+            "lbfgs": options["lbfgs_iterations"],
+            "skeleton": SKELETON_ITERATIONS,
+        }
         self._budget = budget
         self._phases = ["linear", "lbfgs"] if options["method"] == "both" else [options["method"]]
-        if options["method"] == "both" and options["smooth"] > 0:
+        if options["method"] in ("both", "reduced") and options["smooth"] > 0:
             self._phases = ["linear"]  # --smooth is linear only: skinfit skips L-BFGS
+        if options["skeleton"]:
+            self._phases = [p for p in self._phases if p != "lbfgs"] + ["skeleton"]
         self.stdout, self.stderr = [], []
         self.phase, self.iteration, self.erms = None, 0, None
         try:
@@ -106,10 +130,13 @@ class Job:
                 self.phase = m.group(1)
                 self.iteration = int(m.group(2))
                 self.erms = float(m.group(3))
+                self.iterating = True
             elif line.startswith("skinfit: ") and not line.startswith("skinfit:  "):
                 self.status = line[len("skinfit: ") :]
+                self.iterating = False
 
     status = "starting"
+    iterating = False  # the last line read is a solver iteration
 
     def poll(self):
         """The exit status, or None while running (output fully read once it is not None)."""
@@ -138,7 +165,7 @@ class Job:
 
     def text(self):
         """One line for the status bar."""
-        if self.phase is not None and self.status.startswith("fitting"):
+        if self.iterating:
             return (
                 f"skinfit: {self.phase} iteration {self.iteration}, ERMS {self.erms:.4f}, "
                 f"about {100 * self.fraction():.0f} % of the iteration caps  (Esc to cancel)"
@@ -153,6 +180,13 @@ class Job:
         tail = [l for l in self.stderr if l.strip()][-3:]
         rc = self.process.returncode
         return f"skinfit exited with status {rc}" + (": " + " | ".join(tail) if tail else "")
+
+    def target_message(self):
+        """skinfit's one line naming the target and the error reached (exit status 3)."""
+        for line in reversed(self.stderr):
+            if line.startswith("skinfit: ") and " not met " in line:
+                return line[len("skinfit: ") :]
+        return "the error target was not met"
 
     def cancel(self):
         if self.process.poll() is None:

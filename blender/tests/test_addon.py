@@ -4,7 +4,10 @@
         --binary target/release/skinfit --zip target/skinfit_blender.zip
 
 Installs the zip, then on two animations built by samples.py — shape keys on a sphere, and a Simple
-Deform modifier with a keyed angle on a moved, rotated tube — converts the mesh and checks that
+Deform modifier with a keyed angle on a moved, rotated tube; the tube again with `--skeleton`
+(one root, the bones connected where the file's joints chain); the sphere with an error budget
+(`--max-error`: the bones the search chose; `--max-distance` missed within `--max-bones 2`:
+exit status 3, a warning and the result imported) — converts the mesh and checks that
 the converted object's evaluated vertices over the frame range are the original's up to the
 error skinfit reported (E_RMS of Blender's own evaluation within 1 % of skinfit's), and that the
 rig is what the add-on promises; that the rig of a skinned glTF with a bone hierarchy (the shipped
@@ -45,17 +48,23 @@ def install(zip_path, binary):
     bpy.context.preferences.addons[ADDON].preferences.binary = binary
 
 
-def convert_and_check(obj, bones, **options):
+def convert_and_check(obj, bones=None, **options):
+    """Converts `obj` (with `bones`, or the number an error target's search chose when None)."""
     scene = bpy.context.scene
     frames = list(range(scene.frame_start, scene.frame_end + 1))
     before = world_positions(obj, frames)
     frame_before = scene.frame_current
     objects_before = set(bpy.data.objects.keys())
-    result = bpy.ops.object.skinfit_convert("EXEC_DEFAULT", bones=bones, **options)
+    if bones is not None:
+        options["bones"] = bones
+    result = bpy.ops.object.skinfit_convert("EXEC_DEFAULT", **options)
     check(result == {"FINISHED"}, f"{obj.name}: the operator finished")
+    conv = bpy.data.objects[f"{obj.name}_skinned"]
+    if bones is None:
+        bones = conv["skinfit_bones"]
+        print(f"{obj.name}: the search chose {bones} bones")
     new = set(bpy.data.objects.keys()) - objects_before
     arm = bpy.data.objects[f"{obj.name}_rig"]
-    conv = bpy.data.objects[f"{obj.name}_skinned"]
     check(new == {arm.name, conv.name}, f"{obj.name}: two new objects, the rig and the skinned mesh")
     check(
         arm.type == "ARMATURE" and len(arm.data.bones) == bones, f"{obj.name}: an armature with {bones} bones"
@@ -102,6 +111,31 @@ def convert_and_check(obj, bones, **options):
     again = world_positions(obj, frames)
     check(erms(before, again) == 0.0, f"{obj.name}: the original's animation is unchanged")
     return conv
+
+
+def skeleton_check(conv):
+    """A `--skeleton` result: one root, every other bone a child, and each bone whose only
+    child's joint lies on its +Y axis (the file's rest frames turn +Y toward the children) has
+    its tail on that joint with the child connected."""
+    bones = conv.parent.data.bones
+    roots = [b for b in bones if b.parent is None]
+    check(len(roots) == 1, f"{conv.name}: the skeleton has one root ({len(roots)})")
+    size = max(conv.dimensions)
+    connected = 0
+    for b in bones:
+        if len(b.children) != 1:
+            continue
+        child = b.children[0]
+        offset = b.matrix_local.inverted() @ child.matrix_local.translation
+        on_axis = offset.y > 0 and offset.xz.length <= 1e-4 * offset.y
+        if on_axis:
+            connected += 1
+            gap = (b.tail_local - child.head_local).length
+            check(child.use_connect and gap <= 1e-5 * size, f"{child.name}: connected to {b.name}")
+        else:
+            check(not child.use_connect, f"{child.name}: off {b.name}'s axis, not connected")
+    print(f"{conv.name}: {len(bones)} bones, {connected} connected to their parent")
+    check(connected >= 1, f"{conv.name}: the chain has connected bones")
 
 
 def hierarchy_check():
@@ -198,6 +232,32 @@ def main():
     most = max(len(v.groups) for v in obj.data.vertices)
     print(f"{obj.name}: up to {most} bones on a vertex")
     check(4 < most <= 6, "with 6 influences some vertices have more than 4 bones, none more than 6")
+
+    # --skeleton: a joint tree with fixed bone lengths, on the bending tube (a chain)
+    clear_scene()
+    conv = convert_and_check(modifier_sample(), bones=6, skeleton=True)
+    check(conv["skinfit_skeleton"], "the skeleton option is recorded")
+    skeleton_check(conv)
+
+    # an error budget: the fewest bones whose RMS error is at most 0.004 (model units)
+    clear_scene()
+    conv = convert_and_check(shape_key_sample(), budget="MAX_ERROR", bound="0.004", max_bones=16)
+    rms = conv["skinfit_rms"]
+    check(
+        conv["skinfit_target_met"] and rms <= 0.004 and conv["skinfit_target"] == "--max-error 0.004",
+        f"the target is met (RMS {rms:.6f} ≤ 0.004) with {conv['skinfit_bones']} bones",
+    )
+    # a target that cannot be met within --max-bones (exit status 3): a warning, the best file
+    # imported all the same
+    clear_scene()
+    conv = convert_and_check(shape_key_sample(), budget="MAX_DISTANCE", bound="0.01%", max_bones=2)
+    warning = conv.get("skinfit_warning", "")
+    print(f"missed target: warning {warning!r}")
+    check(
+        not conv["skinfit_target_met"] and "--max-distance 0.01%" in warning and "not met" in warning,
+        "a missed target is imported, with skinfit's line naming the target",
+    )
+    check(conv["skinfit_bones"] <= 2, "the search stayed within --max-bones 2")
 
     hierarchy_check()
 

@@ -95,7 +95,9 @@ def scenario():
     window, area, region = view3d()
     with bpy.context.temp_override(window=window, area=area, region=region):
         bpy.ops.ed.undo_push(message="before the conversion")
-        result = bpy.ops.object.skinfit_convert("INVOKE_DEFAULT", dialog=True, bones=8, lbfgs_iterations=3000)
+        result = bpy.ops.object.skinfit_convert(
+            "INVOKE_DEFAULT", dialog=True, bones=8, method="both", lbfgs_iterations=3000
+        )
     check(result == {"RUNNING_MODAL"}, f"the menu entry opens the dialog ({result})")
     yield
     press(window, "RET")
