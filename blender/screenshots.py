@@ -113,6 +113,8 @@ def shoot():
             click_sidebar_tab()
 
     def run():
+        # with Skeleton the re-fit runs long enough (about 12 s) to be seen running
+        bpy.context.scene.skinfit.skeleton = True
         window, area, region = view3d()
         with bpy.context.temp_override(window=window, area=area, region=region):
             bpy.ops.object.skinfit_convert("INVOKE_DEFAULT")

@@ -24,7 +24,8 @@ def main():
     for name in ("--obj", "--pc2", "--binary", "--zip"):
         p.add_argument(name, required=True)
     p.add_argument("--bones", type=int, default=20)
-    p.add_argument("--method", default="both")
+    p.add_argument("--method", default="reduced")
+    p.add_argument("--skeleton", action="store_true")
     a = p.parse_args(argv)
 
     bpy.ops.preferences.addon_install(filepath=a.zip, overwrite=True)
@@ -73,7 +74,7 @@ def main():
         raise SystemExit("the Mesh Cache modifier does not play the cache back as stored")
 
     t0 = time.monotonic()
-    bpy.ops.object.skinfit_convert("EXEC_DEFAULT", bones=a.bones, method=a.method)
+    bpy.ops.object.skinfit_convert("EXEC_DEFAULT", bones=a.bones, method=a.method, skeleton=a.skeleton)
     seconds = time.monotonic() - t0
     conv = bpy.data.objects[f"{obj.name}_skinned"]
     measured = erms(frames, conv)
@@ -83,6 +84,11 @@ def main():
         f"skinfit_disper {conv['skinfit_disper']:.6f}"
     )
     print(f"RESULT blender_erms {measured:.6f}")
+    if a.skeleton:
+        bones = conv.parent.data.bones
+        roots = sum(1 for b in bones if b.parent is None)
+        connected = sum(1 for b in bones if b.use_connect)
+        print(f"RESULT skeleton roots {roots} connected {connected} of {len(bones) - roots} child bones")
     print(f"RESULT operator_seconds {seconds:.2f}")
 
 
