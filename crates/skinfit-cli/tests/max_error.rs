@@ -1,30 +1,9 @@
 //! `--max-error` / `--max-distance`: the fewest bones that meet an error target, on the
 //! samples shipped in the repository.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn samples() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../samples")
-}
-
-fn skinfit(args: &[&str]) -> Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_skinfit"))
-        .args(args)
-        .output()
-        .expect("run skinfit");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!stderr.contains("panicked"), "skinfit panicked: {stderr}");
-    out
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn report(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
+use common::{report, s, samples, skinfit};
 
 fn f(v: &serde_json::Value) -> f64 {
     v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))

@@ -52,7 +52,7 @@ impl Anderson {
                 .sum()
         };
         let fk = &h[m].0;
-        let mut a = DMatrix::<f64>::from_fn(m, m, |i, j| df_dot(i, j));
+        let mut a = DMatrix::<f64>::from_fn(m, m, &df_dot);
         let rhs = DVector::<f64>::from_fn(m, |i, _| {
             let (a1, a0) = (&h[i + 1].0, &h[i].0);
             (0..fk.len()).map(|e| (a1[e] - a0[e]) * fk[e]).sum()

@@ -1,10 +1,11 @@
-//! What the tests share: one builder of small glTF documents.
+//! What the tests share: one builder of small glTF documents, and running the binary.
 // Each test file compiles this module on its own and uses a part of it.
 #![allow(dead_code)]
 
 use serde_json::{json, Value};
 use skinfit_cli::io::gltf::doc::GltfFile;
 use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
 
 pub const FLOAT: u32 = 5126;
 pub const UNSIGNED_SHORT: u32 = 5123;
@@ -192,4 +193,30 @@ impl Gltf {
         self.json["accessors"][a]["normalized"] = json!(true);
         a
     }
+}
+
+/// The samples shipped in the repository.
+pub fn samples() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../samples")
+}
+
+/// Runs the `skinfit` binary; a panic fails the test whatever the exit status.
+pub fn skinfit(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_skinfit"))
+        .args(args)
+        .output()
+        .expect("run skinfit");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "skinfit panicked: {stderr}");
+    out
+}
+
+/// A path as the `&str` an argument list takes.
+pub fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A JSON report as written by `--report`.
+pub fn report(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
