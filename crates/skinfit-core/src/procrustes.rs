@@ -139,19 +139,10 @@ impl RestMoments {
 }
 
 /// The rotation R maximising tr(R H): R = V diag(1, 1, d) Uᵀ for H = U S Vᵀ, d = sign det(V Uᵀ)
-/// (the sign flip goes on the smallest singular value). `None` if the SVD fails. The same
-/// rotation as [`crate::transform::nearest_rotation`]`(Hᵀ)`; see there why both exist.
+/// (the sign flip goes on the smallest singular value), i.e. the rotation nearest to Hᵀ
+/// ([`crate::transform::try_nearest_rotation`]). `None` if H is not finite.
 pub fn rotation_maximising(h: &Matrix3<f64>) -> Option<Matrix3<f64>> {
-    let svd = nalgebra::SVD::try_new_unordered(*h, true, true, 1e-15, 200)?;
-    let u = svd.u?;
-    let mut v = svd.v_t?.transpose();
-    if (v * u.transpose()).determinant() < 0.0 {
-        let s = &svd.singular_values;
-        let k = (0..3).min_by(|&i, &j| s[i].total_cmp(&s[j])).unwrap_or(2);
-        v.column_mut(k).neg_mut();
-    }
-    let r = v * u.transpose();
-    r.iter().all(|x| x.is_finite()).then_some(r)
+    crate::transform::try_nearest_rotation(&h.transpose())
 }
 
 #[cfg(test)]

@@ -27,8 +27,10 @@
 //! Stopping: the error estimate (the error against U C plus the part of V outside U) is
 //! recorded every iteration. The run has converged when the best error fell by less than
 //! `reduced_tolerance` per iteration (relative, on average) over the last [`WINDOW`]
-//! iterations, when the RMS error is below [`linear::RMS_FLOOR`] of the diagonal, or when the
-//! error is within 10× the squared norm the basis leaves out (finer progress cannot show).
+//! iterations, when a plain step from the best state fails to lower it (the alternation's fixed
+//! point: every further step would repeat it), when the RMS error is below
+//! [`linear::RMS_FLOOR`] of the diagonal, or when the error is within 10× the squared norm the
+//! basis leaves out (finer progress cannot show).
 
 use crate::anderson::Anderson;
 use crate::animation::Animation;
@@ -76,6 +78,8 @@ pub fn solve(
     let mut stop = Stop::IterationCap;
     let frame = Frame::new(anim, opts.bone_model);
     let mut accel = Anderson::new(DEPTH);
+    // whether this iteration starts plainly from the best state (after an undone step)
+    let mut from_best = false;
     for it in 1..=MAX_ITERATIONS {
         let x = frame.pack(&s.transforms);
         weights::update_reduced(anim, &basis, &mut s, k, None);
@@ -99,10 +103,14 @@ pub fn solve(
         let before = bests[bests.len().saturating_sub(WINDOW + 1)];
         let window = bests.len() > WINDOW
             && before - best.0 < WINDOW as f64 * opts.reduced_tolerance * before;
-        if window || rms <= linear::RMS_FLOOR * diag || sq_error <= 10.0 * basis.residual {
+        // a plain step from the best state that does not improve it is the alternation's
+        // fixed point: every further step would repeat it
+        let stuck = !improved && from_best;
+        if window || stuck || rms <= linear::RMS_FLOOR * diag || sq_error <= 10.0 * basis.residual {
             stop = Stop::Converged;
             break;
         }
+        from_best = false;
         if reseeds < RESEEDS && linear::reseed_weights(anim, &mut s, &|s| errors(&basis, anim, s)) {
             reseeds += 1;
             bone_update(anim, &basis, &mut s, opts.bone_model, 4 * SWEEPS)?;
@@ -117,6 +125,7 @@ pub fn solve(
             // the extrapolation did not pay: on from the best state, plainly
             accel.reset();
             s = best.1.clone();
+            from_best = true;
         }
     }
     Ok((best.1, stop))
