@@ -123,7 +123,9 @@ pub fn fit_from(
 /// numbers a bone, two copies), the solvers' per-vertex state (about 64 bytes a vertex and
 /// bone for Gram matrices and weights) and, for L-BFGS, its history: 2·m vectors of the
 /// N·K + 6·P·B parameters (12 for affine bones), plus 4 more (x, ∇f, the search direction,
-/// the best model).
+/// the best model); for the reduced method, its trajectory basis: U (3P × r) and C (N × r) in
+/// f64, twice each while they are built, with r = min(3P, N, 8B + 16) (exact LBS has rank at
+/// most 4B; the basis grows 16 columns at a time).
 pub fn estimated_bytes(vertices: usize, frames: usize, opts: &FitOptions) -> u64 {
     let (n, p, b, k) = (
         vertices as u64,
@@ -134,8 +136,12 @@ pub fn estimated_bytes(vertices: usize, frames: usize, opts: &FitOptions) -> u64
     let input = n * p * 12;
     let bones = p * b * 96 * 2;
     let per_vertex = n * (b * 64 + k * 16 + 64);
-    let lbfgs = match opts.method {
-        Method::Linear | Method::Reduced => 0,
+    let extra = match opts.method {
+        Method::Linear => 0,
+        Method::Reduced => {
+            let rank = (3 * p).min(n).min(8 * b + 16);
+            16 * rank * (3 * p + n)
+        }
         Method::Lbfgs | Method::Both => {
             let dof = match opts.bone_model {
                 BoneModel::Rigid => 6,
@@ -144,7 +150,7 @@ pub fn estimated_bytes(vertices: usize, frames: usize, opts: &FitOptions) -> u64
             (2 * opts.lbfgs.memory as u64 + 4) * (n * k + p * b * dof) * 8
         }
     };
-    input + bones + per_vertex + lbfgs
+    input + bones + per_vertex + extra
 }
 
 /// Rejects options that cannot work on this animation, naming the option.
