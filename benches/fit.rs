@@ -1,6 +1,6 @@
 //! criterion benchmarks of the linear and the reduced (default) method: whole fits on the real
 //! data sets, and the inner kernels on horse-gallop (initial clustering; one weight update and
-//! one bone update of each method; the trajectory basis).
+//! one bone update of each method; the trajectory basis) and the 3×3 nearest rotation.
 //!
 //! The data sets are read from `../shared/data` beside the checkout (or `$SKINFIT_DATA`); a
 //! missing one is skipped with a message. Sample sizes are kept small: 2 cores.
@@ -129,5 +129,41 @@ fn kernels(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, fits, kernels);
+/// The 3×3 nearest rotation the bone updates solve for every bone and frame: the Newton polar
+/// iteration skinfit uses against nalgebra's SVD (its former routine), on 4096 matrices that
+/// are scaled rotations plus 10 % noise, as those updates see them.
+fn rotations(c: &mut Criterion) {
+    use nalgebra::{Matrix3, Rotation3, Vector3};
+    let mats: Vec<Matrix3<f64>> = (0..4096)
+        .map(|i| {
+            let x = i as f64;
+            let axis = Vector3::new(x.sin(), (1.7 * x).cos(), (0.3 * x).sin() + 0.1);
+            let noise = Matrix3::from_fn(|r, k| (x * (r + 1) as f64 + k as f64).sin());
+            30.0 * (Rotation3::new(axis).into_inner() + 0.1 * noise)
+        })
+        .collect();
+    let mut group = c.benchmark_group("rotations");
+    group.sample_size(20).warm_up_time(Duration::from_secs(1));
+    group.measurement_time(Duration::from_secs(3));
+    group.bench_function("nearest-rotation-newton", |bench| {
+        bench.iter(|| {
+            mats.iter()
+                .map(|m| skinfit_core::transform::nearest_rotation(m)[(0, 0)])
+                .sum::<f64>()
+        })
+    });
+    group.bench_function("nearest-rotation-svd", |bench| {
+        bench.iter(|| {
+            mats.iter()
+                .map(|m| {
+                    let svd = nalgebra::SVD::try_new_unordered(*m, true, true, 1e-15, 200).unwrap();
+                    (svd.u.unwrap() * svd.v_t.unwrap())[(0, 0)]
+                })
+                .sum::<f64>()
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, fits, kernels, rotations);
 criterion_main!(benches);
