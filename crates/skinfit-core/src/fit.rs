@@ -98,9 +98,16 @@ pub fn fit_from(
     let mut stops = Vec::new();
     let mut skinning = start;
     if opts.method == Method::Reduced && !smooths {
-        let (s, stop) = reduced::solve(anim, skinning, opts, &mut record)?;
-        stops.push((Phase::Reduced, stop));
-        skinning = s;
+        let out = reduced::solve(anim, skinning, opts, &mut record)?;
+        stops.push((Phase::Reduced, out.stop));
+        skinning = out.skinning;
+        // at the basis' floor (a near-exact LBS input, e.g. a skinned model re-fitted) the rest
+        // of the way is the linear method's, against the frames themselves, to its own test
+        if out.at_basis_floor {
+            let (s, stop) = linear::solve(anim, skinning, opts, &mut record)?;
+            stops.push((Phase::Linear, stop));
+            skinning = s;
+        }
     } else if opts.method != Method::Lbfgs {
         let (s, stop) = linear::solve(anim, skinning, opts, &mut record)?;
         stops.push((Phase::Linear, stop));

@@ -30,7 +30,9 @@
 //! iterations, when a plain step from the best state fails to lower it (the alternation's fixed
 //! point: every further step would repeat it), when the RMS error is below
 //! [`linear::RMS_FLOOR`] of the diagonal, or when the error is within 10× the squared norm the
-//! basis leaves out (finer progress cannot show).
+//! basis leaves out (finer progress cannot show: [`crate::fit::fit_from`] then goes on with the
+//! linear method against the frames, which resolves it; the start itself may already be there,
+//! as an input's own rig is).
 
 use crate::anderson::Anderson;
 use crate::animation::Animation;
@@ -57,25 +59,45 @@ pub const DEPTH: usize = 4;
 /// The most iterations, a guard only: the stopping test ends the run.
 pub const MAX_ITERATIONS: usize = 2000;
 
+/// How a reduced run ended.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// The state of least error.
+    pub skinning: Skinning,
+    pub stop: Stop,
+    /// It stopped because its error came within 10× of what the basis leaves out: the model may
+    /// be better than the basis can show (a near-exact LBS input), and only a fit against the
+    /// frames themselves can tell (see [`crate::fit::fit_from`]).
+    pub at_basis_floor: bool,
+}
+
 /// Alternates reduced weight and bone updates from `start` until the stopping test (see the
-/// module) or the error floor of the linear method; returns the state of least error and why
-/// it stopped.
+/// module) or the error floor of the linear method.
 pub fn solve(
     anim: &Animation,
     start: Skinning,
     opts: &FitOptions,
     record: &mut dyn FnMut(IterationRecord),
-) -> Result<(Skinning, Stop)> {
+) -> Result<Outcome> {
     let basis = Basis::new(anim, opts.basis_tolerance, opts.seed);
     let k = opts.max_influences;
     let diag = anim.rest_diagonal();
     let mut s = start;
     let first = bone_update(anim, &basis, &mut s, opts.bone_model, 0)?;
     record(IterationRecord::new(anim, first, Phase::Reduced, 0));
+    if first <= 10.0 * basis.residual {
+        // the start (e.g. an input's own rig) is already as good as the basis can show
+        return Ok(Outcome {
+            skinning: s,
+            stop: Stop::Converged,
+            at_basis_floor: true,
+        });
+    }
     let mut best = (first, s.clone());
     let mut bests = vec![first];
     let mut reseeds = 0;
     let mut stop = Stop::IterationCap;
+    let mut at_basis_floor = false;
     let frame = Frame::new(anim, opts.bone_model);
     let mut accel = Anderson::new(DEPTH);
     // whether this iteration starts plainly from the best state (after an undone step)
@@ -106,8 +128,10 @@ pub fn solve(
         // a plain step from the best state that does not improve it is the alternation's
         // fixed point: every further step would repeat it
         let stuck = !improved && from_best;
-        if window || stuck || rms <= linear::RMS_FLOOR * diag || sq_error <= 10.0 * basis.residual {
+        let floor = sq_error <= 10.0 * basis.residual;
+        if window || stuck || rms <= linear::RMS_FLOOR * diag || floor {
             stop = Stop::Converged;
+            at_basis_floor = floor && rms > linear::RMS_FLOOR * diag;
             break;
         }
         from_best = false;
@@ -128,7 +152,11 @@ pub fn solve(
             from_best = true;
         }
     }
-    Ok((best.1, stop))
+    Ok(Outcome {
+        skinning: best.1,
+        stop,
+        at_basis_floor,
+    })
 }
 
 /// The bone transforms as one vector for [`Anderson`]: per bone and frame the 9 entries of M
@@ -404,6 +432,35 @@ mod tests {
             })
             .fold(0.0, f64::max);
         assert!(worst < 1e-6, "largest weight error {worst}");
+    }
+
+    #[test]
+    fn an_exact_given_rig_is_finished_against_the_frames() {
+        // the basis leaves out ~1e-4 of the motion; the input's own rig is exact, so the run
+        // hands over to the linear method, which reaches the rounding floor
+        let (anim, truth) = synthetic(47, 500, 5, 8, 3, false);
+        let o = FitOptions {
+            init: Init::GivenBones,
+            basis_tolerance: 1e-3,
+            ..opts(5, 3)
+        };
+        let err = |o: &FitOptions| {
+            let r = crate::fit(&anim, o, Some(&truth), &|_| {}).unwrap();
+            let e = crate::metrics::measure_fit(&anim, &r.skinning);
+            (r.stops, e.metrics.erms_diag)
+        };
+        let (stops, e) = err(&o);
+        assert_eq!(stops[0], (Phase::Reduced, Stop::Converged));
+        assert_eq!(stops[1].0, Phase::Linear);
+        let (_, linear) = err(&FitOptions {
+            method: Method::Linear,
+            ..o.clone()
+        });
+        // the basis alone would leave ~1e-3 of the motion out: ~1e-3 of the diagonal
+        assert!(
+            e <= 1e-5 && e <= 1.5 * linear,
+            "erms_diag {e}, linear {linear}"
+        );
     }
 
     #[test]
