@@ -1,10 +1,12 @@
 //! The whole fit: initialise, then run the chosen method(s).
 
 use crate::animation::Animation;
+use crate::basis::Basis;
 use crate::error::{Error, Result};
 use crate::options::{BoneModel, FitOptions, Init, LbfgsOptions, Method};
 use crate::skinning::Skinning;
 use crate::{init, lbfgs, linear, reduced};
+use std::sync::OnceLock;
 
 /// Which solver produced an iteration record.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -70,9 +72,16 @@ pub fn fit(
     observe: &(dyn Fn(&IterationRecord) + Sync),
 ) -> Result<FitResult> {
     let opts = &opts.clamped_to_rig(given);
-    check_options(anim, opts, given)?;
-    let start = init::initialise(anim, opts, given)?;
+    let start = start(anim, opts, given)?;
     fit_from(anim, opts, start, observe)
+}
+
+/// The model [`fit`] starts from: the options checked against `anim` (and `given`), then
+/// `opts.init`. [`fit`] is this, then [`fit_from`] (with the options [`FitOptions::clamped_to_rig`]).
+pub fn start(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) -> Result<Skinning> {
+    let opts = &opts.clamped_to_rig(given);
+    check_options(anim, opts, given)?;
+    init::initialise(anim, opts, given)
 }
 
 /// Runs `opts.method` from the model `start` (B and K as `start` has them; `opts.bones` and
@@ -81,6 +90,45 @@ pub fn fit_from(
     anim: &Animation,
     opts: &FitOptions,
     start: Skinning,
+    observe: &(dyn Fn(&IterationRecord) + Sync),
+) -> Result<FitResult> {
+    fit_shared(anim, opts, start, &Shared::default(), observe)
+}
+
+/// What fits of one animation share whatever their B: the reduced method's trajectory basis,
+/// which depends only on the animation, `basis_tolerance` and `seed` ([`crate::basis`]). Made
+/// on first use; a search ([`crate::search`]) keeps one for all its fits.
+#[derive(Debug, Default)]
+pub struct Shared {
+    basis: OnceLock<(f64, u64, Basis)>,
+}
+
+impl Shared {
+    /// The basis of `anim` for `opts` (made now if this is the first use). Every use of one
+    /// `Shared` must be on the same animation with the same `basis_tolerance` and `seed`.
+    pub fn basis(&self, anim: &Animation, opts: &FitOptions) -> &Basis {
+        let (tol, seed, basis) = self.basis.get_or_init(|| {
+            (
+                opts.basis_tolerance,
+                opts.seed,
+                Basis::new(anim, opts.basis_tolerance, opts.seed),
+            )
+        });
+        assert!(
+            *tol == opts.basis_tolerance && *seed == opts.seed,
+            "a Shared basis reused with other basis options"
+        );
+        basis
+    }
+}
+
+/// [`fit_from`] with the shared work of `shared` (the result is the same: `shared` only saves
+/// making it again).
+pub fn fit_shared(
+    anim: &Animation,
+    opts: &FitOptions,
+    start: Skinning,
+    shared: &Shared,
     observe: &(dyn Fn(&IterationRecord) + Sync),
 ) -> Result<FitResult> {
     let mut history = Vec::new();
@@ -98,7 +146,8 @@ pub fn fit_from(
     let mut stops = Vec::new();
     let mut skinning = start;
     if opts.method == Method::Reduced && !smooths {
-        let (s, stop) = reduced::solve(anim, skinning, opts, &mut record)?;
+        let basis = shared.basis(anim, opts);
+        let (s, stop) = reduced::solve(anim, basis, skinning, opts, &mut record)?;
         stops.push((Phase::Reduced, stop));
         skinning = s;
     } else if opts.method != Method::Lbfgs {
@@ -248,6 +297,31 @@ impl IterationRecord {
             erms: 100.0 * (sq_error / count).sqrt(),
             objective: None,
             decrease: None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bones::tests::synthetic;
+
+    #[test]
+    fn a_shared_basis_gives_the_fits_of_independent_runs() {
+        // one `Shared` for fits of several B, in any order: each is the plain fit at its B
+        let (anim, _) = synthetic(7, 600, 5, 12, 2, false);
+        let shared = Shared::default();
+        for b in [2, 5, 3] {
+            let opts = FitOptions {
+                bones: b,
+                max_influences: 2,
+                ..FitOptions::default()
+            };
+            let plain = fit(&anim, &opts, None, &|_| {}).unwrap();
+            let from = start(&anim, &opts, None).unwrap();
+            let s = fit_shared(&anim, &opts, from, &shared, &|_| {}).unwrap();
+            assert_eq!(plain.skinning, s.skinning, "B {b}");
+            assert_eq!(plain.history, s.history, "B {b}");
         }
     }
 }

@@ -65,7 +65,7 @@ pub mod weights;
 
 pub use animation::{Animation, Clip};
 pub use error::Error;
-pub use fit::{fit, fit_from, FitResult, IterationRecord, Phase, Stop};
+pub use fit::{fit, fit_from, fit_shared, FitResult, IterationRecord, Phase, Shared, Stop};
 pub use metrics::ErrorMetrics;
 pub use options::{BoneModel, FitOptions, Init, LbfgsOptions, Method};
 pub use search::{search, Bound, SearchResult, Target};

@@ -55,20 +55,20 @@ pub const DEPTH: usize = 4;
 /// The most iterations, a guard only: the stopping test ends the run.
 pub const MAX_ITERATIONS: usize = 2000;
 
-/// Alternates reduced weight and bone updates from `start` until the stopping test (see the
-/// module) or the error floor of the linear method; returns the state of least error and why
-/// it stopped.
+/// Alternates reduced weight and bone updates against `basis` (the [`Basis`] of `anim` for
+/// `opts`) from `start` until the stopping test (see the module) or the error floor of the
+/// linear method; returns the state of least error and why it stopped.
 pub fn solve(
     anim: &Animation,
+    basis: &Basis,
     start: Skinning,
     opts: &FitOptions,
     record: &mut dyn FnMut(IterationRecord),
 ) -> Result<(Skinning, Stop)> {
-    let basis = Basis::new(anim, opts.basis_tolerance, opts.seed);
     let k = opts.max_influences;
     let diag = anim.rest_diagonal();
     let mut s = start;
-    let first = bone_update(anim, &basis, &mut s, opts.bone_model, 0)?;
+    let first = bone_update(anim, basis, &mut s, opts.bone_model, 0)?;
     record(IterationRecord::new(anim, first, Phase::Reduced, 0));
     let mut best = (first, s.clone());
     let mut bests = vec![first];
@@ -78,8 +78,8 @@ pub fn solve(
     let mut accel = Anderson::new(DEPTH);
     for it in 1..=MAX_ITERATIONS {
         let x = frame.pack(&s.transforms);
-        weights::update_reduced(anim, &basis, &mut s, k, None);
-        let sq_error = bone_update(anim, &basis, &mut s, opts.bone_model, SWEEPS)?;
+        weights::update_reduced(anim, basis, &mut s, k, None);
+        let sq_error = bone_update(anim, basis, &mut s, opts.bone_model, SWEEPS)?;
         let prev = *bests.last().unwrap_or(&first);
         let r = IterationRecord {
             decrease: Some(if prev > 0.0 {
@@ -103,9 +103,9 @@ pub fn solve(
             stop = Stop::Converged;
             break;
         }
-        if reseeds < RESEEDS && linear::reseed_weights(anim, &mut s, &|s| errors(&basis, anim, s)) {
+        if reseeds < RESEEDS && linear::reseed_weights(anim, &mut s, &|s| errors(basis, anim, s)) {
             reseeds += 1;
-            bone_update(anim, &basis, &mut s, opts.bone_model, 4 * SWEEPS)?;
+            bone_update(anim, basis, &mut s, opts.bone_model, 4 * SWEEPS)?;
             // a re-seed starts a new descent: the window and the acceleration start again
             bests.clear();
             bests.push(best.0);
