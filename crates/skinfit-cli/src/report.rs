@@ -292,8 +292,9 @@ pub struct SearchedSkeleton {
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct CurveEntry {
     pub bones: usize,
-    /// "locate" (a quick fit grown from a smaller one), "linear" (the linear phase of a plain
-    /// run) or "exact" (what a run with --bones B gives).
+    /// "locate" (a quick fit on a vertex sample, grown from a smaller one; its error is the
+    /// sample's), "linear" (the linear phase of a plain run), "start" (the clustering start of
+    /// a plain run) or "exact" (what a run with --bones B gives).
     pub fit: &'static str,
     pub rms: f64,
     pub max: f64,
@@ -313,6 +314,7 @@ impl From<&CurvePoint> for CurveEntry {
             fit: match c.stage {
                 Stage::Locate => "locate",
                 Stage::Linear => "linear",
+                Stage::Start => "start",
                 Stage::Exact => "exact",
             },
             rms: c.error.rms,

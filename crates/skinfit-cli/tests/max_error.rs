@@ -35,7 +35,8 @@ fn a_target_gets_the_fewest_bones_that_meet_it_in_the_written_file() {
     let diag = f(&rep["error"]["diag"]);
     assert!((f(&search["rms_bound"]) - 0.005 * diag).abs() < 1e-12 * diag);
     assert!(f(&rep["error"]["rms"]) <= 0.005 * diag, "{}", rep["error"]);
-    // the curve: bandwidth per point, the exact fit at B meets, a fit at B − 1 misses
+    // the curve: bandwidth per point, the exact fit at B meets, B − 1 was fitted exactly or
+    // predicted (a start or a linear phase) and its exact fit, if made, misses
     let curve = search["skeletons"][0]["curve"].as_array().unwrap();
     for c in curve {
         let cb = c["bones"].as_u64().unwrap();
@@ -53,10 +54,14 @@ fn a_target_gets_the_fewest_bones_that_meet_it_in_the_written_file() {
         Some(true.into())
     );
     assert!(
-        curve.iter().any(|c| c["bones"].as_u64() == Some(b - 1)
-            && c["fit"] != "locate"
-            && c["meets"] == false),
+        curve
+            .iter()
+            .any(|c| c["bones"].as_u64() == Some(b - 1) && c["fit"] != "locate"),
         "{curve:?}"
+    );
+    assert_ne!(
+        at(b - 1, "exact").map(|c| c["meets"].clone()),
+        Some(true.into())
     );
     // and a plain run with one bone fewer does not meet it
     let fewer = dir.path().join("fewer.json");

@@ -6,25 +6,30 @@
 //! fit meets every bound, without a sweep of cold fits. With r(B) = the largest of error/bound
 //! over the bounds (a fit meets the target when r ≤ 1):
 //!
-//! 1. **Locate** with cheap linear fits, each warm-started from the largest fit below it by
-//!    splitting bones ([`grow`]) and run to the looser tolerance [`LOCATE_TOLERANCE`]: bracket
-//!    from B = 1 (each next B at least 2× and at most 8× the last, where the log–log line
-//!    through the last two points reaches r = 1, with 20 % to spare), then bisect the bracket
-//!    (the log–log interpolation, kept within its middle half).
-//! 2. **Calibrate**: from there, walk down while the linear phase of a plain run (below) meets
-//!    the bounds; fit that B exactly as a run with `bones = B` would ([`crate::fit`]; for
-//!    the default method its linear phase, kept, then L-BFGS from there). Its error against
-//!    its linear phase's, ρ = e/e_linear per bound, is what the method gains over the linear
-//!    phase, which costs about a tenth of the run.
+//! 1. **Locate** with quick fits on a vertex sample ([`sample`]: every (N/[`SAMPLE_VERTICES`])-th
+//!    vertex), each warm-started from the largest quick fit below it by splitting bones
+//!    ([`grow`]) and run to the looser tolerance [`LOCATE_TOLERANCE`] (the reduced method for
+//!    `reduced`, else the linear method): bracket from B = 1 (each next B at least 1.25× and
+//!    at most 8× the last, where the log–log line through the last two points reaches r = 1,
+//!    with 20 % to spare), then bisect (the log–log interpolation, kept within the bracket's
+//!    middle half) until the bracket is at most [`LOCATE_RESOLUTION`] of its top, and take
+//!    the interpolation there.
+//! 2. **Calibrate**: fit that B exactly as a run with `bones = B` would ([`crate::fit`]). Its
+//!    error against its predictor's, ρ = e/e_predictor per bound, is what the run gains over
+//!    the predictor: a part of the run it makes first, a fraction of its cost. For `both` the
+//!    linear phase (kept and continued by L-BFGS), for a clustering start (`Init::Auto`) with
+//!    any other method the start itself (kept for the exact fit); with random weights the
+//!    exact fit is its own predictor (ρ = 1).
 //! 3. **Predict and confirm**: walk B down from the smallest exact fit that meets (up from the
-//!    largest that misses, when none does) on the linear phases alone, judged against the
-//!    bounds divided by ρ; fit the predicted B exactly, recalibrate there, repeat until the
-//!    exact fits at B and B − 1 meet and miss — or until the linear phase at B − 1 predicts a
-//!    miss by more than [`PROOF_BAND`], then B − 1 is not fitted to prove it.
+//!    largest that misses, when none does) on the predictors alone, judged against the bounds
+//!    divided by ρ; fit the predicted B exactly, recalibrate there, repeat until the exact
+//!    fits at B and B − 1 meet and miss — or until the predictor at B − 1 predicts a miss by
+//!    more than [`PROOF_BAND`], then B − 1 is not fitted to prove it.
 //!
-//! The answer is thus the plain run's fit at its B. A search is a handful of quick fits, a few
-//! linear phases and two or three exact fits (their L-BFGS phases dominate: 2–4.5× a plain
-//! run, measured in the README).
+//! The answer is thus the plain run's fit at its B. Every fit of the full animation shares one
+//! trajectory basis ([`Shared`]), and the quick fits one of the sample. A search is a handful
+//! of quick fits (together a fraction of one plain run), a few predictors and two or three
+//! exact fits, which dominate its cost (measured in the README).
 //! When nothing within `max_bones` meets the target, the result is the exact fit of least r
 //! found, marked as not met.
 //!
@@ -34,7 +39,7 @@
 
 use crate::animation::Animation;
 use crate::error::{Error, Result};
-use crate::fit::{fit, fit_from, FitResult, IterationRecord};
+use crate::fit::{fit_shared, start, FitResult, IterationRecord, Shared};
 use crate::metrics::{measure_fit, ErrorMetrics};
 use crate::options::{FitOptions, Init, Method};
 use crate::skinning::Skinning;
@@ -54,6 +59,11 @@ pub const LOCATE_TOLERANCE: f64 = 3e-3;
 /// neighbouring B (on horse-gallop by up to 14 %, where L-BFGS leaves a poor linear minimum), so
 /// the band is wide.
 pub const PROOF_BAND: f64 = 0.25;
+/// About this many vertices make the sample the quick fits run on ([`sample`]).
+pub const SAMPLE_VERTICES: usize = 512;
+/// Locating stops bisecting when the bracket is at most this share of its top, and
+/// interpolates (the exact fits and the predictor take it from there).
+pub const LOCATE_RESOLUTION: f64 = 0.25;
 /// Frames the bone split compares trajectories on (evenly spaced).
 const SPLIT_FRAMES: usize = 16;
 
@@ -177,8 +187,11 @@ impl Limits {
 pub enum Stage {
     /// A quick linear fit grown from a smaller one (locating B).
     Locate,
-    /// The linear phase of a plain run with that B (predicting the exact fit).
+    /// The linear phase of a plain run with that B (predicting the exact fit of `both`).
     Linear,
+    /// The clustering start of a plain run with that B (predicting the exact fit of the
+    /// other methods).
+    Start,
     /// The fit a run with that many bones makes (calibrating, confirming).
     Exact,
 }
@@ -240,24 +253,24 @@ pub fn search(
         return bad("max-bones", "must be at least 1".into());
     }
     let limits = target.limits(anim.rest_diagonal());
+    let sample = sample(anim);
     let mut s = Search {
         anim,
         opts,
         limits,
         max_bones,
         observe,
+        shared: Shared::default(),
+        sample_shared: Shared::default(),
+        sample: &sample,
         quick: BTreeMap::new(),
-        linear: BTreeMap::new(),
+        predicted: BTreeMap::new(),
+        starts: BTreeMap::new(),
         exact: BTreeMap::new(),
         curve: Vec::new(),
     };
 
-    // the first exact fit: the smallest B whose linear phase meets the bounds, walking down
-    // from the located B (the method rarely does worse than its linear phase)
-    let mut first = s.locate(&limits)?.unwrap_or(max_bones);
-    while first > 1 && limits.met_by(&s.linear_phase(first - 1)?) {
-        first -= 1;
-    }
+    let first = s.locate(&limits)?.unwrap_or(max_bones);
     s.exact_at(first)?;
     loop {
         // the exact bracket: smallest B met, largest B below it not met
@@ -283,19 +296,20 @@ pub fn search(
             }
             _ => {}
         }
-        // calibrate on the exact fit nearest the answer: ρ = its error over its linear
-        // phase's; the linear phase at other B (a tenth of the cost) times ρ predicts theirs
+        // calibrate on the exact fit nearest the answer: ρ = its error over its predictor's
+        // (a start or a linear phase: a fraction of the run), which times ρ predicts the exact
+        // fit's at other B
         let calib = hi.unwrap_or(lo);
-        let linear = s.linear_phase(calib)?;
-        let scaled = limits.scaled(&s.exact[&calib].error, &linear);
-        let candidate = match hi {
+        let predicted = s.predictor(calib)?;
+        let scaled = limits.scaled(&s.exact[&calib].error, &predicted);
+        let b = match hi {
             Some(h) => {
                 // down from h − 1 while the prediction meets the bounds
                 let mut b = h - 1;
-                let mut r = scaled.ratio(&s.linear_phase(b)?);
+                let mut r = scaled.ratio(&s.predictor(b)?);
                 while r <= 1.0 && b > lo + 1 {
                     b -= 1;
-                    r = scaled.ratio(&s.linear_phase(b)?);
+                    r = scaled.ratio(&s.predictor(b)?);
                 }
                 if r <= 1.0 {
                     b
@@ -310,13 +324,31 @@ pub fn search(
             }
             None => {
                 let mut b = lo + 1;
-                while b < max_bones && scaled.ratio(&s.linear_phase(b)?) > 1.0 {
+                while b < max_bones && scaled.ratio(&s.predictor(b)?) > 1.0 {
                     b += 1;
                 }
                 b
             }
         };
-        s.exact_at(candidate)?;
+        s.exact_at(b)?;
+    }
+}
+
+/// Every `stride`-th vertex of `anim`, `stride` = N / [`SAMPLE_VERTICES`] (at least 1), for
+/// the quick fits: a uniform sample of the vertices has about the error of the whole, at a
+/// fraction of the cost.
+fn sample(anim: &Animation) -> Animation {
+    let n = anim.num_vertices();
+    let stride = (n / SAMPLE_VERTICES).max(1);
+    let keep: Vec<usize> = (0..n).step_by(stride).collect();
+    let frames = (0..anim.num_frames())
+        .flat_map(|p| keep.iter().map(move |&i| anim.frame(p)[i]))
+        .collect();
+    Animation {
+        rest: keep.iter().map(|&i| anim.rest[i]).collect(),
+        frames,
+        clips: anim.clips.clone(),
+        triangles: Vec::new(),
     }
 }
 
@@ -326,10 +358,17 @@ struct Search<'a> {
     limits: Limits,
     max_bones: usize,
     observe: &'a (dyn Fn(&IterationRecord) + Sync),
+    /// The basis every exact fit and linear phase shares (the reduced method's).
+    shared: Shared,
+    /// The vertex sample the quick fits run on ([`sample`]), and its basis.
+    sample: &'a Animation,
+    sample_shared: Shared,
     /// Quick (locating) fits by B.
     quick: BTreeMap<usize, Fitted>,
-    /// Linear phases of plain runs by B.
-    linear: BTreeMap<usize, Fitted>,
+    /// Predictor fits by B (linear phases of `both`, clustering starts).
+    predicted: BTreeMap<usize, Fitted>,
+    /// The starts of plain runs by B, kept for their exact fits.
+    starts: BTreeMap<usize, Skinning>,
     /// Exact fits by B.
     exact: BTreeMap<usize, Fitted>,
     curve: Vec<CurvePoint>,
@@ -351,8 +390,8 @@ impl Search<'_> {
         }
     }
 
-    fn record(&mut self, b: usize, stage: Stage, fit: FitResult) -> Fitted {
-        let error = measure_fit(self.anim, &fit.skinning).metrics;
+    /// Records a fit of `b` bones whose error on `anim` is `error`.
+    fn record(&mut self, b: usize, stage: Stage, fit: FitResult, error: ErrorMetrics) -> Fitted {
         let meets = self.limits.met_by(&error);
         self.curve.push(CurvePoint {
             bones: b,
@@ -372,33 +411,32 @@ impl Search<'_> {
         Ok(self.quick[&b].error)
     }
 
-    /// A quick fit at the locating tolerance: at B = 1 from the usual start, above grown from
-    /// the largest quick fit below `b`. The reduced method for `reduced` (the cheaper one),
-    /// else the linear method.
+    /// A quick fit on the vertex sample at the locating tolerance: at B = 1 from the usual
+    /// start, above grown from the largest quick fit below `b`. The reduced method for
+    /// `reduced` (the cheaper one), else the linear method.
     fn quick_fit(&mut self, b: usize) -> Result<Fitted> {
+        let anim = self.sample;
+        let b_sample = b.min(anim.num_vertices());
         let opts = if self.opts.method == Method::Reduced {
             FitOptions {
                 reduced_tolerance: self.opts.reduced_tolerance.max(LOCATE_TOLERANCE),
-                ..self.options(b)
+                ..self.options(b_sample)
             }
         } else {
             FitOptions {
                 method: Method::Linear,
                 tolerance: self.opts.tolerance.max(LOCATE_TOLERANCE),
-                ..self.options(b)
+                ..self.options(b_sample)
             }
         };
         let below = self.quick.range(..b).next_back().map(|(_, f)| &f.fit);
-        let fit = match below {
-            Some(f) => fit_from(
-                self.anim,
-                &opts,
-                grow(self.anim, &f.skinning, b, &opts),
-                self.observe,
-            )?,
-            None => fit(self.anim, &opts, None, self.observe)?,
+        let start = match below {
+            Some(f) => grow(anim, &f.skinning, b_sample, &opts),
+            None => start(anim, &opts, None)?,
         };
-        Ok(self.record(b, Stage::Locate, fit))
+        let fit = fit_shared(anim, &opts, start, &self.sample_shared, self.observe)?;
+        let error = measure_fit(anim, &fit.skinning).metrics;
+        Ok(self.record(b, Stage::Locate, fit, error))
     }
 
     /// The smallest B whose quick fit meets `limits`: bracketing up from what is known, then
@@ -429,20 +467,19 @@ impl Search<'_> {
                     let guess = known.get(1).map_or(2.0 * top as f64, |&(b, rb)| {
                         1.2 * loglog(b as f64, rb, top as f64, r_top)
                     });
-                    guess
-                        .clamp(2.0 * top as f64, 8.0 * top as f64)
-                        .min(self.max_bones as f64) as usize
+                    (guess.clamp(1.25 * top as f64, 8.0 * top as f64).ceil() as usize)
+                        .min(self.max_bones)
                 }
                 Some((hi, r_hi)) => {
                     let (lo, r_lo) = below(hi).into_iter().next().unwrap_or((0, f64::INFINITY));
-                    if hi - lo <= 1 {
-                        return Ok(Some(hi));
-                    }
                     let guess = if lo == 0 {
                         hi as f64 / 2.0
                     } else {
                         loglog(lo as f64, r_lo, hi as f64, r_hi)
                     };
+                    if (hi - lo) as f64 <= (LOCATE_RESOLUTION * hi as f64).max(1.0) {
+                        return Ok(Some((guess.ceil() as usize).clamp(lo + 1, hi)));
+                    }
                     let quarter = (hi - lo) as f64 / 4.0;
                     let g = guess
                         .clamp(lo as f64 + quarter, hi as f64 - quarter)
@@ -454,51 +491,85 @@ impl Search<'_> {
         }
     }
 
-    /// The predictor's error at `b` (made if needed). For `both` it is the linear phase of a
-    /// plain run (about a tenth of the run, continued by the exact fit). Every other method
-    /// has no cheaper phase to stand for it (`reduced` costs less than a linear fit), so the
-    /// predictor is the exact fit itself and the gain ρ is 1.
-    fn linear_phase(&mut self, b: usize) -> Result<ErrorMetrics> {
-        if self.opts.method != Method::Both {
-            self.exact_at(b)?;
-            return Ok(self.exact[&b].error);
+    /// The predictor's error at `b` (made if needed), a cheap stand-in for the exact fit's
+    /// whose ratio to it varies slowly with B. For `both` the linear phase of a plain run
+    /// (about a tenth of it, continued by the exact fit); for a clustering start the start
+    /// itself (kept for the exact fit); else the exact fit (ρ = 1).
+    fn predictor(&mut self, b: usize) -> Result<ErrorMetrics> {
+        if let Some(f) = self.predicted.get(&b) {
+            return Ok(f.error);
         }
-        if !self.linear.contains_key(&b) {
-            let opts = FitOptions {
-                method: Method::Linear,
-                ..self.options(b)
-            };
-            let f = fit(self.anim, &opts, None, self.observe)?;
-            let f = self.record(b, Stage::Linear, f);
-            self.linear.insert(b, f);
-        }
-        Ok(self.linear[&b].error)
+        let opts = self.options(b);
+        let f = match (opts.method, opts.init) {
+            (Method::Both, _) => {
+                let opts = FitOptions {
+                    method: Method::Linear,
+                    ..opts
+                };
+                let f = fit_shared(
+                    self.anim,
+                    &opts,
+                    start(self.anim, &opts, None)?,
+                    &self.shared,
+                    self.observe,
+                )?;
+                let error = measure_fit(self.anim, &f.skinning).metrics;
+                self.record(b, Stage::Linear, f, error)
+            }
+            (_, Init::Auto) => {
+                let s = start(self.anim, &opts, None)?;
+                let error = measure_fit(self.anim, &s).metrics;
+                self.starts.insert(b, s.clone());
+                let f = FitResult {
+                    skinning: s,
+                    history: Vec::new(),
+                    stops: Vec::new(),
+                };
+                self.record(b, Stage::Start, f, error)
+            }
+            _ => {
+                self.exact_at(b)?;
+                return Ok(self.exact[&b].error);
+            }
+        };
+        let error = f.error;
+        self.predicted.insert(b, f);
+        Ok(error)
     }
 
     /// The exact fit at `b` (made if needed): whether it meets the target. A run of `both` is
     /// its linear phase then L-BFGS from there, so the linear phase is made (or reused) and
-    /// continued; any other method is fitted as a plain run fits it.
+    /// continued; any other method runs from its start (made or reused), as a plain run does.
     fn exact_at(&mut self, b: usize) -> Result<bool> {
         if !self.exact.contains_key(&b) {
             let opts = self.options(b);
             let continues =
                 opts.method == Method::Both && !crate::linear::smooths(self.anim, &opts);
             let f = if continues {
-                self.linear_phase(b)?;
-                let mut lin = self.linear[&b].fit.clone();
+                self.predictor(b)?;
+                let mut lin = self.predicted[&b].fit.clone();
                 let lbfgs = FitOptions {
                     method: Method::Lbfgs,
                     ..opts
                 };
-                let rest = fit_from(self.anim, &lbfgs, lin.skinning, self.observe)?;
+                let rest = fit_shared(self.anim, &lbfgs, lin.skinning, &self.shared, self.observe)?;
                 lin.skinning = rest.skinning;
                 lin.history.extend(rest.history);
                 lin.stops.extend(rest.stops);
                 lin
             } else {
-                fit(self.anim, &opts, None, self.observe)?
+                if opts.init == Init::Auto {
+                    // the start is the predictor: made once, its error recorded
+                    self.predictor(b)?;
+                }
+                let s = match self.starts.remove(&b) {
+                    Some(s) => s,
+                    None => start(self.anim, &opts, None)?,
+                };
+                fit_shared(self.anim, &opts, s, &self.shared, self.observe)?
             };
-            let f = self.record(b, Stage::Exact, f);
+            let error = measure_fit(self.anim, &f.skinning).metrics;
+            let f = self.record(b, Stage::Exact, f, error);
             self.exact.insert(b, f);
         }
         Ok(self.exact[&b].meets)
@@ -612,6 +683,7 @@ pub fn grow(anim: &Animation, s: &Skinning, to: usize, opts: &FitOptions) -> Ski
 mod tests {
     use super::*;
     use crate::bones::tests::synthetic;
+    use crate::fit::{fit, fit_from};
 
     fn opts() -> FitOptions {
         FitOptions {
@@ -683,6 +755,23 @@ mod tests {
             .unwrap();
             assert!(!target.met_by(&measure_fit(&anim, &fewer.skinning).metrics));
         }
+    }
+
+    #[test]
+    fn quick_fits_on_a_vertex_sample_still_find_the_fewest_bones() {
+        // N = 3·SAMPLE_VERTICES: the quick fits see every third vertex
+        let n = 3 * SAMPLE_VERTICES;
+        let (anim, _) = synthetic(9, n, 6, 8, 2, false);
+        let sample = sample(&anim);
+        assert_eq!(sample.num_vertices(), SAMPLE_VERTICES);
+        assert_eq!(sample.num_frames(), anim.num_frames());
+        assert_eq!(sample.rest[7], anim.rest[21]);
+        assert_eq!(sample.position(5, 7), anim.position(5, 21));
+        let r = search(&anim, &opts(), &rms_target(1e-3), 32, &|_| {}).unwrap();
+        assert!(r.met, "{:?}", r.curve);
+        assert_eq!(r.fit.skinning.num_bones, 6, "{:?}", r.curve);
+        let plain = fit(&anim, &FitOptions { bones: 6, ..opts() }, None, &|_| {}).unwrap();
+        assert_eq!(plain.skinning, r.fit.skinning);
     }
 
     #[test]
