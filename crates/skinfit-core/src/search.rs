@@ -6,14 +6,13 @@
 //! fit meets every bound, without a sweep of cold fits. With r(B) = the largest of error/bound
 //! over the bounds (a fit meets the target when r ≤ 1):
 //!
-//! 1. **Locate** with quick fits on a vertex sample ([`sample`]: every (N/[`SAMPLE_VERTICES`])-th
-//!    vertex), each warm-started from the largest quick fit below it by splitting bones
-//!    ([`grow`]) and run to the looser tolerance [`LOCATE_TOLERANCE`] (the reduced method for
+//! 1. **Locate** with quick fits on a sample of the vertices and frames ([`sample`]), each
+//!    warm-started from the largest quick fit below it by splitting bones ([`grow`]) and run to the looser tolerance [`LOCATE_TOLERANCE`] (the reduced method for
 //!    `reduced`, else the linear method): bracket from B = 1 (each next B at least 1.25× and
 //!    at most 8× the last, where the log–log line through the last two points reaches r = 1,
 //!    with 20 % to spare), then bisect (the log–log interpolation, kept within the bracket's
 //!    middle half) until the bracket is at most [`LOCATE_RESOLUTION`] of its top, and take
-//!    the interpolation there.
+//!    the interpolation there, rounded.
 //! 2. **Calibrate**: fit that B exactly as a run with `bones = B` would ([`crate::fit`]). Its
 //!    error against its predictor's, ρ = e/e_predictor per bound, is what the run gains over
 //!    the predictor: a part of the run it makes first, a fraction of its cost. For `both` the
@@ -59,10 +58,12 @@ pub const LOCATE_TOLERANCE: f64 = 3e-3;
 /// neighbouring B (on horse-gallop by up to 14 %, where L-BFGS leaves a poor linear minimum), so
 /// the band is wide.
 pub const PROOF_BAND: f64 = 0.25;
-/// About this many vertices make the sample the quick fits run on ([`sample`]).
+/// The sample the quick fits run on ([`sample`]) has at least about this many vertices …
 pub const SAMPLE_VERTICES: usize = 512;
+/// … and about this many frames, at least.
+pub const SAMPLE_FRAMES: usize = 100;
 /// Locating stops bisecting when the bracket is at most this share of its top, and
-/// interpolates (the exact fits and the predictor take it from there).
+/// interpolates, rounded (the exact fits and the predictor take it from there).
 pub const LOCATE_RESOLUTION: f64 = 0.25;
 /// Frames the bone split compares trajectories on (evenly spaced).
 const SPLIT_FRAMES: usize = 16;
@@ -334,20 +335,21 @@ pub fn search(
     }
 }
 
-/// Every `stride`-th vertex of `anim`, `stride` = N / [`SAMPLE_VERTICES`] (at least 1), for
-/// the quick fits: a uniform sample of the vertices has about the error of the whole, at a
-/// fraction of the cost.
+/// The animation the quick fits run on: every (N/[`SAMPLE_VERTICES`])-th vertex and every
+/// (P/[`SAMPLE_FRAMES`])-th frame (strides at least 1). A uniform sample of the vertices has
+/// about the error of the whole at a fraction of the cost, and so has one of the frames when
+/// they are many (neighbouring frames are nearly alike); the quick fits only locate B.
 fn sample(anim: &Animation) -> Animation {
-    let n = anim.num_vertices();
-    let stride = (n / SAMPLE_VERTICES).max(1);
-    let keep: Vec<usize> = (0..n).step_by(stride).collect();
-    let frames = (0..anim.num_frames())
-        .flat_map(|p| keep.iter().map(move |&i| anim.frame(p)[i]))
-        .collect();
+    let (n, pc) = (anim.num_vertices(), anim.num_frames());
+    let vertices: Vec<usize> = (0..n).step_by((n / SAMPLE_VERTICES).max(1)).collect();
+    let frames: Vec<usize> = (0..pc).step_by((pc / SAMPLE_FRAMES).max(1)).collect();
     Animation {
-        rest: keep.iter().map(|&i| anim.rest[i]).collect(),
-        frames,
-        clips: anim.clips.clone(),
+        rest: vertices.iter().map(|&i| anim.rest[i]).collect(),
+        frames: frames
+            .iter()
+            .flat_map(|&p| vertices.iter().map(move |&i| anim.frame(p)[i]))
+            .collect(),
+        clips: Animation::single_clip("sample", frames.len(), 1.0),
         triangles: Vec::new(),
     }
 }
@@ -478,7 +480,7 @@ impl Search<'_> {
                         loglog(lo as f64, r_lo, hi as f64, r_hi)
                     };
                     if (hi - lo) as f64 <= (LOCATE_RESOLUTION * hi as f64).max(1.0) {
-                        return Ok(Some((guess.ceil() as usize).clamp(lo + 1, hi)));
+                        return Ok(Some((guess.round() as usize).clamp(lo + 1, hi)));
                     }
                     let quarter = (hi - lo) as f64 / 4.0;
                     let g = guess
@@ -755,6 +757,27 @@ mod tests {
             .unwrap();
             assert!(!target.met_by(&measure_fit(&anim, &fewer.skinning).metrics));
         }
+    }
+
+    #[test]
+    fn the_sample_takes_every_stride_th_vertex_and_frame() {
+        let (anim, _) = synthetic(
+            2,
+            2 * SAMPLE_VERTICES + 1,
+            3,
+            2 * SAMPLE_FRAMES + 1,
+            2,
+            false,
+        );
+        let s = sample(&anim);
+        assert_eq!(s.num_vertices(), SAMPLE_VERTICES + 1);
+        assert_eq!(s.num_frames(), SAMPLE_FRAMES + 1);
+        assert_eq!(s.rest[3], anim.rest[6]);
+        assert_eq!(s.position(4, 3), anim.position(8, 6));
+        assert_eq!(
+            s.clips.iter().map(|c| c.times.len()).sum::<usize>(),
+            s.num_frames()
+        );
     }
 
     #[test]
