@@ -20,8 +20,9 @@
 //!    any other method the start itself (kept for the exact fit); with random weights the
 //!    exact fit is its own predictor (ρ = 1).
 //! 3. **Predict and confirm**: walk B down from the smallest exact fit that meets (up from the
-//!    largest that misses, when none does) on the predictors alone, judged against the bounds
-//!    divided by ρ; fit the predicted B exactly, recalibrate there, repeat until the exact
+//!    largest that misses, when none does, but no further than the smallest B above it whose
+//!    quick fit met) on the predictors alone, judged against the bounds divided by ρ; fit the
+//!    predicted B exactly, recalibrate there, repeat until the exact
 //!    fits at B and B − 1 meet and miss — or until the predictor at B − 1 predicts a miss by
 //!    more than [`PROOF_BAND`], then B − 1 is not fitted to prove it.
 //!
@@ -324,8 +325,15 @@ pub fn search(
                 }
             }
             None => {
+                // up from lo + 1 while the prediction misses, no further than the smallest
+                // B above lo whose quick fit met the target (a fit of the method itself)
+                let last = s
+                    .quick
+                    .range(lo + 1..)
+                    .find(|(_, f)| f.meets)
+                    .map_or(max_bones, |(&b, _)| b.min(max_bones));
                 let mut b = lo + 1;
-                while b < max_bones && scaled.ratio(&s.predictor(b)?) > 1.0 {
+                while b < last && scaled.ratio(&s.predictor(b)?) > 1.0 {
                     b += 1;
                 }
                 b
