@@ -10,11 +10,13 @@
 #   benches/max_error_accept.sh check [OUT_DIR]   three.js playback of the files, then the table
 #
 # Needs a release build (cargo build --release -p skinfit-cli) and ../shared (data, tools).
+# EXTRA adds options to every run (EXTRA="--method both"); BIN picks another binary.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 MODE=${1:?time or check}
 OUT=${2:-/tmp/max_error_accept}
 RUNS=${RUNS:-3}
+EXTRA=${EXTRA:-}
 T=../shared/tools
 D=../shared/data
 PY=${PY:-$HOME/.cache/skinfit-peers/venv/bin/python}
@@ -55,10 +57,10 @@ for row in "${rows[@]}"; do
   case $MODE in
   time)
     code=0
-    ts=$(fastest "$BIN" compress $input "$OUT/$name.glb" $target -f -q --report "$OUT/$name.json") || code=$?
+    ts=$(fastest "$BIN" compress $input "$OUT/$name.glb" $target $EXTRA -f -q --report "$OUT/$name.json") || code=$?
     bones=$($PY -c "import json,sys; print(json.load(open(sys.argv[1]))['bones'])" "$OUT/$name.json")
-    tp=$(fastest "$BIN" compress $input "$OUT/$name.plain.glb" --bones "$bones" -f -q)
-    "$BIN" compress $input "$OUT/$name.fewer.glb" --bones $((bones - 1)) -f -q
+    tp=$(fastest "$BIN" compress $input "$OUT/$name.plain.glb" --bones "$bones" $EXTRA -f -q)
+    "$BIN" compress $input "$OUT/$name.fewer.glb" --bones $((bones - 1)) $EXTRA -f -q
     same=no
     cmp -s "$OUT/$name.glb" "$OUT/$name.plain.glb" && same=yes
     echo "$bones $ts $tp $same $code" > "$OUT/$name.time"
