@@ -94,10 +94,16 @@ pub fn rate_plot(
         d += 1.0;
     }
     for k in 0..=4 {
-        let x = x_max * k as f64 / 4.0;
-        let text = match axis {
-            Axis::Bones => format!("{}", x.round()),
-            Axis::BitsPerSecond => format!("{:.3e}", x),
+        // bones ticks at whole B, each label where its B is drawn
+        let (x, text) = match axis {
+            Axis::Bones => {
+                let b = (x_max * k as f64 / 4.0).round();
+                (b, format!("{b}"))
+            }
+            Axis::BitsPerSecond => {
+                let x = x_max * k as f64 / 4.0;
+                (x, format!("{x:.3e}"))
+            }
         };
         let _ = write!(
             svg,
@@ -208,6 +214,17 @@ mod tests {
         assert!(!svg.contains("max-distance target"));
         assert!(svg.contains("chosen B = 8"));
         assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+    }
+
+    #[test]
+    fn bone_ticks_stand_where_their_b_is_drawn() {
+        // the axis runs 5 % past B = 8: the tick "8" is under the marker of B = 8, not past it
+        let svg = rate_plot(&points(), Some(0.02), None, 8, Axis::Bones);
+        let at = svg.find("<title>B 8:").unwrap();
+        let head = &svg[..at];
+        let c = head.rfind("cx=\"").unwrap();
+        let cx = &head[c + 4..].split('"').next().unwrap();
+        assert!(svg.contains(&format!("<text x=\"{cx}\" y=")), "{svg}");
     }
 
     #[test]
