@@ -4,13 +4,14 @@
 # their ratio, the validator's errors/warnings, the rig's roots and translation tracks.
 #
 #   benches/skeleton_accept.sh [OUT_DIR]      (needs ../shared/tools set up, a release build)
+#   FLAGS="--method both" benches/skeleton_accept.sh ...   (extra compress flags for both runs)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-/tmp/skeleton_accept}
 T=../shared/tools
 D=../shared/data
 PY=${PY:-$HOME/.cache/skinfit-peers/venv/bin/python}
-BIN=target/release/skinfit
+BIN=${BIN:-target/release/skinfit}
 mkdir -p "$OUT"
 # NAME INPUT BONES [extra flags]
 inputs=(
@@ -28,7 +29,7 @@ for row in "${inputs[@]}"; do
   node $T/three_eval.mjs "$input" "$OUT/$name.ref.pc2" > /dev/null
   for mode in free skeleton; do
     flag=(); [ $mode = skeleton ] && flag=(--skeleton)
-    "$BIN" compress "$input" "$OUT/$name.$mode.glb" --bones "$bones" "${flag[@]}" -f -q \
+    "$BIN" compress "$input" "$OUT/$name.$mode.glb" --bones "$bones" ${FLAGS:-} "${flag[@]}" -f -q \
       --report "$OUT/$name.$mode.json"
     node $T/three_eval.mjs "$OUT/$name.$mode.glb" "$OUT/$name.$mode.pc2" > /dev/null
     $PY $T/compare_pc2.py "$OUT/$name.ref.pc2" "$OUT/$name.$mode.pc2" > "$OUT/$name.$mode.cmp.json"
