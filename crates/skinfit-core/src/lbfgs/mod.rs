@@ -7,10 +7,14 @@
 //! memory (rigid rotations re-centred first); a failure right after a restart ends the round.
 //!
 //! w ≥ 0 and Σ w = 1 hold by construction: the blend uses w = ŵ/Σŵ with ŵ = u² (see
-//! [`objective`]); the penalty only keeps Σŵ near 1. L-BFGS cannot change which bones a vertex
+//! [`blend`]); the penalty only keeps Σŵ near 1. L-BFGS cannot change which bones a vertex
 //! uses, so the run alternates rounds of L-BFGS with [`pattern::swap_slots`]. The best model
 //! seen (the start included) is returned.
+//!
+//! The rounds work on any [`Refinable`] model: free bones (a [`Skinning`], its objective
+//! [`Objective`]) or a rig ([`crate::skeleton::rig`]).
 
+pub mod blend;
 pub mod objective;
 pub mod pattern;
 
@@ -31,6 +35,58 @@ const MAX_RESTARTS: usize = 5;
 /// Most L-BFGS iterations of one round before its slots are reconsidered.
 const ROUND: u64 = 25;
 
+/// An objective L-BFGS minimises over one flat (scaled) parameter vector x.
+pub trait Smooth {
+    /// x at the start.
+    fn start_params(&self) -> Vec<f64>;
+    /// f(x) in its two parts and ∇f(x), deterministic for any thread count.
+    fn evaluate(&self, x: &[f64]) -> Evaluation;
+    /// Folds rotation increments into the objective's base rotations and zeroes them in x
+    /// (the model x encodes is unchanged).
+    fn recentre(&mut self, x: &mut [f64]);
+}
+
+/// A model that rounds of L-BFGS refine: it builds its objective (on a fixed slot pattern)
+/// and is rebuilt from any point of it.
+pub trait Refinable: Clone {
+    type Objective<'a>: Smooth;
+    /// The objective around this model.
+    fn objective<'a>(&self, anim: &'a Animation, opts: &FitOptions) -> Result<Self::Objective<'a>>;
+    /// The model x encodes, for `objective` built from `self`.
+    fn at(&self, objective: &Self::Objective<'_>, x: &[f64]) -> Self;
+    /// Its skinning (what is measured and what the slot swaps change).
+    fn skinning(&self) -> &Skinning;
+    fn skinning_mut(&mut self) -> &mut Skinning;
+}
+
+impl Refinable for Skinning {
+    type Objective<'a> = Objective<'a>;
+    fn objective<'a>(&self, anim: &'a Animation, opts: &FitOptions) -> Result<Objective<'a>> {
+        Objective::new(anim, self, opts)
+    }
+    fn at(&self, objective: &Objective<'_>, x: &[f64]) -> Self {
+        objective.skinning(x, &self.weights)
+    }
+    fn skinning(&self) -> &Skinning {
+        self
+    }
+    fn skinning_mut(&mut self) -> &mut Skinning {
+        self
+    }
+}
+
+impl Smooth for Objective<'_> {
+    fn start_params(&self) -> Vec<f64> {
+        Objective::start_params(self)
+    }
+    fn evaluate(&self, x: &[f64]) -> Evaluation {
+        Objective::evaluate(self, x)
+    }
+    fn recentre(&mut self, x: &mut [f64]) {
+        Objective::recentre(self, x)
+    }
+}
+
 /// Refines `start` with L-BFGS (see `LbfgsOptions`). Records iteration 0 (the start) and one
 /// [`Phase::Lbfgs`] record per iteration, measured on the renormalised model; returns the best.
 ///
@@ -46,7 +102,18 @@ pub fn solve(
     opts: &FitOptions,
     record: &mut dyn FnMut(IterationRecord),
 ) -> Result<(Skinning, Stop)> {
-    let first = fit::record(anim, &start, Phase::Lbfgs, 0);
+    refine(anim, start, opts, Phase::Lbfgs, record)
+}
+
+/// [`solve`] for any [`Refinable`] model, its records marked `phase`.
+pub fn refine<M: Refinable>(
+    anim: &Animation,
+    start: M,
+    opts: &FitOptions,
+    phase: Phase,
+    record: &mut dyn FnMut(IterationRecord),
+) -> Result<(M, Stop)> {
+    let first = fit::record(anim, start.skinning(), phase, 0);
     record(first);
     let mut best = (first.sq_error, start);
     let lb = &opts.lbfgs;
@@ -58,9 +125,9 @@ pub fn solve(
         // the error by no more than ftol (the same relative test): the next round then runs
         // L-BFGS to its own ftol test, and a settled swap after a converged round ends the run.
         let mut settled = true;
-        if iteration < lb.max_iterations && pattern::swap_slots(anim, &mut best.1) > 0 {
+        if iteration < lb.max_iterations && pattern::swap_slots(anim, best.1.skinning_mut()) > 0 {
             iteration += 1;
-            let r = fit::record(anim, &best.1, Phase::Lbfgs, iteration as usize);
+            let r = fit::record(anim, best.1.skinning(), phase, iteration as usize);
             let decrease = relative_decrease(best.0, r.sq_error);
             record(IterationRecord {
                 decrease: Some(decrease),
@@ -85,7 +152,7 @@ pub fn solve(
         let left = lb.max_iterations - iteration;
         let budget = if settled { left } else { ROUND.min(left) };
         let before = iteration;
-        converged = round(anim, &round_start, opts, budget, &mut |r, model| {
+        converged = round(anim, &round_start, opts, phase, budget, &mut |r, model| {
             iteration += 1;
             let r = IterationRecord {
                 iteration: iteration as usize,
@@ -111,27 +178,28 @@ fn relative_decrease(a: f64, b: f64) -> f64 {
 ///
 /// The record's squared error is f's data term at the iterate: the error of the model x
 /// encodes, to rounding (the model's weights are renormalised once more).
-fn round(
+fn round<M: Refinable>(
     anim: &Animation,
-    start: &Skinning,
+    start: &M,
     opts: &FitOptions,
+    phase: Phase,
     budget: u64,
-    on_iterate: &mut dyn FnMut(IterationRecord, &dyn Fn() -> Skinning),
+    on_iterate: &mut dyn FnMut(IterationRecord, &dyn Fn() -> M),
 ) -> Result<bool> {
-    let mut objective = Objective::new(anim, start, opts)?;
+    let mut objective = start.objective(anim, opts)?;
     let mut x = objective.start_params();
     let mut done = 0u64;
     let mut restarts = 0;
     loop {
         let left = budget.saturating_sub(done);
-        let mut each = |obj: &Objective, xk: &[f64], step: Step| {
+        let mut each = |obj: &M::Objective<'_>, xk: &[f64], step: Step| {
             done += 1;
             let r = IterationRecord {
                 objective: Some(step.f),
                 decrease: Some(step.decrease),
-                ..IterationRecord::new(anim, step.data, Phase::Lbfgs, 0)
+                ..IterationRecord::new(anim, step.data, phase, 0)
             };
-            on_iterate(r, &|| obj.skinning(xk, &start.weights));
+            on_iterate(r, &|| start.at(obj, xk));
         };
         let end = run_segment(
             &objective,
@@ -174,13 +242,13 @@ enum SegmentEnd {
 
 /// Runs L-BFGS from `x` (updated to every accepted iterate) for at most `budget` iterations,
 /// calling `on_iterate` after each.
-fn run_segment(
-    objective: &Objective,
+fn run_segment<O: Smooth>(
+    objective: &O,
     x: &mut Vec<f64>,
     ftol: f64,
     memory: usize,
     budget: u64,
-    on_iterate: &mut dyn FnMut(&Objective, &[f64], Step),
+    on_iterate: &mut dyn FnMut(&O, &[f64], Step),
 ) -> Result<SegmentEnd> {
     let fail = |e: argmin::core::Error| Error::Solver(format!("L-BFGS: {e}"));
     if budget == 0 {
@@ -239,14 +307,14 @@ fn run_segment(
 /// The objective as argmin sees it. The line search asks for f and then ∇f at the same point,
 /// and L-BFGS asks for ∇f once more at the accepted one: both come from one evaluation, kept
 /// for the last point.
-struct Cached<'o, 'a> {
-    objective: &'o Objective<'a>,
+struct Cached<'o, O> {
+    objective: &'o O,
     /// x and f, ∇f at x of the last evaluation.
     last: Mutex<Option<(Vec<f64>, Evaluation)>>,
 }
 
-impl<'o, 'a> Cached<'o, 'a> {
-    fn new(objective: &'o Objective<'a>) -> Self {
+impl<'o, O: Smooth> Cached<'o, O> {
+    fn new(objective: &'o O) -> Self {
         Self {
             objective,
             last: Mutex::new(None),
@@ -267,7 +335,7 @@ impl<'o, 'a> Cached<'o, 'a> {
     }
 }
 
-impl CostFunction for Cached<'_, '_> {
+impl<O: Smooth> CostFunction for Cached<'_, O> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, x: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
@@ -275,7 +343,7 @@ impl CostFunction for Cached<'_, '_> {
     }
 }
 
-impl Gradient for Cached<'_, '_> {
+impl<O: Smooth> Gradient for Cached<'_, O> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, x: &Vec<f64>) -> std::result::Result<Vec<f64>, argmin::core::Error> {
