@@ -31,9 +31,7 @@ use crate::report::{
 use nalgebra::Vector3;
 use skinfit_core::metrics::{ErrorAccumulator, ErrorReport};
 use skinfit_core::skeleton::{self, RefitOptions};
-use skinfit_core::{
-    BoneModel, Bound, FitOptions, IterationRecord, Phase, Skeleton, Skinning, Target,
-};
+use skinfit_core::{BoneModel, Bound, FitOptions, IterationRecord, Skeleton, Skinning, Target};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -193,11 +191,11 @@ pub fn compress(
                 observer.phase(&format!("finding the skeleton of {}", g.name));
                 let found = skeleton::find(&g.animation, &fitted.skinning);
                 let mut records = Vec::new();
-                let (s, sk, stop) = skeleton::solve(
+                let (s, sk, stops) = skeleton::solve(
                     &g.animation,
                     fitted.skinning,
                     &found,
-                    group_opts.max_influences,
+                    &group_opts,
                     refit,
                     &mut |r| {
                         observer.iteration(&r);
@@ -207,7 +205,7 @@ pub fn compress(
                 .map_err(|e| contextualise(first, e))?;
                 fitted.skinning = s;
                 fitted.history.extend(records);
-                fitted.stops.push((Phase::Skeleton, stop));
+                fitted.stops.extend(stops);
                 Some(sk)
             }
         };

@@ -120,6 +120,7 @@ pub fn phase_name(p: Phase) -> &'static str {
         Phase::Linear => "linear",
         Phase::Lbfgs => "lbfgs",
         Phase::Skeleton => "skeleton",
+        Phase::SkeletonLbfgs => "skeleton-lbfgs",
         Phase::Reduced => "reduced",
     }
 }

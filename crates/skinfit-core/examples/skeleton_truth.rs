@@ -102,7 +102,7 @@ fn main() -> Result<(), Box<dyn Error>> {
         &anim,
         free.clone(),
         &found,
-        opts.max_influences,
+        &opts,
         &skeleton::RefitOptions::default(),
         &mut |_| {},
     )?;

@@ -13,6 +13,8 @@ pub enum Phase {
     Lbfgs,
     /// The constrained re-fit under a joint hierarchy ([`crate::skeleton::solve`]).
     Skeleton,
+    /// L-BFGS on the rig after it ([`crate::skeleton::rig`]).
+    SkeletonLbfgs,
     /// The alternation against a reduced trajectory basis ([`crate::reduced`]).
     Reduced,
 }

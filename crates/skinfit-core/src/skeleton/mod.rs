@@ -16,6 +16,7 @@
 
 pub mod joint;
 pub mod refit;
+pub mod rig;
 pub mod topology;
 
 use crate::skinning::Skinning;

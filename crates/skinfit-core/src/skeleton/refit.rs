@@ -20,16 +20,24 @@
 //! ∂v̂ᵢ/∂j_e = W_ie (R_π(e) − R_e) for every non-root e: one linear least-squares problem of
 //! 3(B − 1) unknowns over all frames, whose normal matrix has blocks
 //! Σᵢ W_ie W_if · Σ_p (R_π(e)ᵖ − R_eᵖ)ᵀ(R_π(f)ᵖ − R_fᵖ). A penalty λ Σ_e ‖j_e − ĵ_e‖² toward the
-//! joints ĵ the topology found, λ = 10⁻⁶ of the matrix's largest diagonal, holds a joint the
-//! motion leaves free (a hinge's along its axis) where the pair's own solve put it. The weights are solved by the
+//! joints ĵ the topology found, λ = 10⁻³ of the matrix's largest diagonal, holds a joint the
+//! motion leaves free or nearly so (a hinge's along its axis) where the pair's own solve put
+//! it, at the seam of the two bones: with 10⁻⁶ the horse's hinges slid along their axes to
+//! half the model's diagonal beside the mesh for a 3 % lower error. The weights are solved by the
 //! free fit's own update ([`crate::weights::update`]): it takes any transforms. Each step
 //! cannot increase the error (up to the weights' K-truncation); the best state is returned.
+//!
+//! The alternation moves one block at a time; L-BFGS on the rig ([`super::rig`]: all of them
+//! together, the joints too, with slot swaps between rounds) then takes the best state on.
 
+use super::rig::Rig;
 use super::Skeleton;
 use crate::animation::Animation;
 use crate::error::{Error, Result};
 use crate::fit::{squared_error, IterationRecord, Phase, Stop};
+use crate::lbfgs;
 use crate::linear::RMS_FLOOR;
+use crate::options::FitOptions;
 use crate::procrustes::rotation_maximising;
 use crate::skinning::Skinning;
 use crate::transform::BoneTransform;
@@ -45,7 +53,10 @@ pub const START_SWEEPS: usize = 6;
 /// lose a little where the K-truncation of the weights bites).
 pub const PATIENCE: usize = 3;
 /// λ of the joint update's penalty toward the found joints, relative to its largest diagonal.
-const JOINT_ANCHOR: f64 = 1e-6;
+pub(super) const JOINT_ANCHOR: f64 = 1e-3;
+
+/// The re-fitted model, its skeleton and how each stage stopped.
+pub type Refitted = (Skinning, Skeleton, Vec<(Phase, Stop)>);
 
 /// When the re-fit stops.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,11 +78,38 @@ impl Default for RefitOptions {
     }
 }
 
-/// Re-fits `start` (any fit with `skeleton.num_bones()` rigid bones, K = `k` influences) under
-/// the joint constraint of `skeleton`, whose joints are refined too, until `opts` says stop (or
-/// the error is below [`RMS_FLOOR`]); `record` sees each iteration. Returns the best
-/// constrained model, its skeleton and why it stopped.
+/// Re-fits `start` (any fit with `skeleton.num_bones()` rigid bones, K = `fit.max_influences`)
+/// under the joint constraint of `skeleton`, whose joints are refined too: the alternation
+/// until `opts` says stop (or the error is below [`RMS_FLOOR`]), then L-BFGS on the rig
+/// ([`super::rig`], the options of `fit.lbfgs`; none with `max_iterations` 0). `record` sees
+/// each iteration. Returns the best constrained model, its skeleton and why each stage
+/// stopped.
 pub fn solve(
+    anim: &Animation,
+    start: Skinning,
+    skeleton: &Skeleton,
+    fit: &FitOptions,
+    opts: &RefitOptions,
+    record: &mut dyn FnMut(IterationRecord),
+) -> Result<Refitted> {
+    let (s, sk, stop) = alternate(anim, start, skeleton, fit.max_influences, opts, record)?;
+    let mut stops = vec![(Phase::Skeleton, stop)];
+    if fit.lbfgs.max_iterations == 0 {
+        return Ok((s, sk, stops));
+    }
+    let rig = Rig {
+        skinning: s,
+        skeleton: sk,
+        anchor: skeleton.joints.clone(),
+    };
+    let (rig, stop) = lbfgs::refine(anim, rig, fit, Phase::SkeletonLbfgs, record)?;
+    stops.push((Phase::SkeletonLbfgs, stop));
+    Ok((rig.skinning, rig.skeleton, stops))
+}
+
+/// The alternation of the module doc from `start`, until `opts` says stop; the best state
+/// and why it stopped.
+fn alternate(
     anim: &Animation,
     start: Skinning,
     skeleton: &Skeleton,
@@ -133,7 +171,7 @@ pub fn solve(
 
 /// Per vertex, W_ib = Σ_{c in the subtree of b} w_ic for every b with W_ib > 0, in the order
 /// of the ancestors of the vertex's bones as met.
-fn subtree_weights(s: &Skinning, sk: &Skeleton) -> Vec<Vec<(usize, f64)>> {
+pub(super) fn subtree_weights(s: &Skinning, sk: &Skeleton) -> Vec<Vec<(usize, f64)>> {
     let nb = s.num_bones;
     (0..s.weights.num_vertices())
         .into_par_iter()
@@ -158,13 +196,18 @@ fn subtree_weights(s: &Skinning, sk: &Skeleton) -> Vec<Vec<(usize, f64)>> {
 
 /// The levers of each bone: bone b's (vertex, u_ib) pairs, vertices increasing, and
 /// S_b = Σᵢ u_ib u_ibᵀ.
-struct Levers {
+pub(super) struct Levers {
     lists: Vec<Vec<(u32, Vector3<f64>)>>,
-    second: Vec<Matrix3<f64>>,
+    pub second: Vec<Matrix3<f64>>,
 }
 
 impl Levers {
-    fn new(anim: &Animation, s: &Skinning, sk: &Skeleton, sub: &[Vec<(usize, f64)>]) -> Self {
+    pub(super) fn new(
+        anim: &Animation,
+        s: &Skinning,
+        sk: &Skeleton,
+        sub: &[Vec<(usize, f64)>],
+    ) -> Self {
         let nb = s.num_bones;
         let mut lists = vec![Vec::new(); nb];
         let mut second = vec![Matrix3::zeros(); nb];

@@ -3,7 +3,7 @@
 
 use super::*;
 use crate::animation::Animation;
-use crate::fit::fit;
+use crate::fit::{fit, Phase};
 use crate::metrics::compare;
 use crate::options::{FitOptions, Method};
 use crate::skinning::Weights;
@@ -219,7 +219,7 @@ fn a_generated_hierarchy_is_found_again() {
         &truth.anim,
         free.clone(),
         &found,
-        3,
+        &opts,
         &RefitOptions::default(),
         &mut |_| {},
     )
@@ -276,7 +276,7 @@ fn constrained_fit_keeps_local_translations_constant() {
         &truth.anim,
         free,
         &found,
-        3,
+        &opts,
         &RefitOptions::default(),
         &mut |_| {},
     )
@@ -350,25 +350,19 @@ fn rotation_free_axis_turns_keep_unit_quaternions() {
         Vector3::new(1.0, 0.0, 0.0),
     ];
     let truth = rig(&parents, &dirs, 12, 2, 4);
-    let free = fit(
-        &truth.anim,
-        &FitOptions {
-            bones: 3,
-            max_influences: 2,
-            method: Method::Linear,
-            ..FitOptions::default()
-        },
-        None,
-        &|_| {},
-    )
-    .unwrap()
-    .skinning;
+    let opts = FitOptions {
+        bones: 3,
+        max_influences: 2,
+        method: Method::Linear,
+        ..FitOptions::default()
+    };
+    let free = fit(&truth.anim, &opts, None, &|_| {}).unwrap().skinning;
     let sk = find(&truth.anim, &free);
     let (s, _, _) = solve(
         &truth.anim,
         free,
         &sk,
-        2,
+        &opts,
         &RefitOptions::default(),
         &mut |_| {},
     )
@@ -376,4 +370,105 @@ fn rotation_free_axis_turns_keep_unit_quaternions() {
     for t in &s.transforms {
         assert!((t.m.transpose() * t.m - Matrix3::identity()).norm() < 1e-9);
     }
+}
+
+/// Largest |∇f − central difference| of the rig objective over its parameters from `from` on,
+/// relative to ‖∇f‖∞, at `x`.
+fn rig_gradient_error(obj: &rig::RigObjective, x: &[f64], from: usize) -> f64 {
+    use crate::lbfgs::Smooth;
+    let g = obj.evaluate(x).gradient;
+    let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(gmax > 1e-3, "degenerate test: gradient {gmax}");
+    let mut xp = x.to_vec();
+    let mut worst = 0.0f64;
+    for j in from..x.len() {
+        let h = 1e-5 * x[j].abs().max(1.0);
+        xp[j] = x[j] + h;
+        let fp = obj.cost(&xp);
+        xp[j] = x[j] - h;
+        let fm = obj.cost(&xp);
+        xp[j] = x[j];
+        worst = worst.max((g[j] - (fp - fm) / (2.0 * h)).abs() / gmax);
+    }
+    worst
+}
+
+#[test]
+fn rig_gradient_matches_central_differences() {
+    use crate::lbfgs::Smooth;
+    // a chain with a branch, a rough free fit projected onto its found tree
+    let parents = [None, Some(0), Some(1), Some(1)];
+    let dirs = [
+        Vector3::new(0.0, 1.0, 0.0),
+        Vector3::new(0.2, 0.8, 0.0),
+        Vector3::new(0.0, 0.6, 0.5),
+        Vector3::new(0.7, 0.1, 0.0),
+    ];
+    let truth = rig(&parents, &dirs, 3, 2, 6);
+    let opts = FitOptions {
+        bones: 4,
+        max_influences: 2,
+        method: Method::Linear,
+        iterations: 3,
+        ..FitOptions::default()
+    };
+    let mut s = fit(&truth.anim, &opts, None, &|_| {}).unwrap().skinning;
+    let skeleton = find(&truth.anim, &s);
+    skeleton.constrain(&mut s);
+    let anchor = skeleton.joints.iter().map(|j| j.add_scalar(0.1)).collect();
+    let start = rig::Rig {
+        skinning: s,
+        skeleton,
+        anchor,
+    };
+    let obj = rig::RigObjective::new(&truth.anim, &start, &opts).unwrap();
+    let x0 = obj.start_params();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let x: Vec<f64> = x0.iter().map(|v| v + rng.gen_range(-0.3..0.3)).collect();
+    // at the start (ω = 0) the rig's own parameters (the seeded weight slots are too stiff
+    // there for a central difference; the weights' gradient is the free objective's), and
+    // all of them at a random point
+    let e0 = rig_gradient_error(&obj, &x0, obj.num_weight_params());
+    let e1 = rig_gradient_error(&obj, &x, 0);
+    assert!(e0 <= 1e-6 && e1 <= 1e-6, "gradient errors {e0:e}, {e1:e}");
+    // every point is a rig: the joint constraint holds exactly
+    let moved = obj.rig(&x, &start);
+    assert!(moved.skeleton.violation(&moved.skinning) < 1e-9);
+    assert_eq!(moved.skeleton.parents, start.skeleton.parents);
+}
+
+#[test]
+fn lbfgs_on_the_rig_lowers_the_error_of_the_alternation() {
+    let truth = branching(8);
+    let opts = FitOptions {
+        bones: truth.parents.len(),
+        max_influences: 3,
+        method: Method::Linear,
+        iterations: 10,
+        ..FitOptions::default()
+    };
+    let free = fit(&truth.anim, &opts, None, &|_| {}).unwrap().skinning;
+    let found = find(&truth.anim, &free);
+    let refit = RefitOptions {
+        iterations: 5,
+        ..RefitOptions::default()
+    };
+    let run = |lbfgs_iterations| {
+        let mut o = opts.clone();
+        o.lbfgs.max_iterations = lbfgs_iterations;
+        solve(&truth.anim, free.clone(), &found, &o, &refit, &mut |_| {}).unwrap()
+    };
+    let (alone, _, stops) = run(0);
+    assert_eq!(stops.len(), 1);
+    let (both, sk, stops) = run(200);
+    assert_eq!(stops[1].0, Phase::SkeletonLbfgs);
+    let (ea, eb) = (
+        erms_diag(&truth.anim, &alone),
+        erms_diag(&truth.anim, &both),
+    );
+    assert!(
+        eb < 0.8 * ea,
+        "E_RMS/diag {ea} after the alternation, {eb} after L-BFGS"
+    );
+    assert!(sk.violation(&both) < 1e-9 * truth.anim.rest_diagonal());
 }
