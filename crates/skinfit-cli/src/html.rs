@@ -27,6 +27,7 @@ pub fn page(report: &Report, detail: &ErrorReport, mesh: &Mesh, options: &str) -
         w = WIDTH as usize + 40
     );
     summary_table(&mut h, report);
+    skeleton_section(&mut h, report);
     search_section(&mut h, report);
     mesh_section(&mut h, mesh);
     let worst = argmax(&detail.frame_rms);
@@ -52,6 +53,37 @@ pub fn page(report: &Report, detail: &ErrorReport, mesh: &Mesh, options: &str) -
         escape(options)
     );
     h
+}
+
+/// `--skeleton`: each group's tree, joint by joint (its parent, the bone length from the
+/// parent's joint, the rest joint).
+fn skeleton_section(h: &mut String, r: &Report) {
+    for g in &r.groups {
+        let Some(sk) = &g.skeleton else { continue };
+        let _ = write!(
+            h,
+            "<h2>Skeleton of {}</h2>\n<p>Root joint {}; {} pruned. Each joint hangs from its parent at a fixed \
+             length; only rotations animate below the root.</p>\n<table>\n\
+             <tr><th>joint</th><th>parent</th><th>bone length</th><th>rest position</th></tr>\n",
+            escape(&g.name),
+            sk.root,
+            sk.pruned
+        );
+        for (b, (p, len)) in sk.parents.iter().zip(&sk.bone_lengths).enumerate() {
+            let j = sk.joints[b];
+            let _ = writeln!(
+                h,
+                "<tr><td class=\"n\">{b}</td><td class=\"n\">{}</td><td class=\"n\">{}</td>\
+                 <td class=\"n\">{:.4}, {:.4}, {:.4}</td></tr>",
+                p.map_or("–".to_string(), |p| p.to_string()),
+                len.map_or("–".to_string(), |l| format!("{l:.4}")),
+                j[0],
+                j[1],
+                j[2]
+            );
+        }
+        h.push_str("</table>\n");
+    }
 }
 
 /// The error–bandwidth curve of each searched skeleton, against B and against bit/s.
@@ -193,10 +225,15 @@ fn bandwidth(h: &mut String, r: &Report) {
             tx = 166.0 + w
         )
     };
+    let what = if r.groups.iter().any(|g| g.skeleton.is_some()) {
+        "as a rig (7 for the root, 4 a joint below it)"
+    } else {
+        "as bone matrices (12B)"
+    };
     let _ = write!(
         h,
         "<h2>Bandwidth at 24 fps, 64-bit numbers</h2>\n<p>{} numbers a frame as vertex positions (3N) against {} \
-         as bone matrices (12B): {:.1}× less.</p>\n<svg width=\"{WIDTH}\" height=\"70\" role=\"img\">{}{}</svg>\n",
+         {what}: {:.1}× less.</p>\n<svg width=\"{WIDTH}\" height=\"70\" role=\"img\">{}{}</svg>\n",
         b.mesh_floats_per_frame,
         b.skin_floats_per_frame,
         b.ratio,

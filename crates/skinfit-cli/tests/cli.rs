@@ -282,6 +282,7 @@ fn skeleton_writes_a_rig_with_rotation_tracks_below_one_root() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("rig.glb");
     let json = dir.path().join("rig.json");
+    let html = dir.path().join("rig.html");
     let input = samples().join("dembones-bone.glb");
     let r = skinfit(&[
         "compress",
@@ -292,8 +293,12 @@ fn skeleton_writes_a_rig_with_rotation_tracks_below_one_root() {
         "--skeleton",
         "--skeleton-iterations",
         "20",
+        "--lbfgs-iterations",
+        "30",
         "--report",
         s(&json),
+        "--report-html",
+        s(&html),
         "-q",
     ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
@@ -302,6 +307,30 @@ fn skeleton_writes_a_rig_with_rotation_tracks_below_one_root() {
     let parents = sk["parents"].as_array().unwrap();
     assert_eq!(parents.len(), 6);
     assert_eq!(parents.iter().filter(|p| p.is_null()).count(), 1);
+    // the alternation, then L-BFGS on the rig
+    let phases: Vec<&str> = rep["groups"][0]["stopped"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["phase"].as_str().unwrap())
+        .collect();
+    assert!(
+        phases.ends_with(&["skeleton", "skeleton-lbfgs"]),
+        "{phases:?}"
+    );
+    // the HTML report shows the tree: a row per joint with its parent and bone length
+    let page = std::fs::read_to_string(&html).unwrap();
+    assert!(page.contains("<h2>Skeleton of"), "no skeleton section");
+    for (b, p) in parents.iter().enumerate() {
+        let row = match p.as_u64() {
+            Some(p) => format!(
+                "<td class=\"n\">{b}</td><td class=\"n\">{p}</td><td class=\"n\">{:.4}</td>",
+                sk["bone_lengths"][b].as_f64().unwrap()
+            ),
+            None => format!("<td class=\"n\">{b}</td><td class=\"n\">–</td><td class=\"n\">–</td>"),
+        };
+        assert!(page.contains(&row), "no row {row}");
+    }
     assert_eq!(rep["bandwidth"]["skin_floats_per_frame"], 7 + 4 * 5);
     // the file plays the constrained model: its error is the fit's, up to f32 rounding
     let (written, fitted) = (
