@@ -8,8 +8,9 @@ with a parent (P_j = R_j L_j for a root), L_j the pose bone's local loc/rot/scal
 file moves it by Σ_j w_j S_j with S_j = G_j IBM_j. So P_j = S_j R_j, and
 L_j = (R_parent⁻¹ R_j)⁻¹ P_parent⁻¹ P_j (L_j = R_j⁻¹ P_j for a root), whatever R_j is.
 R_j is the joint's bind pose inv(IBM_j) without scale, so that a bone sits where its joint does.
-A joint with one child on its +Y axis (a `--skeleton` rig turns +Y toward the children) gets
-its tail on the child's head and the child is connected; other bones get a tenth of the diagonal.
+A joint with a child on its +Y axis (a `--skeleton` rig turns +Y toward its main child) gets
+its tail on that child's head and that child is connected (a bone has one tail: its other
+children hang free); other bones get a tenth of the diagonal.
 """
 
 import bpy
@@ -56,14 +57,14 @@ def _edit_bones(context, armature_object, skinned, bone_length):
         rests = [_rest_matrix(ibm) for ibm in skinned.inverse_bind]
         parents = skinned.joint_parents
         lengths = [bone_length] * len(rests)
-        child_of = {}  # a joint with one child that sits on its +Y axis: the child is connected
+        child_of = {}  # the first child of a joint that sits on its +Y axis: it is connected
         for j, rest in enumerate(rests):
-            children = [c for c, p in enumerate(parents) if p == j]
-            if len(children) == 1:
-                offset = rest.inverted() @ rests[children[0]].translation
+            for c in (c for c, p in enumerate(parents) if p == j):
+                offset = rest.inverted() @ rests[c].translation
                 if offset.y > 1e-6 * bone_length and offset.xz.length <= 1e-4 * offset.y:
                     lengths[j] = offset.y
-                    child_of[j] = children[0]
+                    child_of[j] = c
+                    break
         edit = []
         for name, rest, length in zip(skinned.joint_names, rests, lengths):
             bone = bones.new(name)

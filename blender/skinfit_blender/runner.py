@@ -13,7 +13,7 @@ import shutil
 import subprocess
 import threading
 
-_ITERATION = re.compile(r"^skinfit:\s+(reduced|linear|lbfgs|skeleton)\s+iteration\s+(\d+):.*ERMS\s+([0-9.eE+-]+)")
+_ITERATION = re.compile(r"^skinfit:\s+(reduced|linear|lbfgs|skeleton|skeleton-lbfgs)\s+iteration\s+(\d+):.*ERMS\s+([0-9.eE+-]+)")
 
 
 # skinfit's default cap of the --skeleton re-fit (--skeleton-iterations)
@@ -94,13 +94,15 @@ class Job:
             "linear": options["iterations"],
             "lbfgs": options["lbfgs_iterations"],
             "skeleton": SKELETON_ITERATIONS,
+            "skeleton-lbfgs": options["lbfgs_iterations"],
         }
         self._budget = budget
         self._phases = ["linear", "lbfgs"] if options["method"] == "both" else [options["method"]]
         if options["method"] in ("both", "reduced") and options["smooth"] > 0:
             self._phases = ["linear"]  # --smooth is linear only: skinfit skips L-BFGS
         if options["skeleton"]:
-            self._phases = [p for p in self._phases if p != "lbfgs"] + ["skeleton"]
+            # the re-fit's alternation, then L-BFGS on the rig (--lbfgs-iterations, 0: none)
+            self._phases = [p for p in self._phases if p != "lbfgs"] + ["skeleton", "skeleton-lbfgs"]
         self.stdout, self.stderr = [], []
         self.phase, self.iteration, self.erms = None, 0, None
         try:

@@ -114,26 +114,27 @@ def convert_and_check(obj, bones=None, **options):
 
 
 def skeleton_check(conv):
-    """A `--skeleton` result: one root, every other bone a child, and each bone whose only
-    child's joint lies on its +Y axis (the file's rest frames turn +Y toward the children) has
-    its tail on that joint with the child connected."""
+    """A `--skeleton` result: one root, every other bone a child, and each bone with a child
+    whose joint lies on its +Y axis (the file's rest frames turn +Y toward the main child) has
+    its tail on that joint with that child connected, and no other child connected."""
     bones = conv.parent.data.bones
     roots = [b for b in bones if b.parent is None]
     check(len(roots) == 1, f"{conv.name}: the skeleton has one root ({len(roots)})")
     size = max(conv.dimensions)
     connected = 0
     for b in bones:
-        if len(b.children) != 1:
-            continue
-        child = b.children[0]
-        offset = b.matrix_local.inverted() @ child.matrix_local.translation
-        on_axis = offset.y > 0 and offset.xz.length <= 1e-4 * offset.y
-        if on_axis:
-            connected += 1
-            gap = (b.tail_local - child.head_local).length
-            check(child.use_connect and gap <= 1e-5 * size, f"{child.name}: connected to {b.name}")
-        else:
-            check(not child.use_connect, f"{child.name}: off {b.name}'s axis, not connected")
+        on_axis = []
+        for child in b.children:
+            offset = b.matrix_local.inverted() @ child.matrix_local.translation
+            if offset.y > 0 and offset.xz.length <= 1e-4 * offset.y:
+                on_axis.append(child.name)
+        for child in b.children:
+            if on_axis and child.name == on_axis[0]:
+                connected += 1
+                gap = (b.tail_local - child.head_local).length
+                check(child.use_connect and gap <= 1e-5 * size, f"{child.name}: connected to {b.name}")
+            else:
+                check(not child.use_connect, f"{child.name}: off {b.name}'s axis, not connected")
     print(f"{conv.name}: {len(bones)} bones, {connected} connected to their parent")
     check(connected >= 1, f"{conv.name}: the chain has connected bones")
 

@@ -104,9 +104,9 @@ impl SkeletonPose {
     }
 
     /// The rig of a fit under the joint constraint of `sk` (rigid bones). Joint b's rest
-    /// frame W_b = (B_b, j_b) turns its +Y axis toward its children (the mean of their joints;
-    /// a leaf continues its parent's direction), so that viewers which draw a bone along +Y
-    /// (Blender) draw it from joint to child joint. With N_bᵖ = T_bᵖ ∘ W_b the animated node
+    /// frame W_b = (B_b, j_b) turns its +Y axis toward its main child's joint (see
+    /// `bone_axes`; a leaf continues its parent's direction), so that viewers which draw a
+    /// bone along +Y (Blender) draw it from joint to child joint. With N_bᵖ = T_bᵖ ∘ W_b the animated node
     /// (N_bᵖ·IBM_b = T_bᵖ, IBM_b = W_b⁻¹), the local transform N_π(b)ᵖ⁻¹ N_bᵖ has the constant
     /// translation B_π(b)ᵀ(j_b − j_π(b)) and the rotation B_π(b)ᵀ R_π(b)ᵖᵀ R_bᵖ B_b; the root's
     /// is (R_rᵖ B_r, T_rᵖ j_r).
@@ -215,22 +215,29 @@ impl SkeletonPose {
     }
 }
 
-/// B_b, the rest orientation of each joint of a rig: +Y toward the mean of its children's
-/// joints, or for a leaf along its parent's joint → its own; the identity where neither exists.
+/// B_b, the rest orientation of each joint of a rig: +Y toward its main child's joint (the
+/// child heading the most bones, ties: the lower index — a spine rather than a limb), or for a
+/// leaf along its parent's joint → its own; the identity where neither exists. A bone drawn
+/// along +Y (Blender) then ends on one child's joint, which can be connected to it; a bone
+/// has one tail, so its other children cannot.
 fn bone_axes(sk: &Skeleton) -> Vec<UnitQuaternion<f64>> {
     let children = sk.children();
+    let mut size = vec![1usize; sk.num_bones()];
+    for &b in sk.order().iter().rev() {
+        if let Some(q) = sk.parents[b] {
+            size[q] += size[b];
+        }
+    }
     (0..sk.num_bones())
         .map(|b| {
             let j = sk.joints[b];
-            let toward = if children[b].is_empty() {
-                sk.parents[b].map(|q| j - sk.joints[q])
-            } else {
-                let mean = children[b]
-                    .iter()
-                    .map(|&c| sk.joints[c])
-                    .sum::<Vector3<f64>>()
-                    / children[b].len() as f64;
-                Some(mean - j)
+            let main = children[b]
+                .iter()
+                .copied()
+                .max_by(|&x, &y| size[x].cmp(&size[y]).then(y.cmp(&x)));
+            let toward = match main {
+                None => sk.parents[b].map(|q| j - sk.joints[q]),
+                Some(c) => Some(sk.joints[c] - j),
             };
             toward
                 .filter(|d| d.norm() > 0.0)
