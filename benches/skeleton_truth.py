@@ -7,7 +7,8 @@ bones named by the true bone whose weights overlap theirs most, a one-to-one ass
 joint lie within 1 % of the rest diagonal of the true joint (the head of the edge's child) and
 the constrained fit reach E_RMS_r = 1000·RMS/(½·diag) ≤ 0.5.
 
-    $PY benches/skeleton_truth.py [--tools ../shared/tools] [--out /tmp/skeleton_truth]
+    $PY benches/skeleton_truth.py [--tools ../shared/tools] [--out /tmp/skeleton_truth] \
+        [--iterations N] [--lbfgs-iterations N] [--method reduced|linear|lbfgs|both]
 """
 
 import argparse
@@ -33,7 +34,8 @@ def main():
     ap.add_argument("--out", default="/tmp/skeleton_truth")
     ap.add_argument("--bin", default="target/release/examples/skeleton_truth")
     ap.add_argument("--iterations", type=int, default=30, help="linear iterations (free fit and re-fit)")
-    ap.add_argument("--lbfgs-iterations", type=int, default=300)
+    ap.add_argument("--lbfgs-iterations", type=int, default=300, help="L-BFGS iterations (free fit and re-fit)")
+    ap.add_argument("--method", default="reduced", help="the free fit's method (reduced, linear, lbfgs, both)")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     ok = True
@@ -46,7 +48,7 @@ def main():
                        check=True, stdout=subprocess.DEVNULL)
         truth = np.load(prefix + ".npz")
         out = subprocess.run([a.bin, prefix + ".pc2", prefix + ".obj", str(nb), "4",
-                              str(a.iterations), str(a.lbfgs_iterations)],
+                              str(a.iterations), str(a.lbfgs_iterations), a.method],
                              check=True, capture_output=True, text=True).stdout
         with open(prefix + ".skeleton.json", "w") as fh:
             fh.write(out)

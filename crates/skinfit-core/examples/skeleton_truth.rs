@@ -2,11 +2,14 @@
 //! `benches/skeleton_truth.py`, which checks it against a generator's true rig.
 //!
 //!     cargo run --release -p skinfit-core --example skeleton_truth -- ANIM.pc2 MESH.obj B K \
-//!         [LINEAR_ITERATIONS LBFGS_ITERATIONS]
+//!         [LINEAR_ITERATIONS LBFGS_ITERATIONS [METHOD]]
+//!
+//! METHOD (the free fit's: reduced, linear, lbfgs, both) defaults to the library's default;
+//! LBFGS_ITERATIONS also caps the L-BFGS stage of the re-fit.
 
 use nalgebra::Vector3;
 use skinfit_core::metrics::compare;
-use skinfit_core::{fit, skeleton, Animation, FitOptions, Skinning};
+use skinfit_core::{fit, skeleton, Animation, FitOptions, Method, Skinning};
 use std::error::Error;
 
 type Positions = Vec<[f32; 3]>;
@@ -69,9 +72,9 @@ fn erms_diag(anim: &Animation, s: &Skinning) -> f64 {
 
 fn main() -> Result<(), Box<dyn Error>> {
     let args: Vec<String> = std::env::args().collect();
-    if args.len() != 5 && args.len() != 7 {
+    if ![5, 7, 8].contains(&args.len()) {
         return Err("usage: skeleton_truth ANIM.pc2 MESH.obj BONES INFLUENCES \
-                    [LINEAR_ITERATIONS LBFGS_ITERATIONS]"
+                    [LINEAR_ITERATIONS LBFGS_ITERATIONS [METHOD]]"
             .into());
     }
     let (frames, n) = read_pc2(&args[1])?;
@@ -92,9 +95,18 @@ fn main() -> Result<(), Box<dyn Error>> {
         max_influences: args[4].parse()?,
         ..FitOptions::default()
     };
-    if args.len() == 7 {
+    if args.len() >= 7 {
         opts.iterations = args[5].parse()?;
         opts.lbfgs.max_iterations = args[6].parse()?;
+    }
+    if let Some(method) = args.get(7) {
+        opts.method = match method.as_str() {
+            "reduced" => Method::Reduced,
+            "linear" => Method::Linear,
+            "lbfgs" => Method::Lbfgs,
+            "both" => Method::Both,
+            other => return Err(format!("unknown method {other}").into()),
+        };
     }
     let free = fit(&anim, &opts, None, &|_| {})?.skinning;
     let found = skeleton::find(&anim, &free);

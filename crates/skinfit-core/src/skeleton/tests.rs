@@ -472,3 +472,39 @@ fn lbfgs_on_the_rig_lowers_the_error_of_the_alternation() {
     );
     assert!(sk.violation(&both) < 1e-9 * truth.anim.rest_diagonal());
 }
+
+#[test]
+fn the_rig_refit_is_the_same_on_one_or_two_threads() {
+    let truth = branching(9);
+    let mut opts = FitOptions {
+        bones: truth.parents.len(),
+        max_influences: 3,
+        method: Method::Linear,
+        iterations: 5,
+        ..FitOptions::default()
+    };
+    opts.lbfgs.max_iterations = 20;
+    let refit = RefitOptions {
+        iterations: 3,
+        ..RefitOptions::default()
+    };
+    let run = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let free = fit(&truth.anim, &opts, None, &|_| {}).unwrap().skinning;
+                let found = find(&truth.anim, &free);
+                let mut history = Vec::new();
+                let out = solve(&truth.anim, free, &found, &opts, &refit, &mut |r| {
+                    history.push(r)
+                })
+                .unwrap();
+                (out, history)
+            })
+    };
+    let (a, b) = (run(1), run(2));
+    assert!(a.1.iter().any(|r| r.phase == Phase::SkeletonLbfgs));
+    assert_eq!(a, b);
+}
