@@ -164,7 +164,8 @@ pub struct CompressArgs {
     /// λ of the L-BFGS affinity penalty λ Σᵢ (Σ_b w_ib − 1)².
     #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().lambda, value_parser = real(LbfgsOptions::LAMBDA_RANGE))]
     pub lambda: f64,
-    /// Most L-BFGS iterations.
+    /// Most L-BFGS iterations (of the method, and of --skeleton's L-BFGS stage on the rig; 0
+    /// skips that stage).
     #[arg(long, default_value_t = LbfgsOptions::default().max_iterations)]
     pub lbfgs_iterations: u64,
     /// Weight smoothness over mesh neighbours (0 = off).
