@@ -1,8 +1,9 @@
 """Renders a skinned glTF's rig inside its mesh with Blender (Cycles, CPU, headless): the mesh
 half transparent, a red stick from each joint to each child joint and a sphere on every joint,
-posed at one keyframe.
+posed at one keyframe, seen from the side (along the thinner horizontal axis) or from the top
+(which shows whether the joints also lie inside the body across it).
 
-    blender -b --factory-startup --python benches/blender_render_rig.py -- IN.glb OUT.png [KEY]
+    blender -b --factory-startup --python benches/blender_render_rig.py -- IN.glb OUT.png [KEY [side|top]]
 """
 
 import math
@@ -33,6 +34,7 @@ def main():
     argv = sys.argv[sys.argv.index("--") + 1:]
     glb, png = argv[0], argv[1]
     key = int(argv[2]) if len(argv) > 2 else 10
+    view = argv[3] if len(argv) > 3 else "side"
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.import_scene.gltf(filepath=glb, bone_heuristic="TEMPERANCE")
     scene = bpy.context.scene
@@ -70,15 +72,20 @@ def main():
             cyl.rotation_mode = "QUATERNION"
             cyl.rotation_quaternion = Vector((0, 0, 1)).rotation_difference(d)
             cyl.data.materials.append(bone_mat)
-    # an orthographic side view: looking along the thinner horizontal axis
+    # orthographic: from the side, looking along the thinner horizontal axis, or from above
+    # with the longer horizontal axis across the picture
     centre = (lo + hi) / 2
     cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
     scene.collection.objects.link(cam)
     cam.data.type = "ORTHO"
     along_x = hi.x - lo.x < hi.y - lo.y
     width = hi.y - lo.y if along_x else hi.x - lo.x
-    cam.data.ortho_scale = 1.1 * max(width, hi.z - lo.z)
-    if along_x:
+    height = hi.z - lo.z if view == "side" else (hi.x - lo.x if along_x else hi.y - lo.y)
+    cam.data.ortho_scale = 1.1 * max(width, height)
+    if view == "top":
+        cam.location = centre + Vector((0, 0, 2 * size))
+        cam.rotation_euler = (0, 0, math.pi / 2 if along_x else 0)
+    elif along_x:
         cam.location = centre + Vector((2 * size, 0, 0))
         cam.rotation_euler = (math.pi / 2, 0, math.pi / 2)
     else:
@@ -98,7 +105,7 @@ def main():
     scene.cycles.samples = 8
     scene.cycles.use_denoising = False
     scene.render.resolution_x = 800
-    scene.render.resolution_y = int(800 * min(1.0, (hi.z - lo.z) / max(width, 1e-9))) + 40
+    scene.render.resolution_y = int(800 * min(1.0, height / max(width, 1e-9))) + 40
     scene.render.filepath = png
     bpy.ops.render.render(write_still=True)
 
