@@ -9,18 +9,23 @@
 //!
 //! a 3×3 linear system (Σ D_pᵀD_p + λI) x = λ x₀ − Σ D_pᵀ d_p. Where the relative motion leaves
 //! x undetermined — a hinge turns about a line, bones that do not turn relative to each other
-//! leave every point alike — or barely fixes it (a nearly planar turn slides the joint along
-//! the axis with the noise), the ridge λ = 10⁻³·tr(Σ D_pᵀD_p)/3 + tiny puts the joint at the
-//! point of that set nearest the prior x₀ (the seam between the bones); where the motion fixes
-//! x it moves the answer by a relative 10⁻³. A small relative *translation* looks like a turn
-//! about a far point; so the joint is also kept within `reach` of the prior (a trust region:
-//! λ is raised, by bisection on log λ, until ‖x − x₀‖ = reach).
+//! leave every point alike — or barely fixes it (a nearly planar turn, as a galloping leg's,
+//! slides the joint along the axis with the noise, out of the body), x keeps the prior's
+//! coordinate x₀ (the seam between the bones): with Σ D_pᵀD_p = Q diag(ℓ) Qᵀ, the directions
+//! with ℓ_k < 10⁻² ℓ_max (a wobble of the axis below a tenth of the turn) are left out of the
+//! solve, so the joint lies on the hinge's axis where it passes nearest the seam. In the others
+//! the ridge λ = 10⁻³·tr(Σ D_pᵀD_p)/3 + tiny moves the answer by a relative 10⁻³. A small
+//! relative *translation* looks like a turn about a far point; so the joint is also kept
+//! within `reach` of the prior (a trust region: λ is raised, by bisection on log λ, until
+//! ‖x − x₀‖ = reach).
 
 use crate::skinning::Skinning;
 use nalgebra::{Matrix3, Vector3};
 
 /// Relative size of the ridge toward the prior.
 const RIDGE: f64 = 1e-3;
+/// Directions whose curvature is below this share of the largest are left at the prior.
+const FLAT: f64 = 1e-2;
 
 /// The joint of a pair of bones and how well it explains their motion.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -50,10 +55,18 @@ pub fn solve(s: &Skinning, a: usize, b: usize, prior: &Vector3<f64>, reach: f64)
         atd += d.transpose() * dd;
         cos_sum += 1.0 - d.norm_squared() / 4.0;
     }
+    // y = −Σ_k q_k (q_kᵀ Σ Dᵀd′) / (ℓ_k + λ) over the directions the motion fixes
+    let eig = ata.symmetric_eigen();
+    let top = eig.eigenvalues.max();
     let step = |lambda: f64| {
-        (ata + Matrix3::identity() * lambda)
-            .try_inverse()
-            .map_or(Vector3::zeros(), |inv| -(inv * atd))
+        let mut y = Vector3::zeros();
+        for k in 0..3 {
+            let (l, q) = (eig.eigenvalues[k], eig.eigenvectors.column(k));
+            if l >= FLAT * top && l + lambda > 0.0 {
+                y -= q * (q.dot(&atd) / (l + lambda));
+            }
+        }
+        y
     };
     let mut lambda = RIDGE * ata.trace() / 3.0 + f64::MIN_POSITIVE.sqrt();
     let mut y = step(lambda);

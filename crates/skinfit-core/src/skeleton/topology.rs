@@ -1,7 +1,8 @@
 //! Which bone hangs from which: a minimum spanning tree over bone pairs.
 //!
 //! Every pair (a, b) gets its joint ([`super::joint::solve`], prior: the seam between the two
-//! bones, reach: the distance between their centroids) and the cost
+//! bones; reach: the seam's RMS radius, at most the distance between their centroids, so that
+//! the joint stays within the body's cross-section where the two bones meet) and the cost
 //!
 //! ```text
 //! c_ab = gap_ab + μ·θ_ab·diag
@@ -46,7 +47,8 @@ pub fn find(anim: &Animation, s: &Skinning) -> Skeleton {
     let joints: Vec<PairJoint> = pairs
         .par_iter()
         .map(|&(a, b)| {
-            let reach = (moments.centroid(a) - moments.centroid(b)).norm();
+            let apart = (moments.centroid(a) - moments.centroid(b)).norm();
+            let reach = moments.seam_radius(a, b).map_or(apart, |r| r.min(apart));
             joint::solve(s, a, b, &moments.seam(a, b), reach)
         })
         .collect();
@@ -164,8 +166,8 @@ struct BoneMoments<'a> {
     mass: Vec<f64>,
     /// Σᵢ w_ib vᵢ
     first: Vec<Vector3<f64>>,
-    /// (Σᵢ min(w_ia, w_ib) vᵢ, Σᵢ min(w_ia, w_ib)) at a·B + b, a < b
-    seams: Vec<(Vector3<f64>, f64)>,
+    /// (Σᵢ mᵢ vᵢ, Σᵢ mᵢ, Σᵢ mᵢ ‖vᵢ‖²), mᵢ = min(w_ia, w_ib), at a·B + b, a < b
+    seams: Vec<(Vector3<f64>, f64, f64)>,
 }
 
 impl<'a> BoneMoments<'a> {
@@ -173,7 +175,7 @@ impl<'a> BoneMoments<'a> {
         let nb = s.num_bones;
         let mut mass = vec![0.0; nb];
         let mut first = vec![Vector3::zeros(); nb];
-        let mut seams = vec![(Vector3::zeros(), 0.0); nb * nb];
+        let mut seams = vec![(Vector3::zeros(), 0.0, 0.0); nb * nb];
         for (i, v) in anim.rest.iter().enumerate() {
             let slots: Vec<(usize, f64)> = s.weights.vertex(i).filter(|x| x.1 > 0.0).collect();
             for (x, &(a, wa)) in slots.iter().enumerate() {
@@ -184,6 +186,7 @@ impl<'a> BoneMoments<'a> {
                     let seam = &mut seams[a.min(b) * nb + a.max(b)];
                     seam.0 += m * v;
                     seam.1 += m;
+                    seam.2 += m * v.norm_squared();
                 }
             }
         }
@@ -210,9 +213,16 @@ impl<'a> BoneMoments<'a> {
     /// midpoint of their centroids when no vertex has weight on both.
     fn seam(&self, a: usize, b: usize) -> Vector3<f64> {
         match self.seams[a * self.nb + b] {
-            (sum, mass) if mass > 0.0 => sum / mass,
+            (sum, mass, _) if mass > 0.0 => sum / mass,
             _ => 0.5 * (self.centroid(a) + self.centroid(b)),
         }
+    }
+
+    /// √(Σᵢ mᵢ ‖vᵢ − s‖² / Σᵢ mᵢ), the RMS distance of the seam's vertices from its centre s
+    /// (a ring round a limb: its radius); `None` when no vertex has weight on both.
+    fn seam_radius(&self, a: usize, b: usize) -> Option<f64> {
+        let (sum, mass, sq) = self.seams[a * self.nb + b];
+        (mass > 0.0).then(|| (sq / mass - (sum / mass).norm_squared()).max(0.0).sqrt())
     }
 }
 
