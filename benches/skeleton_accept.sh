@@ -3,7 +3,8 @@
 # both written files (E_RMS_r = 1000·RMS/(½·diag), diag = the input's frame-0 bounding box),
 # their ratio, the validator's errors/warnings, the rig's roots and translation tracks, and how
 # far its farthest joint lies from the mesh (the distance from a rest joint, inv(IBM)'s
-# translation, to the nearest rest vertex of the skinned primitive, in % of its diagonal).
+# translation, to the nearest rest vertex of the skinned primitive, in % of its diagonal) and
+# how many rest joints lie outside the mesh's bounding box (surely outside the body).
 #
 #   benches/skeleton_accept.sh [OUT_DIR]      (needs ../shared/tools set up, a release build)
 #   FLAGS="--method both" benches/skeleton_accept.sh ...   (extra compress flags for both runs)
@@ -22,8 +23,8 @@ inputs=(
   "horse-collapse $D/meshseq/horse-collapse.glb 20"
   "CesiumMan $D/gltf/CesiumMan/CesiumMan.glb 19"
 )
-echo "| input | B | E_RMS_r free (three.js) | E_RMS_r skeleton (three.js) | ratio | validator errors/warnings | roots | translation tracks | farthest joint from the mesh (% diag) | time free / skeleton (s) |"
-echo "|---|---|---|---|---|---|---|---|---|---|"
+echo "| input | B | E_RMS_r free (three.js) | E_RMS_r skeleton (three.js) | ratio | validator errors/warnings | roots | translation tracks | farthest joint from the mesh (% diag) | joints outside the bounding box | time free / skeleton (s) |"
+echo "|---|---|---|---|---|---|---|---|---|---|---|"
 for row in "${inputs[@]}"; do
   set -- $row
   name=$1 input=$2 bones=$3
@@ -61,11 +62,12 @@ ibm = floats(doc["skins"][skinned["skin"]]["inverseBindMatrices"], 16).reshape(-
 heads = np.array([np.linalg.inv(m)[:3, 3] for m in ibm])
 gap = np.sqrt(((heads[:, None] - rest[None]) ** 2).sum(-1)).min(1).max()
 far = 100 * gap / np.linalg.norm(rest.max(0) - rest.min(0))
+outside = int((~((heads >= rest.min(0)) & (heads <= rest.max(0))).all(1)).sum())
 moving = {c["target"]["node"] for a in doc.get("animations", []) for c in a["channels"] if c["target"]["path"] == "translation"}
 joints = [j for s in doc.get("skins", []) for j in s["joints"]]
 roots = sum(p is None for g in rep["skeleton"]["groups"] for p in g["skeleton"]["parents"])
 f, s = erms_r("free"), erms_r("skeleton")
 print(f"| {name} | {bones} | {f:.3f} | {s:.3f} | {s / f:.3f} | {v['numErrors']}/{v['numWarnings']} | {roots} | "
-      f"{sum(j in moving for j in joints)} of {len(joints)} | {far:.1f} | {rep['free']['seconds']:.1f} / {rep['skeleton']['seconds']:.1f} |")
+      f"{sum(j in moving for j in joints)} of {len(joints)} | {far:.1f} | {outside} of {len(heads)} | {rep['free']['seconds']:.1f} / {rep['skeleton']['seconds']:.1f} |")
 PY
 done
