@@ -12,7 +12,8 @@
 //! translate(−j_b)), node b's local translation is then the constant j_b − j_π(b) (the bone
 //! length) and only its local rotation Q_bᵖ = R_π(b)ᵖᵀ R_bᵖ animates; the root node alone
 //! translates. The three steps are [`topology`] (which bone hangs from which),
-//! [`joint`] (where) and [`refit`] (weights and rotations re-solved under the constraint).
+//! [`joint`] (where) and [`refit`] (weights and rotations re-solved under the constraint:
+//! an alternation, then L-BFGS on the rig, [`rig`]).
 
 pub mod joint;
 pub mod refit;
