@@ -10,10 +10,11 @@
 //! ```
 //!
 //! (μ: the alternation's joint penalty toward the topology's joints ĵ, λ_J = 10⁻³ of the
-//! largest joint curvature, μ = λ_J · max h / 2 with h below), so every x is a rig: bone lengths fixed, only rotations animate below the root. Layout of
-//! x: the N·K weight parameters of [`Blend`] (w = u²/U on a fixed slot pattern); per frame p,
-//! the root position P_rᵖ and every bone's rotation increment ω_bᵖ, R_bᵖ = exp([ω_bᵖ]×) R₀
-//! (global rotations, R₀ the start's; [`RigObjective::recentre`] folds ω in); then the rest
+//! largest joint curvature, μ = λ_J · max h / 2 with h below), so every x is a rig: bone
+//! lengths fixed, only rotations animate below the root. Layout of x: the N·K weight
+//! parameters of [`Blend`] (w = u²/U on a fixed slot pattern); per frame p, the root position
+//! P_rᵖ and every bone's rotation increment ω_bᵖ, R_bᵖ = exp(ω_bᵖ ×) R₀ (global rotations, R₀
+//! the start's; `RigObjective::recentre` folds ω in); then the rest
 //! joints j_e of the non-root bones (the root's joint is only its pivot: P_r absorbs it).
 //!
 //! **Gradient** (reverse mode through the tree, per frame). The blend gives ∂f/∂m_b and
@@ -384,7 +385,7 @@ impl Smooth for RigObjective<'_> {
         }
     }
 
-    /// R₀ ← exp([ω]×) R₀ for every (frame, bone), ω = 0 in x.
+    /// R₀ ← exp(ω×) R₀ for every (frame, bone), ω = 0 in x.
     fn recentre(&mut self, x: &mut [f64]) {
         let (nk, nb, len) = (self.blend.num_params(), self.bones, self.frame_len());
         for (j, r0) in self.base.iter_mut().enumerate() {
