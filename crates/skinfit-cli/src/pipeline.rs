@@ -215,7 +215,7 @@ pub fn compress(
         fits.push(fitted.skinning);
         skeletons.push(rig);
     }
-    let (group_errors, fit_error) = fit_errors(&src, &fits);
+    let (group_errors, fit_error) = fit_errors(&src, world_diag, &fits);
     let groups: Vec<GroupReport> = src
         .groups
         .iter()
@@ -242,7 +242,7 @@ pub fn compress(
         fps: opts.read.fps,
         ..ReadOptions::default()
     };
-    let error_detail = measure_written(output, &bytes, &read_opts, &src)?;
+    let error_detail = measure_written(output, &bytes, &read_opts, &src, world_diag)?;
     observer.phase(&format!("writing {}", output.display()));
     PendingFile::write(output, &bytes)?.commit(opts.force)?;
 
@@ -301,18 +301,20 @@ pub fn compress(
 }
 
 /// Compares what a viewer shows of the file `bytes` (to be written at `path`) with `input`,
-/// frame by frame in world space, the scale being the world-space rest-pose diagonal of the
-/// input; decodes it a block of frames at a time: only one block of positions is held at once.
+/// frame by frame in world space, the scale being `diag`, the world-space rest-pose diagonal of
+/// the input; decodes it a block of frames at a time: only one block of positions is held at
+/// once.
 fn measure_written(
     path: &Path,
     bytes: &[u8],
     opts: &ReadOptions,
     input: &Source,
+    diag: f64,
 ) -> Result<ErrorReport> {
     let n = input.num_vertices();
     let frames = input.num_frames();
     let block = (memory::MEASURE_BLOCK_BYTES / (12 * n.max(1))).max(1);
-    let mut acc = ErrorAccumulator::new(n, world_rest_diagonal(input));
+    let mut acc = ErrorAccumulator::new(n, diag);
     let mut start = 0;
     let mismatch = |vertices: usize, total: usize| {
         Error::Internal(format!(
@@ -406,14 +408,15 @@ fn world_rest_diagonal(src: &Source) -> f64 {
 
 /// The error of the fitted models as solved, from one deformation of each frame: each
 /// group's in its own fit space (as `skinfit_core::metrics::measure_fit`, scaled by its
-/// rest-pose diagonal) and all groups together in world space (like `measure_written`).
-fn fit_errors(src: &Source, fits: &[Skinning]) -> (Vec<ErrorReport>, ErrorReport) {
+/// rest-pose diagonal) and all groups together in world space (like `measure_written`, scaled
+/// by `world_diag`).
+fn fit_errors(src: &Source, world_diag: f64, fits: &[Skinning]) -> (Vec<ErrorReport>, ErrorReport) {
     let mut per_group: Vec<ErrorAccumulator> = src
         .groups
         .iter()
         .map(|g| ErrorAccumulator::new(g.animation.num_vertices(), g.animation.rest_diagonal()))
         .collect();
-    let mut world = ErrorAccumulator::new(src.num_vertices(), world_rest_diagonal(src));
+    let mut world = ErrorAccumulator::new(src.num_vertices(), world_diag);
     let mut deformed = Vec::new();
     for p in 0..src.num_frames() {
         let mut approx = Vec::with_capacity(src.num_vertices());

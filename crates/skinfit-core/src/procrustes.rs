@@ -83,11 +83,9 @@ impl RigidFit {
         self.sum_aq += a_rel * wd.transpose();
     }
 
-    /// The optimal rigid transform, or `None` when no term has positive weight.
-    ///
-    /// Where the data leave the rotation undetermined (one point, collinear points) the
-    /// answer stays close to `prior`: H gets a tiny bias 10⁻⁹‖H‖·priorᵀ, which selects
-    /// R = prior among equally good rotations and is negligible otherwise.
+    /// The optimal rigid transform, or `None` when no term has positive weight. Where the data
+    /// leave the rotation undetermined (one point, collinear points) it stays close to `prior`
+    /// ([`rotation_near`]).
     pub fn solve(&self, prior: &Matrix3<f64>) -> Option<BoneTransform> {
         if self.sum_c <= 0.0 || !self.sum_c.is_finite() {
             return None;
@@ -95,14 +93,8 @@ impl RigidFit {
         let abar = self.sum_a / self.sum_c;
         let qbar = self.sum_q / self.sum_c;
         // H = Σ c (a′ − ā′)(q − q̄)ᵀ = Σ c a′ qᵀ − (Σ c) ā′ q̄ᵀ
-        let mut h = self.sum_aq - self.sum_c * abar * qbar.transpose();
-        let norm = h.norm();
-        let r = if norm > 0.0 && norm.is_finite() {
-            h += (1e-9 * norm) * prior.transpose();
-            rotation_maximising(&h).unwrap_or(*prior)
-        } else {
-            *prior
-        };
+        let h = self.sum_aq - self.sum_c * abar * qbar.transpose();
+        let r = rotation_near(&h, prior);
         // t = q̄ − R ā, with ā = ā′ + origin
         Some(BoneTransform::new(r, qbar - r * (abar + self.origin)))
     }
@@ -135,6 +127,19 @@ impl RestMoments {
         self.c += w2;
         self.a += w2 * a_rel;
         self.aa += (w2 * a_rel) * a_rel.transpose();
+    }
+}
+
+/// The rotation R maximising tr(R H), kept close to `prior` where H leaves it undetermined: H
+/// gets a tiny bias 10⁻⁹‖H‖·priorᵀ, which selects R = prior among equally good rotations and is
+/// negligible otherwise. `prior` itself when H is zero or not finite. Every rigid bone update
+/// (linear, reduced, skeleton) takes its rotation from here.
+pub fn rotation_near(h: &Matrix3<f64>, prior: &Matrix3<f64>) -> Matrix3<f64> {
+    let norm = h.norm();
+    if norm > 0.0 && norm.is_finite() {
+        rotation_maximising(&(h + (1e-9 * norm) * prior.transpose())).unwrap_or(*prior)
+    } else {
+        *prior
     }
 }
 

@@ -42,9 +42,9 @@ use crate::error::Result;
 use crate::fit::{IterationRecord, Phase, Stop};
 use crate::linear::{self, RESEEDS};
 use crate::options::{BoneModel, FitOptions};
-use crate::procrustes::rotation_maximising;
+use crate::procrustes::rotation_near;
 use crate::skinning::Skinning;
-use crate::transform::BoneTransform;
+use crate::transform::{try_nearest_rotation, BoneTransform};
 use crate::weights::{self, pair_moments, project_rows, row_transforms};
 use crate::CHUNK;
 use nalgebra::{Matrix3, Matrix3x4, Matrix4, Vector3};
@@ -192,7 +192,7 @@ impl Frame {
         for (t, v) in tf.iter_mut().zip(x.chunks_exact(12)) {
             let m = Matrix3::from_column_slice(&v[..9]);
             let m = if self.rigid {
-                rotation_maximising(&m.transpose()).unwrap_or(t.m)
+                try_nearest_rotation(&m).unwrap_or(t.m)
             } else {
                 m
             };
@@ -307,13 +307,7 @@ pub fn update_rigid(anim: &Animation, basis: &Basis, s: &mut Skinning, sweeps: u
                     let gt: Vector3<f64> = g.column(3).into();
                     let h: Matrix3<f64> = g.fixed_view::<3, 3>(0, 0) - gt * (s1 / s0).transpose();
                     let prior: Matrix3<f64> = t[b].fixed_view::<3, 3>(0, 0).into();
-                    let norm = h.norm();
-                    let m = if norm > 0.0 && norm.is_finite() {
-                        let bias = h.transpose() + (1e-9 * norm) * prior.transpose();
-                        rotation_maximising(&bias).unwrap_or(prior)
-                    } else {
-                        prior
-                    };
+                    let m = rotation_near(&h.transpose(), &prior);
                     t[b].fixed_view_mut::<3, 3>(0, 0).copy_from(&m);
                     t[b].set_column(3, &((gt - m * s1) / s0));
                 }

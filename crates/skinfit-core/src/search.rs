@@ -548,24 +548,26 @@ impl Search<'_> {
     }
 
     /// The exact fit at `b` (made if needed): whether it meets the target. A run of `both` is
-    /// its linear phase then L-BFGS from there, so the linear phase is made (or reused) and
-    /// continued; any other method runs from its start (made or reused), as a plain run does.
+    /// its linear phase then L-BFGS from there (none when smoothing), so the linear phase is
+    /// made (or reused) and continued; any other method runs from its start (made or reused),
+    /// as a plain run does.
     fn exact_at(&mut self, b: usize) -> Result<bool> {
         if !self.exact.contains_key(&b) {
             let opts = self.options(b);
-            let continues =
-                opts.method == Method::Both && !crate::linear::smooths(self.anim, &opts);
-            let f = if continues {
+            let f = if opts.method == Method::Both {
                 self.predictor(b)?;
                 let mut lin = self.predicted[&b].fit.clone();
-                let lbfgs = FitOptions {
-                    method: Method::Lbfgs,
-                    ..opts
-                };
-                let rest = fit_shared(self.anim, &lbfgs, lin.skinning, &self.shared, self.observe)?;
-                lin.skinning = rest.skinning;
-                lin.history.extend(rest.history);
-                lin.stops.extend(rest.stops);
+                if !crate::linear::smooths(self.anim, &opts) {
+                    let lbfgs = FitOptions {
+                        method: Method::Lbfgs,
+                        ..opts
+                    };
+                    let rest =
+                        fit_shared(self.anim, &lbfgs, lin.skinning, &self.shared, self.observe)?;
+                    lin.skinning = rest.skinning;
+                    lin.history.extend(rest.history);
+                    lin.stops.extend(rest.stops);
+                }
                 lin
             } else {
                 if opts.init == Init::Auto {

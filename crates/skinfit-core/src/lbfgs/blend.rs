@@ -98,11 +98,6 @@ impl Blend {
         self.n * self.k
     }
 
-    /// K.
-    pub fn slots_per_vertex(&self) -> usize {
-        self.k
-    }
-
     /// The bone of slot s of vertex i.
     pub fn slot(&self, i: usize, s: usize) -> usize {
         self.slots[i * self.k + s] as usize

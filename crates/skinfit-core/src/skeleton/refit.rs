@@ -38,7 +38,7 @@ use crate::fit::{squared_error, IterationRecord, Phase, Stop};
 use crate::lbfgs;
 use crate::linear::RMS_FLOOR;
 use crate::options::FitOptions;
-use crate::procrustes::rotation_maximising;
+use crate::procrustes::rotation_near;
 use crate::skinning::Skinning;
 use crate::transform::BoneTransform;
 use crate::weights;
@@ -130,8 +130,10 @@ fn alternate(
     let mut sk = skeleton.clone();
     let mut s = start;
     sk.constrain(&mut s);
-    rotations(anim, &mut s, &sk, START_SWEEPS);
-    let mut error = update_joints(anim, &mut s, &mut sk, &skeleton.joints)?;
+    // W_ib depends on the weights and the tree only: made once per weight update
+    let mut sub = subtree_weights(&s, &sk);
+    rotations(anim, &mut s, &sk, &sub, START_SWEEPS);
+    let mut error = update_joints(anim, &mut s, &mut sk, &sub, &skeleton.joints)?;
     let first = IterationRecord::new(anim, error, Phase::Skeleton, 0);
     record(first);
     let mut best = (error, s.clone(), sk.clone());
@@ -140,8 +142,9 @@ fn alternate(
     let mut stalled = 0;
     for it in 1..=opts.iterations {
         weights::update(anim, &mut s, k, None);
-        rotations(anim, &mut s, &sk, SWEEPS);
-        let sq_error = update_joints(anim, &mut s, &mut sk, &skeleton.joints)?;
+        sub = subtree_weights(&s, &sk);
+        rotations(anim, &mut s, &sk, &sub, SWEEPS);
+        let sq_error = update_joints(anim, &mut s, &mut sk, &sub, &skeleton.joints)?;
         let decrease = if error > 0.0 {
             (error - sq_error) / error
         } else {
@@ -237,80 +240,70 @@ impl Levers {
 }
 
 /// `sweeps` Gauss–Seidel sweeps over the rotations and the root position, frame by frame in
-/// parallel; the translations of `s` are rebuilt to satisfy the constraint. Returns the squared
-/// error.
-fn rotations(anim: &Animation, s: &mut Skinning, sk: &Skeleton, sweeps: usize) -> f64 {
+/// parallel; the translations of `s` are rebuilt to satisfy the constraint. `sub` is
+/// [`subtree_weights`] of `s` and `sk`.
+fn rotations(
+    anim: &Animation,
+    s: &mut Skinning,
+    sk: &Skeleton,
+    sub: &[Vec<(usize, f64)>],
+    sweeps: usize,
+) {
     let nb = s.num_bones;
     let n = anim.num_vertices();
-    let sub = subtree_weights(s, sk);
-    let levers = Levers::new(anim, s, sk, &sub);
+    let levers = Levers::new(anim, s, sk, sub);
     let order = sk.order();
     let root = sk.root();
-    let errors: Vec<f64> = s
-        .transforms
-        .par_chunks_mut(nb)
-        .enumerate()
-        .map_init(
-            || vec![Vector3::zeros(); n],
-            |recon, (p, tf)| {
-                let target = |i: usize| anim.position(p, i);
-                let mut pos = tf[root].apply(&sk.joints[root]);
-                recon.iter_mut().for_each(|x| *x = pos);
-                for (b, list) in levers.lists.iter().enumerate() {
+    s.transforms.par_chunks_mut(nb).enumerate().for_each_init(
+        || vec![Vector3::zeros(); n],
+        |recon, (p, tf)| {
+            let target = |i: usize| anim.position(p, i);
+            let mut pos = tf[root].apply(&sk.joints[root]);
+            recon.iter_mut().for_each(|x| *x = pos);
+            for (b, list) in levers.lists.iter().enumerate() {
+                for &(i, u) in list {
+                    recon[i as usize] += tf[b].m * u;
+                }
+            }
+            for _ in 0..sweeps {
+                for &b in &order {
+                    let list = &levers.lists[b];
+                    if list.is_empty() {
+                        continue;
+                    }
+                    let old = tf[b].m;
+                    let mut h = levers.second[b] * old.transpose();
                     for &(i, u) in list {
-                        recon[i as usize] += tf[b].m * u;
+                        let i = i as usize;
+                        h += u * (target(i) - recon[i]).transpose();
                     }
-                }
-                for _ in 0..sweeps {
-                    for &b in &order {
-                        let list = &levers.lists[b];
-                        if list.is_empty() {
-                            continue;
-                        }
-                        let old = tf[b].m;
-                        let mut h = levers.second[b] * old.transpose();
-                        for &(i, u) in list {
-                            let i = i as usize;
-                            h += u * (target(i) - recon[i]).transpose();
-                        }
-                        let norm = h.norm();
-                        if !(norm > 0.0 && norm.is_finite()) {
-                            continue;
-                        }
-                        h += (1e-9 * norm) * old.transpose();
-                        let Some(new) = rotation_maximising(&h) else {
-                            continue;
-                        };
-                        let dm = new - old;
-                        for &(i, u) in list {
-                            recon[i as usize] += dm * u;
-                        }
-                        tf[b].m = new;
+                    let new = rotation_near(&h, &old);
+                    let dm = new - old;
+                    for &(i, u) in list {
+                        recon[i as usize] += dm * u;
                     }
-                    let shift =
-                        (0..n).map(|i| target(i) - recon[i]).sum::<Vector3<f64>>() / n as f64;
-                    recon.iter_mut().for_each(|x| *x += shift);
-                    pos += shift;
+                    tf[b].m = new;
                 }
-                let m = tf[root].m;
-                tf[root] = BoneTransform::new(m, pos - m * sk.joints[root]);
-                (0..n)
-                    .map(|i| (target(i) - recon[i]).norm_squared())
-                    .sum::<f64>()
-            },
-        )
-        .collect();
+                let shift = (0..n).map(|i| target(i) - recon[i]).sum::<Vector3<f64>>() / n as f64;
+                recon.iter_mut().for_each(|x| *x += shift);
+                pos += shift;
+            }
+            let m = tf[root].m;
+            tf[root] = BoneTransform::new(m, pos - m * sk.joints[root]);
+        },
+    );
     sk.constrain(s);
-    errors.iter().sum()
 }
 
 /// Re-solves the non-root joints for the rotations and root positions of `s` (one linear
 /// least-squares problem over all frames, penalised toward `anchor`), updates `sk` and the
-/// translations of `s`, and returns the squared error.
+/// translations of `s`, and returns the squared error. `sub` is [`subtree_weights`] of `s`
+/// and `sk` (the joints do not change it).
 fn update_joints(
     anim: &Animation,
     s: &mut Skinning,
     sk: &mut Skeleton,
+    sub: &[Vec<(usize, f64)>],
     anchor: &[Vector3<f64>],
 ) -> Result<f64> {
     let nb = s.num_bones;
@@ -325,7 +318,6 @@ fn update_joints(
     if e_count == 0 {
         return Ok(squared_error(anim, s));
     }
-    let sub = subtree_weights(s, sk);
     let delta = |p: usize, e: usize| -> Matrix3<f64> {
         let q = sk.parents[e].expect("non-root bone has a parent");
         s.transform(p, q).m - s.transform(p, e).m
@@ -364,7 +356,7 @@ fn update_joints(
     }
     // Σᵢ W_ie W_if
     let mut ww = vec![0.0; e_count * e_count];
-    for sums in &sub {
+    for sums in sub {
         for &(e, we) in sums.iter().filter(|x| x.0 != root) {
             for &(f, wf) in sums.iter().filter(|x| x.0 != root) {
                 let (x, y) = (index[e], index[f]);

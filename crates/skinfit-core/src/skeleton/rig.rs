@@ -185,11 +185,6 @@ impl<'a> RigObjective<'a> {
         })
     }
 
-    /// Length of x.
-    pub fn num_params(&self) -> usize {
-        self.start.len()
-    }
-
     /// Number of weight parameters (they come first in x).
     pub fn num_weight_params(&self) -> usize {
         self.blend.num_params()
@@ -338,9 +333,9 @@ impl Smooth for RigObjective<'_> {
                 let mut gr: Vec<Matrix3<f64>> = (0..nb)
                     .map(|b| gm[b] - gt[b] * joints[b].transpose())
                     .collect();
-                let mut gp = gt.clone();
                 let mut gj: Vec<Vector3<f64>> =
                     (0..nb).map(|b| -(frame[b].m.transpose() * gt[b])).collect();
+                let mut gp = gt;
                 for &b in self.order[1..].iter().rev() {
                     let q = self.parents[b].expect("non-root bone has a parent");
                     let pass = gp[b];

@@ -665,23 +665,27 @@ enum Windows {
     Blocks(usize),
 }
 
-/// The clips and their samplings cut to the frames in `w`; clips left without frames are dropped.
+/// The clips and their samplings cut to the frames in `w` (only the window's times are
+/// copied); clips left without frames are dropped.
 fn cut_to_window<'c>(
-    clips: Vec<&'c Clip>,
-    samplings: Vec<ClipSampling>,
+    clips: &[&'c Clip],
+    samplings: &[ClipSampling],
     w: &Range<usize>,
 ) -> (Vec<&'c Clip>, Vec<ClipSampling>) {
     let (mut kept_clips, mut kept) = (Vec::new(), Vec::new());
     let mut start = 0;
-    for (c, mut s) in clips.into_iter().zip(samplings) {
+    for (&c, s) in clips.iter().zip(samplings) {
         let n = s.times.len();
         let a = w.start.clamp(start, start + n) - start;
         let b = w.end.clamp(start, start + n) - start;
         start += n;
         if a < b {
-            s.times = s.times[a..b].to_vec();
             kept_clips.push(c);
-            kept.push(s);
+            kept.push(ClipSampling {
+                name: s.name.clone(),
+                animation: s.animation,
+                times: s.times[a..b].to_vec(),
+            });
         }
     }
     (kept_clips, kept)
@@ -742,14 +746,14 @@ fn sample_document(
     let samplings = sample_times(&clips, opts.fps);
     let total_frames = samplings.iter().map(|s| s.times.len()).sum();
     let rest_pose = Pose::rest(root, path, node_targets)?;
-    let sample = |clips: Vec<&Clip>, samplings: Vec<ClipSampling>| {
+    let sample = |clips: &[&Clip], samplings: &[ClipSampling]| {
         sample_window(
             path, opts, &hierarchy, &rest_pose, &instances, &geometry, clips, samplings,
         )
     };
     match windows {
         Windows::All => {
-            let groups = sample(clips.clone(), samplings.clone())?;
+            let groups = sample(&clips, &samplings)?;
             visit(groups, samplings)?;
         }
         Windows::One(w) => {
@@ -759,15 +763,15 @@ fn sample_document(
                     w.start, w.end
                 )));
             }
-            let (clips, samplings) = cut_to_window(clips, samplings, &w);
-            let groups = sample(clips, samplings.clone())?;
+            let (clips, samplings) = cut_to_window(&clips, &samplings, &w);
+            let groups = sample(&clips, &samplings)?;
             visit(groups, samplings)?;
         }
         Windows::Blocks(block) => {
             for start in (0..total_frames).step_by(block) {
                 let w = start..(start + block).min(total_frames);
-                let (clips, samplings) = cut_to_window(clips.clone(), samplings.clone(), &w);
-                let groups = sample(clips, samplings.clone())?;
+                let (clips, samplings) = cut_to_window(&clips, &samplings, &w);
+                let groups = sample(&clips, &samplings)?;
                 visit(groups, samplings)?;
             }
         }
@@ -785,8 +789,8 @@ fn sample_window(
     rest_pose: &Pose,
     instances: &[Instance],
     geometry: &[Vec<Prim>],
-    clips: Vec<&Clip>,
-    samplings: Vec<ClipSampling>,
+    clips: &[&Clip],
+    samplings: &[ClipSampling],
 ) -> Result<Vec<AnimatedGroup>> {
     let frame_list: Vec<(usize, f64)> = samplings
         .iter()
