@@ -100,7 +100,7 @@ pub struct FitOptions {
     /// See `tolerance` (default 1).
     pub patience: usize,
     /// The reduced method stops when its error fell by less than this per iteration (relative,
-    /// on average over [`crate::reduced::WINDOW`] iterations; default 1e-3).
+    /// on average over [`crate::reduced::WINDOW`] iterations; default 1e-2).
     pub reduced_tolerance: f64,
     /// The reduced method's basis leaves out at most this share of the motion,
     /// ‖V − UC‖ ≤ ε ‖V − V̄‖ (default 1e-4; see [`crate::basis`]).
@@ -124,7 +124,7 @@ impl Default for FitOptions {
             iterations: 30,
             tolerance: 1e-4,
             patience: 1,
-            reduced_tolerance: 1e-3,
+            reduced_tolerance: 1e-2,
             basis_tolerance: 1e-4,
             seed: 0,
             smooth: 0.0,

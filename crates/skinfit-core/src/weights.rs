@@ -12,9 +12,16 @@
 //! O(P) per vertex: with r̃ = [vᵢᴿ; 1] and T̃ = [M | t] (3×4),
 //! G_bc = r̃ᵀ (Σ_p T̃_bᵖᵀ T̃_cᵖ) r̃, and the 4×4 sums are computed once per update. h_b =
 //! r̃ · Σ_p T̃_bᵖᵀ vᵢᵖ is O(PB) per vertex. The simplex QP is solved by a primal active-set
-//! method on all B bones (exact KKT on the free set, warm-started from the current weights);
-//! if more than K bones end up non-zero, the K largest are kept and the QP is solved again on
-//! them.
+//! method on all B bones (exact KKT on the free set, warm-started from the current weights).
+//! If more than K bones end up non-zero, the reduced method (the default) drops them one at a
+//! time, each time the one whose loss raises the error least to second order (w_j²/K_jj, K the
+//! inverse curvature on the simplex: backward elimination, [`SimplexQp::cheapest_drop`]),
+//! solving the QP again on the rest; the linear method keeps the K largest and solves again on
+//! them, as the original work does. Measured after 30 linear iterations, elimination lowers the
+//! error on real sequences (horse-gallop 0.2347 → 0.2090, dembones-bone 0.3511 → 0.3324) but
+//! not on exact tree-like LBS (tree5k 0.2087 → 0.2181, and the generated hierarchies of the
+//! skeleton tests); in the reduced method (at a tolerance of 1e-3) it lowers it on all three
+//! (0.2381 → 0.2208, 0.2823 → 0.2726, 0.1708 → 0.1039).
 //!
 //! Optional smoothness λ Σ_{edges (i,j)} ‖wᵢ − wⱼ‖² is handled per vertex as a proximal term
 //! toward the neighbours' mean weights (Jacobi: the neighbours' weights of the previous
@@ -28,8 +35,9 @@ use nalgebra::DMatrix;
 use rayon::prelude::*;
 
 /// The reduced weight update tries, besides a vertex's current bones, the CANDIDATES·K bones
-/// that fit it best alone (Q_bb); the linear method's tries all.
-pub const CANDIDATES: usize = 3;
+/// that fit it best alone (least Q_bb) and the CANDIDATES·K whose entry lowers the error
+/// fastest (most negative gradient at the current weights); the linear method's tries all.
+pub const CANDIDATES: usize = 2;
 
 /// The ten (k, l), k ≤ l, index pairs of a symmetric 4×4 quadratic form.
 const PAIRS: [(usize, usize); 10] = [
@@ -141,6 +149,7 @@ fn solve_all(
         k,
         source,
         candidates,
+        eliminate: candidates.is_some(),
         coef,
         old: &s.weights,
         smooth,
@@ -281,6 +290,8 @@ struct Context<'a> {
     /// `Some(m)`: each vertex's QP runs on its current bones and the m bones of least
     /// single-bone error (Q_bb) only; `None`: on all bones.
     candidates: Option<usize>,
+    /// More than K bones: backward elimination (true) or keep the K largest (false).
+    eliminate: bool,
     coef: Vec<[f64; 10]>,
     old: &'a Weights,
     smooth: Option<Smoothing<'a>>,
@@ -293,6 +304,8 @@ struct Scratch {
     /// h_b = u_b · r̃
     h: Vec<f64>,
     diag: Vec<f64>,
+    /// The QP's gradient at the current weights (for ranking candidates).
+    grad: Vec<f64>,
     /// Linear term c of the QP (the smoothness pull λ w̄).
     c: Vec<f64>,
     /// The bones the QP may use, and a buffer to rank them.
@@ -309,6 +322,7 @@ impl Scratch {
             u: vec![0.0; 4 * nb],
             h: vec![0.0; nb],
             diag: vec![0.0; nb],
+            grad: vec![0.0; nb],
             c: vec![0.0; nb],
             cand: Vec::with_capacity(nb),
             order: Vec::with_capacity(nb),
@@ -389,17 +403,28 @@ impl Context<'_> {
         sc.pairs.clear();
         sc.pairs
             .extend(self.old.vertex(i).filter(|&(_, w)| w > 0.0));
-        // candidates: all bones, or the current ones and the `m` of least error alone
+        // candidates: all bones, or the current ones, the `m` of least error alone and the `m`
+        // of steepest descent
         sc.cand.clear();
         match self.candidates {
             Some(m) if m + self.k < nb => {
-                sc.order.clear();
-                sc.order.extend(0..nb);
-                let diag = &sc.diag;
-                sc.order.select_nth_unstable_by(m - 1, |&a, &b| {
-                    diag[a].total_cmp(&diag[b]).then(a.cmp(&b))
-                });
-                sc.cand.extend_from_slice(&sc.order[..m]);
+                // rank by the gradient at the current weights, Σ_f w_f Q_jf − c_j up to a
+                // constant: the bones whose entry lowers the error fastest
+                for j in 0..nb {
+                    let mut g = -sc.h[j] - sc.c[j];
+                    for &(f, w) in &sc.pairs {
+                        g += w * quad(&self.coef[f * nb + j]);
+                    }
+                    sc.grad[j] = g;
+                }
+                for rank in [&sc.grad, &sc.diag] {
+                    sc.order.clear();
+                    sc.order.extend(0..nb);
+                    sc.order.select_nth_unstable_by(m - 1, |&a, &b| {
+                        rank[a].total_cmp(&rank[b]).then(a.cmp(&b))
+                    });
+                    sc.cand.extend_from_slice(&sc.order[..m]);
+                }
                 sc.cand.extend(sc.pairs.iter().map(|p| p.0));
                 sc.cand.sort_unstable();
                 sc.cand.dedup();
@@ -419,6 +444,17 @@ impl Context<'_> {
             .solve(&sc.diag, &sc.c, &mut column, floor, cand, &sc.pairs);
         sc.pairs.clear();
         sc.pairs.extend(sc.qp.support());
+        // more than K bones: backward elimination (the reduced method) or the K largest
+        while self.eliminate && sc.pairs.len() > self.k {
+            let gone = sc.qp.cheapest_drop();
+            sc.keep.clear();
+            sc.keep
+                .extend(sc.pairs.iter().map(|&(b, _)| b).filter(|&b| b != gone));
+            sc.qp
+                .solve(&sc.diag, &sc.c, &mut column, floor, &sc.keep, &sc.pairs);
+            sc.pairs.clear();
+            sc.pairs.extend(sc.qp.support());
+        }
         if sc.pairs.len() > self.k {
             sc.pairs.sort_by(crate::skinning::canonical_order);
             sc.pairs.truncate(self.k);
@@ -498,6 +534,35 @@ impl SimplexQp {
             .iter()
             .map(|&j| (j, self.w[j]))
             .filter(|&(_, w)| w > 0.0)
+    }
+
+    /// The variable of the last solution whose removal raises the objective least, to second
+    /// order: on the free set F (all w_f > 0) the optimum under Σ w = 1 has the curvature
+    /// K = H⁻¹ − H⁻¹1 1ᵀH⁻¹ / 1ᵀH⁻¹1 (H = Q_FF + ρI, factored by the last solve), and forcing
+    /// w_j to 0 costs w_j² / K_jj (exact while no other weight reaches 0).
+    pub fn cheapest_drop(&mut self) -> usize {
+        let f = self.free.len();
+        let sy: f64 = self.y[..f].iter().sum();
+        let mut best = (f64::INFINITY, usize::MAX);
+        for a in 0..f {
+            // (H⁻¹)_aa = ‖L⁻¹ e_a‖²
+            let col = &mut self.x[..f];
+            col.fill(0.0);
+            col[a] = 1.0;
+            let mut hinv = 0.0;
+            for r in a..f {
+                let dot: f64 = (a..r).map(|q| self.chol[r * f + q] * col[q]).sum();
+                col[r] = (col[r] - dot) * self.inv[r];
+                hinv += col[r] * col[r];
+            }
+            let kaa = hinv - self.y[a] * self.y[a] / sy;
+            let w = self.w[self.free[a]];
+            let cost = if kaa > 0.0 { w * w / kaa } else { 0.0 };
+            if cost < best.0 || (cost == best.0 && self.free[a] < best.1) {
+                best = (cost, self.free[a]);
+            }
+        }
+        best.1
     }
 
     /// Solves the QP. `diag` is the diagonal of Q, `column(j, out)` writes column j of Q,
@@ -845,6 +910,50 @@ mod tests {
                 assert!(got <= want + 1e-9 * (1.0 + want.abs()), "{got} vs {want}");
             }
         }
+    }
+
+    /// Where dropping any one bone of the optimum leaves the others positive, the bone
+    /// `cheapest_drop` names is the one whose exact re-solve costs least.
+    #[test]
+    fn cheapest_drop_is_the_cheapest_removal() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut checked = 0;
+        for trial in 0..400 {
+            let nb = 3 + trial % 5;
+            let (q, c) = random_problem(&mut rng, nb, nb + 2);
+            let diag: Vec<f64> = (0..nb).map(|j| q[j * nb + j]).collect();
+            let all: Vec<usize> = (0..nb).collect();
+            let mut qp = SimplexQp::new(nb);
+            qp.reset();
+            let mut col = |j: usize, out: &mut [f64]| out.copy_from_slice(&q[j * nb..(j + 1) * nb]);
+            qp.solve(&diag, &c, &mut col, 0.0, &all, &[]);
+            let support: Vec<usize> = qp.support().map(|p| p.0).collect();
+            if support.len() < 3 {
+                continue;
+            }
+            let pick = qp.cheapest_drop();
+            let mut exact = Vec::new();
+            for &j in &support {
+                let rest: Vec<usize> = support.iter().copied().filter(|&b| b != j).collect();
+                let w = run_qp(&q, &c, &rest, &[]);
+                if w.iter().filter(|&&x| x > 0.0).count() != rest.len() {
+                    exact.clear();
+                    break;
+                }
+                exact.push((j, objective(&q, &c, &w)));
+            }
+            if exact.is_empty() {
+                continue;
+            }
+            let least = exact.iter().map(|e| e.1).fold(f64::INFINITY, f64::min);
+            let got = exact.iter().find(|e| e.0 == pick).unwrap().1;
+            assert!(
+                got <= least + 1e-9 * (1.0 + least.abs()),
+                "{got} vs {least}"
+            );
+            checked += 1;
+        }
+        assert!(checked >= 30, "only {checked} problems checked");
     }
 
     #[test]
