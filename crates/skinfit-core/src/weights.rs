@@ -15,7 +15,7 @@
 //! method on all B bones (exact KKT on the free set, warm-started from the current weights).
 //! If more than K bones end up non-zero, the reduced method (the default) drops them one at a
 //! time, each time the one whose loss raises the error least to second order (w_j²/K_jj, K the
-//! inverse curvature on the simplex: backward elimination, [`SimplexQp::cheapest_drop`]),
+//! inverse curvature on the simplex: backward elimination, [`SimplexQp::eliminate`]),
 //! solving the QP again on the rest; the linear method keeps the K largest and solves again on
 //! them, as the original work does. Measured after 30 linear iterations, elimination lowers the
 //! error on real sequences (horse-gallop 0.2347 → 0.2090, dembones-bone 0.3511 → 0.3324) but
@@ -446,14 +446,18 @@ impl Context<'_> {
         sc.pairs.extend(sc.qp.support());
         // more than K bones: backward elimination (the reduced method) or the K largest
         while self.eliminate && sc.pairs.len() > self.k {
-            let gone = sc.qp.cheapest_drop();
-            sc.keep.clear();
-            sc.keep
-                .extend(sc.pairs.iter().map(|&(b, _)| b).filter(|&b| b != gone));
-            sc.qp
-                .solve(&sc.diag, &sc.c, &mut column, floor, &sc.keep, &sc.pairs);
+            let gone = sc.qp.eliminate(self.k);
             sc.pairs.clear();
             sc.pairs.extend(sc.qp.support());
+            if let Some(gone) = gone {
+                sc.keep.clear();
+                sc.keep
+                    .extend(sc.pairs.iter().map(|&(b, _)| b).filter(|&b| b != gone));
+                sc.qp
+                    .solve(&sc.diag, &sc.c, &mut column, floor, &sc.keep, &sc.pairs);
+                sc.pairs.clear();
+                sc.pairs.extend(sc.qp.support());
+            }
         }
         if sc.pairs.len() > self.k {
             sc.pairs.sort_by(crate::skinning::canonical_order);
@@ -500,9 +504,15 @@ pub struct SimplexQp {
     in_free: Vec<bool>,
     banned: Vec<bool>,
     chol: Vec<f64>,
+    /// Rows of `chol` valid for the current F (a prefix), and the ρ they were factored with.
+    factored: usize,
+    rho: f64,
     inv: Vec<f64>,
     x: Vec<f64>,
     y: Vec<f64>,
+    /// [`Self::eliminate`]'s K (|F| × |F|, column-major) and the positions in F still alive.
+    kmat: Vec<f64>,
+    alive: Vec<usize>,
 }
 
 impl SimplexQp {
@@ -517,9 +527,13 @@ impl SimplexQp {
             in_free: vec![false; nb],
             banned: vec![false; nb],
             chol: vec![0.0; nb * nb],
+            factored: 0,
+            rho: 0.0,
             inv: vec![0.0; nb],
             x: vec![0.0; nb],
             y: vec![0.0; nb],
+            kmat: vec![0.0; nb * nb],
+            alive: Vec::with_capacity(nb),
         }
     }
 
@@ -536,33 +550,88 @@ impl SimplexQp {
             .filter(|&(_, w)| w > 0.0)
     }
 
-    /// The variable of the last solution whose removal raises the objective least, to second
-    /// order: on the free set F (all w_f > 0) the optimum under Σ w = 1 has the curvature
-    /// K = H⁻¹ − H⁻¹1 1ᵀH⁻¹ / 1ᵀH⁻¹1 (H = Q_FF + ρI, factored by the last solve), and forcing
-    /// w_j to 0 costs w_j² / K_jj (exact while no other weight reaches 0).
-    pub fn cheapest_drop(&mut self) -> usize {
+    /// Backward elimination of the last solution down to at most `k` variables, by the
+    /// second-order cost of each removal. On the free set F (all w_f > 0) the optimum under
+    /// Σ w = 1 has the inverse curvature K = H⁻¹ − H⁻¹1 1ᵀH⁻¹ / 1ᵀH⁻¹1 (H = Q_FF + ρI, factored
+    /// by the last solve); forcing w_j to 0 costs w_j²/K_jj and moves the optimum to
+    /// w − (w_j/K_jj) K e_j, after which K loses j by the rank-one downdate
+    /// K ← K − K e_j e_jᵀ K / K_jj. Each step drops the cheapest variable this way while the
+    /// other weights stay positive (then the result is exactly the re-solved optimum). Returns
+    /// `None` once at most `k` remain, or `Some(j)` when dropping the cheapest, j, would push
+    /// another weight to 0: the caller then solves again without j.
+    pub fn eliminate(&mut self, k: usize) -> Option<usize> {
         let f = self.free.len();
         let sy: f64 = self.y[..f].iter().sum();
-        let mut best = (f64::INFINITY, usize::MAX);
+        // K, column by column: H⁻¹ e_a − y y_a / Σy
         for a in 0..f {
-            // (H⁻¹)_aa = ‖L⁻¹ e_a‖²
-            let col = &mut self.x[..f];
+            let col = &mut self.kmat[a * f..(a + 1) * f];
             col.fill(0.0);
             col[a] = 1.0;
-            let mut hinv = 0.0;
-            for r in a..f {
-                let dot: f64 = (a..r).map(|q| self.chol[r * f + q] * col[q]).sum();
-                col[r] = (col[r] - dot) * self.inv[r];
-                hinv += col[r] * col[r];
-            }
-            let kaa = hinv - self.y[a] * self.y[a] / sy;
-            let w = self.w[self.free[a]];
-            let cost = if kaa > 0.0 { w * w / kaa } else { 0.0 };
-            if cost < best.0 || (cost == best.0 && self.free[a] < best.1) {
-                best = (cost, self.free[a]);
+            chol_solve(&self.chol, self.nb, &self.inv[..f], col);
+            for (b, x) in col.iter_mut().enumerate() {
+                *x -= self.y[b] * self.y[a] / sy;
             }
         }
-        best.1
+        self.alive.clear();
+        self.alive.extend(0..f);
+        while self.alive.len() > k {
+            let (kmat, free, w) = (&self.kmat, &self.free, &self.w);
+            let cost = |&a: &usize| -> f64 {
+                let kaa = kmat[a * f + a];
+                let wa = w[free[a]];
+                if kaa > 0.0 {
+                    wa * wa / kaa
+                } else {
+                    0.0
+                }
+            };
+            let a = *self
+                .alive
+                .iter()
+                .min_by(|x, y| cost(x).total_cmp(&cost(y)).then(free[**x].cmp(&free[**y])))?;
+            let kaa = kmat[a * f + a];
+            let step = w[free[a]] / kaa;
+            let stays = kaa > 0.0
+                && self
+                    .alive
+                    .iter()
+                    .all(|&b| b == a || w[free[b]] - step * kmat[a * f + b] > 0.0);
+            if !stays {
+                self.settle();
+                return Some(self.free[a]);
+            }
+            for &b in &self.alive {
+                self.w[self.free[b]] -= step * self.kmat[a * f + b];
+            }
+            self.w[self.free[a]] = 0.0;
+            self.alive.retain(|&b| b != a);
+            for &b in &self.alive {
+                let kba = self.kmat[a * f + b] / kaa;
+                for &c in &self.alive {
+                    self.kmat[c * f + b] -= kba * self.kmat[a * f + c];
+                }
+            }
+        }
+        self.settle();
+        None
+    }
+
+    /// After [`Self::eliminate`]: the free set is the variables still alive, Σ w = 1 exactly.
+    fn settle(&mut self) {
+        let (w, in_free) = (&mut self.w, &mut self.in_free);
+        self.free.retain(|&j| {
+            let keep = w[j] > 0.0;
+            if !keep {
+                w[j] = 0.0;
+                in_free[j] = false;
+            }
+            keep
+        });
+        self.factored = 0;
+        let sum: f64 = self.free.iter().map(|&j| self.w[j]).sum();
+        for &j in &self.free {
+            self.w[j] /= sum;
+        }
     }
 
     /// Solves the QP. `diag` is the diagonal of Q, `column(j, out)` writes column j of Q,
@@ -584,6 +653,7 @@ impl SimplexQp {
             self.in_free[j] = false;
         }
         self.free.clear();
+        self.factored = 0;
         self.banned.iter_mut().for_each(|b| *b = false);
         // warm start, restricted to `allowed` (caller guarantees indices < nb)
         let total: f64 = start
@@ -679,6 +749,7 @@ impl SimplexQp {
                     }
                     keep
                 });
+                self.factored = 0;
                 if self.free.is_empty() {
                     self.start_single(diag, c, allowed);
                 }
@@ -720,16 +791,16 @@ impl SimplexQp {
             rho = (rho * 100.0).max(1e-300);
         }
         // y = (Q+ρI)⁻¹ 1, x = (Q+ρI)⁻¹ c_F (x = 0 when c_F = 0: no smoothing)
-        let (l, inv) = (&self.chol[..f * f], &self.inv[..f]);
+        let (l, inv) = (&self.chol[..], &self.inv[..f]);
         self.y[..f].fill(1.0);
-        chol_solve(l, inv, &mut self.y[..f]);
+        chol_solve(l, nb, inv, &mut self.y[..f]);
         let mut any = false;
         for a in 0..f {
             self.x[a] = c[self.free[a]];
             any |= self.x[a] != 0.0;
         }
         if any {
-            chol_solve(l, inv, &mut self.x[..f]);
+            chol_solve(l, nb, inv, &mut self.x[..f]);
         }
         let sx: f64 = self.x[..f].iter().sum();
         let sy: f64 = self.y[..f].iter().sum();
@@ -740,14 +811,21 @@ impl SimplexQp {
         alpha
     }
 
-    /// L Lᵀ = Q_FF + ρ I: the lower triangle of `chol` (row-major |F|×|F|) and 1/L_aa in
-    /// `inv`; false when a pivot is not positive.
+    /// L Lᵀ = Q_FF + ρ I: the lower triangle of `chol` (row-major, row stride B) and 1/L_aa in
+    /// `inv`; false when a pivot is not positive. Rows already factored with the same ρ are
+    /// kept (a variable entering F appends one row: O(|F|²), not O(|F|³)).
     fn factor(&mut self, rho: f64) -> bool {
         let nb = self.nb;
         let f = self.free.len();
-        for a in 0..f {
+        let first = if self.rho == rho { self.factored } else { 0 };
+        self.factored = 0;
+        self.rho = rho;
+        for a in first..f {
             for b in 0..=a {
-                let (ra, rb) = (&self.chol[a * f..a * f + b], &self.chol[b * f..b * f + b]);
+                let (ra, rb) = (
+                    &self.chol[a * nb..a * nb + b],
+                    &self.chol[b * nb..b * nb + b],
+                );
                 let dot: f64 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
                 let s = self.cols[self.free[b] * nb + self.free[a]] - dot;
                 if a == b {
@@ -755,22 +833,24 @@ impl SimplexQp {
                     if s.is_nan() || s <= 0.0 {
                         return false;
                     }
-                    self.chol[a * f + a] = s.sqrt();
-                    self.inv[a] = 1.0 / self.chol[a * f + a];
+                    self.chol[a * nb + a] = s.sqrt();
+                    self.inv[a] = 1.0 / self.chol[a * nb + a];
                 } else {
-                    self.chol[a * f + b] = s * self.inv[b];
+                    self.chol[a * nb + b] = s * self.inv[b];
                 }
             }
         }
+        self.factored = f;
         true
     }
 }
 
-/// Solves L Lᵀ z = v in place: L lower triangular, row-major n×n, `inv` = 1/diag(L).
-fn chol_solve(l: &[f64], inv: &[f64], v: &mut [f64]) {
+/// Solves L Lᵀ z = v in place: L lower triangular, row-major with row stride `stride`,
+/// `inv` = 1/diag(L).
+fn chol_solve(l: &[f64], stride: usize, inv: &[f64], v: &mut [f64]) {
     let n = v.len();
     for a in 0..n {
-        let dot: f64 = l[a * n..a * n + a]
+        let dot: f64 = l[a * stride..a * stride + a]
             .iter()
             .zip(&v[..a])
             .map(|(l, x)| l * x)
@@ -780,7 +860,7 @@ fn chol_solve(l: &[f64], inv: &[f64], v: &mut [f64]) {
     for a in (0..n).rev() {
         let mut s = v[a];
         for k in a + 1..n {
-            s -= l[k * n + a] * v[k];
+            s -= l[k * stride + a] * v[k];
         }
         v[a] = s * inv[a];
     }
@@ -912,10 +992,11 @@ mod tests {
         }
     }
 
-    /// Where dropping any one bone of the optimum leaves the others positive, the bone
-    /// `cheapest_drop` names is the one whose exact re-solve costs least.
+    /// Where dropping any one variable of the optimum leaves the others positive,
+    /// `SimplexQp::eliminate` drops the one whose exact re-solve costs least, and its weights
+    /// are that re-solve's optimum.
     #[test]
-    fn cheapest_drop_is_the_cheapest_removal() {
+    fn elimination_drops_the_cheapest_and_lands_on_the_optimum() {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let mut checked = 0;
         for trial in 0..400 {
@@ -931,7 +1012,6 @@ mod tests {
             if support.len() < 3 {
                 continue;
             }
-            let pick = qp.cheapest_drop();
             let mut exact = Vec::new();
             for &j in &support {
                 let rest: Vec<usize> = support.iter().copied().filter(|&b| b != j).collect();
@@ -940,17 +1020,21 @@ mod tests {
                     exact.clear();
                     break;
                 }
-                exact.push((j, objective(&q, &c, &w)));
+                exact.push((objective(&q, &c, &w), w));
             }
             if exact.is_empty() {
                 continue;
             }
-            let least = exact.iter().map(|e| e.1).fold(f64::INFINITY, f64::min);
-            let got = exact.iter().find(|e| e.0 == pick).unwrap().1;
-            assert!(
-                got <= least + 1e-9 * (1.0 + least.abs()),
-                "{got} vs {least}"
-            );
+            assert_eq!(qp.eliminate(support.len() - 1), None);
+            let mut got = vec![0.0; nb];
+            for (j, v) in qp.support() {
+                got[j] = v;
+            }
+            let (least, want) = exact.iter().min_by(|a, b| a.0.total_cmp(&b.0)).unwrap();
+            let f = objective(&q, &c, &got);
+            assert!(f <= least + 1e-9 * (1.0 + least.abs()), "{f} vs {least}");
+            let diff: f64 = got.iter().zip(want).map(|(a, b)| (a - b).abs()).sum();
+            assert!(diff < 1e-8, "weights differ by {diff}");
             checked += 1;
         }
         assert!(checked >= 30, "only {checked} problems checked");
