@@ -12,16 +12,9 @@
 //! O(P) per vertex: with r̃ = [vᵢᴿ; 1] and T̃ = [M | t] (3×4),
 //! G_bc = r̃ᵀ (Σ_p T̃_bᵖᵀ T̃_cᵖ) r̃, and the 4×4 sums are computed once per update. h_b =
 //! r̃ · Σ_p T̃_bᵖᵀ vᵢᵖ is O(PB) per vertex. The simplex QP is solved by a primal active-set
-//! method on all B bones (exact KKT on the free set, warm-started from the current weights).
-//! If more than K bones end up non-zero, the reduced method (the default) drops them one at a
-//! time, each time the one whose loss raises the error least to second order (w_j²/K_jj, K the
-//! inverse curvature on the simplex: backward elimination, [`SimplexQp::eliminate`]),
-//! solving the QP again on the rest; the linear method keeps the K largest and solves again on
-//! them, as the original work does. Measured after 30 linear iterations, elimination lowers the
-//! error on real sequences (horse-gallop 0.2347 → 0.2090, dembones-bone 0.3511 → 0.3324) but
-//! not on exact tree-like LBS (tree5k 0.2087 → 0.2181, and the generated hierarchies of the
-//! skeleton tests); in the reduced method (at a tolerance of 1e-3) it lowers it on all three
-//! (0.2381 → 0.2208, 0.2823 → 0.2726, 0.1708 → 0.1039).
+//! method on all B bones (exact KKT on the free set, warm-started from the current weights);
+//! if more than K bones end up non-zero, the K largest are kept and the QP is solved again on
+//! them.
 //!
 //! Optional smoothness λ Σ_{edges (i,j)} ‖wᵢ − wⱼ‖² is handled per vertex as a proximal term
 //! toward the neighbours' mean weights (Jacobi: the neighbours' weights of the previous
@@ -35,9 +28,8 @@ use nalgebra::DMatrix;
 use rayon::prelude::*;
 
 /// The reduced weight update tries, besides a vertex's current bones, the CANDIDATES·K bones
-/// that fit it best alone (least Q_bb) and the CANDIDATES·K whose entry lowers the error
-/// fastest (most negative gradient at the current weights); the linear method's tries all.
-pub const CANDIDATES: usize = 2;
+/// that fit it best alone (Q_bb); the linear method's tries all.
+pub const CANDIDATES: usize = 3;
 
 /// The ten (k, l), k ≤ l, index pairs of a symmetric 4×4 quadratic form.
 const PAIRS: [(usize, usize); 10] = [
@@ -149,7 +141,6 @@ fn solve_all(
         k,
         source,
         candidates,
-        eliminate: candidates.is_some(),
         coef,
         old: &s.weights,
         smooth,
@@ -290,8 +281,6 @@ struct Context<'a> {
     /// `Some(m)`: each vertex's QP runs on its current bones and the m bones of least
     /// single-bone error (Q_bb) only; `None`: on all bones.
     candidates: Option<usize>,
-    /// More than K bones: backward elimination (true) or keep the K largest (false).
-    eliminate: bool,
     coef: Vec<[f64; 10]>,
     old: &'a Weights,
     smooth: Option<Smoothing<'a>>,
@@ -304,8 +293,6 @@ struct Scratch {
     /// h_b = u_b · r̃
     h: Vec<f64>,
     diag: Vec<f64>,
-    /// The QP's gradient at the current weights (for ranking candidates).
-    grad: Vec<f64>,
     /// Linear term c of the QP (the smoothness pull λ w̄).
     c: Vec<f64>,
     /// The bones the QP may use, and a buffer to rank them.
@@ -322,7 +309,6 @@ impl Scratch {
             u: vec![0.0; 4 * nb],
             h: vec![0.0; nb],
             diag: vec![0.0; nb],
-            grad: vec![0.0; nb],
             c: vec![0.0; nb],
             cand: Vec::with_capacity(nb),
             order: Vec::with_capacity(nb),
@@ -403,28 +389,17 @@ impl Context<'_> {
         sc.pairs.clear();
         sc.pairs
             .extend(self.old.vertex(i).filter(|&(_, w)| w > 0.0));
-        // candidates: all bones, or the current ones, the `m` of least error alone and the `m`
-        // of steepest descent
+        // candidates: all bones, or the current ones and the `m` of least error alone
         sc.cand.clear();
         match self.candidates {
             Some(m) if m + self.k < nb => {
-                // rank by the gradient at the current weights, Σ_f w_f Q_jf − c_j up to a
-                // constant: the bones whose entry lowers the error fastest
-                for j in 0..nb {
-                    let mut g = -sc.h[j] - sc.c[j];
-                    for &(f, w) in &sc.pairs {
-                        g += w * quad(&self.coef[f * nb + j]);
-                    }
-                    sc.grad[j] = g;
-                }
-                for rank in [&sc.grad, &sc.diag] {
-                    sc.order.clear();
-                    sc.order.extend(0..nb);
-                    sc.order.select_nth_unstable_by(m - 1, |&a, &b| {
-                        rank[a].total_cmp(&rank[b]).then(a.cmp(&b))
-                    });
-                    sc.cand.extend_from_slice(&sc.order[..m]);
-                }
+                sc.order.clear();
+                sc.order.extend(0..nb);
+                let diag = &sc.diag;
+                sc.order.select_nth_unstable_by(m - 1, |&a, &b| {
+                    diag[a].total_cmp(&diag[b]).then(a.cmp(&b))
+                });
+                sc.cand.extend_from_slice(&sc.order[..m]);
                 sc.cand.extend(sc.pairs.iter().map(|p| p.0));
                 sc.cand.sort_unstable();
                 sc.cand.dedup();
@@ -444,21 +419,6 @@ impl Context<'_> {
             .solve(&sc.diag, &sc.c, &mut column, floor, cand, &sc.pairs);
         sc.pairs.clear();
         sc.pairs.extend(sc.qp.support());
-        // more than K bones: backward elimination (the reduced method) or the K largest
-        while self.eliminate && sc.pairs.len() > self.k {
-            let gone = sc.qp.eliminate(self.k);
-            sc.pairs.clear();
-            sc.pairs.extend(sc.qp.support());
-            if let Some(gone) = gone {
-                sc.keep.clear();
-                sc.keep
-                    .extend(sc.pairs.iter().map(|&(b, _)| b).filter(|&b| b != gone));
-                sc.qp
-                    .solve(&sc.diag, &sc.c, &mut column, floor, &sc.keep, &sc.pairs);
-                sc.pairs.clear();
-                sc.pairs.extend(sc.qp.support());
-            }
-        }
         if sc.pairs.len() > self.k {
             sc.pairs.sort_by(crate::skinning::canonical_order);
             sc.pairs.truncate(self.k);
@@ -510,9 +470,6 @@ pub struct SimplexQp {
     inv: Vec<f64>,
     x: Vec<f64>,
     y: Vec<f64>,
-    /// [`Self::eliminate`]'s K (|F| × |F|, column-major) and the positions in F still alive.
-    kmat: Vec<f64>,
-    alive: Vec<usize>,
 }
 
 impl SimplexQp {
@@ -532,8 +489,6 @@ impl SimplexQp {
             inv: vec![0.0; nb],
             x: vec![0.0; nb],
             y: vec![0.0; nb],
-            kmat: vec![0.0; nb * nb],
-            alive: Vec::with_capacity(nb),
         }
     }
 
@@ -548,90 +503,6 @@ impl SimplexQp {
             .iter()
             .map(|&j| (j, self.w[j]))
             .filter(|&(_, w)| w > 0.0)
-    }
-
-    /// Backward elimination of the last solution down to at most `k` variables, by the
-    /// second-order cost of each removal. On the free set F (all w_f > 0) the optimum under
-    /// Σ w = 1 has the inverse curvature K = H⁻¹ − H⁻¹1 1ᵀH⁻¹ / 1ᵀH⁻¹1 (H = Q_FF + ρI, factored
-    /// by the last solve); forcing w_j to 0 costs w_j²/K_jj and moves the optimum to
-    /// w − (w_j/K_jj) K e_j, after which K loses j by the rank-one downdate
-    /// K ← K − K e_j e_jᵀ K / K_jj. Each step drops the cheapest variable this way while the
-    /// other weights stay positive (then the result is exactly the re-solved optimum). Returns
-    /// `None` once at most `k` remain, or `Some(j)` when dropping the cheapest, j, would push
-    /// another weight to 0: the caller then solves again without j.
-    pub fn eliminate(&mut self, k: usize) -> Option<usize> {
-        let f = self.free.len();
-        let sy: f64 = self.y[..f].iter().sum();
-        // K, column by column: H⁻¹ e_a − y y_a / Σy
-        for a in 0..f {
-            let col = &mut self.kmat[a * f..(a + 1) * f];
-            col.fill(0.0);
-            col[a] = 1.0;
-            chol_solve(&self.chol, self.nb, &self.inv[..f], col);
-            for (b, x) in col.iter_mut().enumerate() {
-                *x -= self.y[b] * self.y[a] / sy;
-            }
-        }
-        self.alive.clear();
-        self.alive.extend(0..f);
-        while self.alive.len() > k {
-            let (kmat, free, w) = (&self.kmat, &self.free, &self.w);
-            let cost = |&a: &usize| -> f64 {
-                let kaa = kmat[a * f + a];
-                let wa = w[free[a]];
-                if kaa > 0.0 {
-                    wa * wa / kaa
-                } else {
-                    0.0
-                }
-            };
-            let a = *self
-                .alive
-                .iter()
-                .min_by(|x, y| cost(x).total_cmp(&cost(y)).then(free[**x].cmp(&free[**y])))?;
-            let kaa = kmat[a * f + a];
-            let step = w[free[a]] / kaa;
-            let stays = kaa > 0.0
-                && self
-                    .alive
-                    .iter()
-                    .all(|&b| b == a || w[free[b]] - step * kmat[a * f + b] > 0.0);
-            if !stays {
-                self.settle();
-                return Some(self.free[a]);
-            }
-            for &b in &self.alive {
-                self.w[self.free[b]] -= step * self.kmat[a * f + b];
-            }
-            self.w[self.free[a]] = 0.0;
-            self.alive.retain(|&b| b != a);
-            for &b in &self.alive {
-                let kba = self.kmat[a * f + b] / kaa;
-                for &c in &self.alive {
-                    self.kmat[c * f + b] -= kba * self.kmat[a * f + c];
-                }
-            }
-        }
-        self.settle();
-        None
-    }
-
-    /// After [`Self::eliminate`]: the free set is the variables still alive, Σ w = 1 exactly.
-    fn settle(&mut self) {
-        let (w, in_free) = (&mut self.w, &mut self.in_free);
-        self.free.retain(|&j| {
-            let keep = w[j] > 0.0;
-            if !keep {
-                w[j] = 0.0;
-                in_free[j] = false;
-            }
-            keep
-        });
-        self.factored = 0;
-        let sum: f64 = self.free.iter().map(|&j| self.w[j]).sum();
-        for &j in &self.free {
-            self.w[j] /= sum;
-        }
     }
 
     /// Solves the QP. `diag` is the diagonal of Q, `column(j, out)` writes column j of Q,
@@ -990,54 +861,6 @@ mod tests {
                 assert!(got <= want + 1e-9 * (1.0 + want.abs()), "{got} vs {want}");
             }
         }
-    }
-
-    /// Where dropping any one variable of the optimum leaves the others positive,
-    /// `SimplexQp::eliminate` drops the one whose exact re-solve costs least, and its weights
-    /// are that re-solve's optimum.
-    #[test]
-    fn elimination_drops_the_cheapest_and_lands_on_the_optimum() {
-        let mut rng = ChaCha8Rng::seed_from_u64(11);
-        let mut checked = 0;
-        for trial in 0..400 {
-            let nb = 3 + trial % 5;
-            let (q, c) = random_problem(&mut rng, nb, nb + 2);
-            let diag: Vec<f64> = (0..nb).map(|j| q[j * nb + j]).collect();
-            let all: Vec<usize> = (0..nb).collect();
-            let mut qp = SimplexQp::new(nb);
-            qp.reset();
-            let mut col = |j: usize, out: &mut [f64]| out.copy_from_slice(&q[j * nb..(j + 1) * nb]);
-            qp.solve(&diag, &c, &mut col, 0.0, &all, &[]);
-            let support: Vec<usize> = qp.support().map(|p| p.0).collect();
-            if support.len() < 3 {
-                continue;
-            }
-            let mut exact = Vec::new();
-            for &j in &support {
-                let rest: Vec<usize> = support.iter().copied().filter(|&b| b != j).collect();
-                let w = run_qp(&q, &c, &rest, &[]);
-                if w.iter().filter(|&&x| x > 0.0).count() != rest.len() {
-                    exact.clear();
-                    break;
-                }
-                exact.push((objective(&q, &c, &w), w));
-            }
-            if exact.is_empty() {
-                continue;
-            }
-            assert_eq!(qp.eliminate(support.len() - 1), None);
-            let mut got = vec![0.0; nb];
-            for (j, v) in qp.support() {
-                got[j] = v;
-            }
-            let (least, want) = exact.iter().min_by(|a, b| a.0.total_cmp(&b.0)).unwrap();
-            let f = objective(&q, &c, &got);
-            assert!(f <= least + 1e-9 * (1.0 + least.abs()), "{f} vs {least}");
-            let diff: f64 = got.iter().zip(want).map(|(a, b)| (a - b).abs()).sum();
-            assert!(diff < 1e-8, "weights differ by {diff}");
-            checked += 1;
-        }
-        assert!(checked >= 30, "only {checked} problems checked");
     }
 
     #[test]
