@@ -5,11 +5,12 @@
 //!         [LINEAR_ITERATIONS LBFGS_ITERATIONS [METHOD]]
 //!
 //! METHOD (the free fit's: reduced, linear, lbfgs, both) defaults to the library's default;
-//! LBFGS_ITERATIONS also caps the L-BFGS stage of the re-fit.
+//! LBFGS_ITERATIONS also caps the L-BFGS stage of the re-fit. On stderr: how each stage
+//! stopped (iterations, the last ERMS).
 
 use nalgebra::Vector3;
 use skinfit_core::metrics::compare;
-use skinfit_core::{fit, skeleton, Animation, FitOptions, Method, Skinning};
+use skinfit_core::{fit, skeleton, Animation, FitOptions, Method, Phase, Skinning};
 use std::error::Error;
 
 type Positions = Vec<[f32; 3]>;
@@ -108,16 +109,26 @@ fn main() -> Result<(), Box<dyn Error>> {
             other => return Err(format!("unknown method {other}").into()),
         };
     }
-    let free = fit(&anim, &opts, None, &|_| {})?.skinning;
+    let result = fit(&anim, &opts, None, &|_| {})?;
+    let free = result.skinning;
     let found = skeleton::find(&anim, &free);
-    let (tree, sk, _) = skeleton::solve(
+    // per phase: iterations and the last ERMS, on stderr
+    let mut trace: Vec<(Phase, usize, f64)> = Vec::new();
+    let (tree, sk, stops) = skeleton::solve(
         &anim,
         free.clone(),
         &found,
         &opts,
         &skeleton::RefitOptions::default(),
-        &mut |_| {},
+        &mut |r| match trace.last_mut() {
+            Some(t) if t.0 == r.phase => *t = (r.phase, r.iteration, r.erms),
+            _ => trace.push((r.phase, r.iteration, r.erms)),
+        },
     )?;
+    eprintln!("free fit: {:?}", result.stops);
+    for ((phase, it, erms), stop) in trace.iter().zip(&stops) {
+        eprintln!("{phase:?}: {it} iterations, ERMS {erms:.6}, {:?}", stop.1);
+    }
     let list = |v: Vec<String>| format!("[{}]", v.join(","));
     let vec3 = |v: &Vector3<f64>| format!("[{},{},{}]", v.x, v.y, v.z);
     let parents = sk

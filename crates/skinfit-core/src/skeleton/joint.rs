@@ -26,6 +26,11 @@ use nalgebra::{Matrix3, Vector3};
 const RIDGE: f64 = 1e-3;
 /// Directions whose curvature is below this share of the largest are left at the prior.
 const FLAT: f64 = 1e-2;
+/// [`hold`] holds a joint fully in the directions whose curvature is below this share of the
+/// largest (a wobble of the turn axis below about a third of the turn).
+const HELD: f64 = 0.1;
+/// [`hold`]'s hold in the other directions, relative to the full hold.
+pub const FIXED_HOLD: f64 = 1e-3;
 
 /// The joint of a pair of bones and how well it explains their motion.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -98,6 +103,34 @@ pub fn solve(s: &Skinning, a: usize, b: usize, prior: &Vector3<f64>, reach: f64)
         gap: (sq / n).sqrt(),
         turn: (cos_sum / n).clamp(-1.0, 1.0).acos(),
     }
+}
+
+/// H = Σ_k h_k q_k q_kᵀ over the eigenvectors q_k of Σ_p D_pᵀD_p (eigenvalues ℓ_k) of bones
+/// `a`, `b` in `s`: h_k = 1 where the motion fixes the joint weakly (ℓ_k < 0.1 ℓ_max: a
+/// hinge's axis, the turn axis of a limb that swings nearly in one plane), [`FIXED_HOLD`]
+/// where it fixes it well. The re-fit's penalty toward a found joint is weighted by it: it
+/// holds the joint where the motion hardly places it (else it slides along the axis out of
+/// the body) and leaves it to the data elsewhere (an isotropic hold kept a chain's joint
+/// along the chain where the free fit's bones had put it, 1 % of the diagonal off).
+pub fn hold(s: &Skinning, a: usize, b: usize) -> Matrix3<f64> {
+    let mut ata = Matrix3::zeros();
+    for p in 0..s.num_frames() {
+        let d = s.transform(p, a).m - s.transform(p, b).m;
+        ata += d.transpose() * d;
+    }
+    let eig = ata.symmetric_eigen();
+    let top = eig.eigenvalues.max();
+    let mut h = Matrix3::zeros();
+    for k in 0..3 {
+        let (l, q) = (eig.eigenvalues[k], eig.eigenvectors.column(k));
+        let share = if l >= HELD * top && top > 0.0 {
+            FIXED_HOLD
+        } else {
+            1.0
+        };
+        h += share * q * q.transpose();
+    }
+    h
 }
 
 #[cfg(test)]
@@ -173,6 +206,36 @@ mod tests {
             j.position
         );
         assert!(j.gap < 1e-3);
+    }
+
+    #[test]
+    fn the_hold_is_full_along_a_hinge_axis_only() {
+        // a hinge about z: held along z, barely across it
+        let elbow = Vector3::new(1.0, 2.0, 0.0);
+        let mut transforms = Vec::new();
+        for p in 0..8 {
+            let r = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.2 * p as f64);
+            transforms.push(BoneTransform::IDENTITY);
+            transforms.push(BoneTransform::new(*r.matrix(), elbow - r * elbow));
+        }
+        let hinge = Skinning {
+            num_bones: 2,
+            transforms,
+            weights: Weights::zeros(1, 1),
+        };
+        let z = Vector3::z();
+        let want = z * z.transpose() + FIXED_HOLD * (Matrix3::identity() - z * z.transpose());
+        assert!(
+            (hold(&hinge, 0, 1) - want).norm() < 1e-9,
+            "{}",
+            hold(&hinge, 0, 1)
+        );
+        // a ball joint whose axis sweeps round fixes every direction: the hold is uniform
+        let ball = hold(&limb(elbow), 0, 1);
+        assert!(
+            (ball - FIXED_HOLD * Matrix3::identity()).norm() < 1e-12,
+            "{ball}"
+        );
     }
 
     #[test]

@@ -19,17 +19,21 @@
 //! Gauss–Seidel over the bones. For fixed rotations the model is linear in the joints, with
 //! ∂v̂ᵢ/∂j_e = W_ie (R_π(e) − R_e) for every non-root e: one linear least-squares problem of
 //! 3(B − 1) unknowns over all frames, whose normal matrix has blocks
-//! Σᵢ W_ie W_if · Σ_p (R_π(e)ᵖ − R_eᵖ)ᵀ(R_π(f)ᵖ − R_fᵖ). A penalty λ Σ_e ‖j_e − ĵ_e‖² toward the
-//! joints ĵ the topology found, λ = 10⁻³ of the matrix's largest diagonal, holds a joint the
-//! motion leaves free or nearly so (a hinge's along its axis) where the pair's own solve put
-//! it, at the seam of the two bones: with 10⁻⁶ the horse's hinges slid along their axes to
-//! half the model's diagonal beside the mesh for a 3 % lower error. The weights are solved by the
+//! Σᵢ W_ie W_if · Σ_p (R_π(e)ᵖ − R_eᵖ)ᵀ(R_π(f)ᵖ − R_fᵖ). A penalty λ Σ_e (j_e − ĵ_e)ᵀ H_e (j_e −
+//! ĵ_e) toward the joints ĵ the topology found, λ = 10⁻³ of the matrix's largest diagonal,
+//! holds a joint where the motion fixes it weakly (a hinge's along its axis) where the pair's
+//! own solve put it, at the seam of the two bones: H_e ([`super::joint::hold`]) is 1 in those
+//! directions and 10⁻³ in the others, which the data decide. With 10⁻⁶ in every direction the
+//! horse's hinges slid along their axes to half the model's diagonal beside the mesh for a
+//! 3 % lower error; with 10⁻³ in every direction a generated chain's joint stayed 1 % of the
+//! diagonal off along the chain, where the free fit's bones had put it. The weights are solved by the
 //! free fit's own update ([`crate::weights::update`]): it takes any transforms. Each step
 //! cannot increase the error (up to the weights' K-truncation); the best state is returned.
 //!
 //! The alternation moves one block at a time; L-BFGS on the rig ([`super::rig`]: all of them
 //! together, the joints too, with slot swaps between rounds) then takes the best state on.
 
+use super::joint;
 use super::rig::Rig;
 use super::Skeleton;
 use crate::animation::Animation;
@@ -92,7 +96,16 @@ pub fn solve(
     opts: &RefitOptions,
     record: &mut dyn FnMut(IterationRecord),
 ) -> Result<Refitted> {
-    let (s, sk, stop) = alternate(anim, start, skeleton, fit.max_influences, opts, record)?;
+    let anchor = Anchor::new(&start, skeleton);
+    let (s, sk, stop) = alternate(
+        anim,
+        start,
+        skeleton,
+        &anchor,
+        fit.max_influences,
+        opts,
+        record,
+    )?;
     let mut stops = vec![(Phase::Skeleton, stop)];
     if fit.lbfgs.max_iterations == 0 {
         return Ok((s, sk, stops));
@@ -100,7 +113,7 @@ pub fn solve(
     let rig = Rig {
         skinning: s,
         skeleton: sk,
-        anchor: skeleton.joints.clone(),
+        anchor,
     };
     let (rig, stop) = lbfgs::refine(anim, rig, fit, Phase::SkeletonLbfgs, record)?;
     stops.push((Phase::SkeletonLbfgs, stop));
@@ -113,6 +126,7 @@ fn alternate(
     anim: &Animation,
     start: Skinning,
     skeleton: &Skeleton,
+    anchor: &Anchor,
     k: usize,
     opts: &RefitOptions,
     record: &mut dyn FnMut(IterationRecord),
@@ -133,7 +147,7 @@ fn alternate(
     // W_ib depends on the weights and the tree only: made once per weight update
     let mut sub = subtree_weights(&s, &sk);
     rotations(anim, &mut s, &sk, &sub, START_SWEEPS);
-    let mut error = update_joints(anim, &mut s, &mut sk, &sub, &skeleton.joints)?;
+    let mut error = update_joints(anim, &mut s, &mut sk, &sub, anchor)?;
     let first = IterationRecord::new(anim, error, Phase::Skeleton, 0);
     record(first);
     let mut best = (error, s.clone(), sk.clone());
@@ -144,7 +158,7 @@ fn alternate(
         weights::update(anim, &mut s, k, None);
         sub = subtree_weights(&s, &sk);
         rotations(anim, &mut s, &sk, &sub, SWEEPS);
-        let sq_error = update_joints(anim, &mut s, &mut sk, &sub, &skeleton.joints)?;
+        let sq_error = update_joints(anim, &mut s, &mut sk, &sub, anchor)?;
         let decrease = if error > 0.0 {
             (error - sq_error) / error
         } else {
@@ -170,6 +184,43 @@ fn alternate(
         }
     }
     Ok((best.1, best.2, stop))
+}
+
+/// Where the joint penalty holds each joint: ĵ_e, the joint the topology found, and H_e, how
+/// strongly in each direction ([`super::joint::hold`] of the bone and its parent in the free
+/// fit; the identity for the root, which has no penalty).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Anchor {
+    pub joints: Vec<Vector3<f64>>,
+    pub hold: Vec<Matrix3<f64>>,
+}
+
+impl Anchor {
+    /// The anchor of `skeleton`'s joints, found on the fit `s` (bones beyond `s` get the
+    /// identity; [`solve`] refuses such a pair anyway).
+    pub fn new(s: &Skinning, skeleton: &Skeleton) -> Self {
+        let hold = (0..skeleton.num_bones())
+            .map(|b| match skeleton.parents[b] {
+                Some(q) if b < s.num_bones && q < s.num_bones => joint::hold(s, b, q),
+                _ => Matrix3::identity(),
+            })
+            .collect();
+        Self {
+            joints: skeleton.joints.clone(),
+            hold,
+        }
+    }
+
+    /// Σ_e (j_e − ĵ_e)ᵀ H_e (j_e − ĵ_e) over the non-root joints.
+    pub fn penalty(&self, joints: &[Vector3<f64>], root: usize) -> f64 {
+        (0..joints.len())
+            .filter(|&b| b != root)
+            .map(|b| {
+                let d = joints[b] - self.joints[b];
+                d.dot(&(self.hold[b] * d))
+            })
+            .sum()
+    }
 }
 
 /// Per vertex, W_ib = Σ_{c in the subtree of b} w_ic for every b with W_ib > 0, in the order
@@ -304,7 +355,7 @@ fn update_joints(
     s: &mut Skinning,
     sk: &mut Skeleton,
     sub: &[Vec<(usize, f64)>],
-    anchor: &[Vector3<f64>],
+    anchor: &Anchor,
 ) -> Result<f64> {
     let nb = s.num_bones;
     let root = sk.root();
@@ -379,16 +430,22 @@ fn update_joints(
             }
         }
     }
-    // (JᵀJ + λI) Δ = Jᵀr − λ (j − ĵ)
+    // (JᵀJ + λH) Δ = Jᵀr − λ H (j − ĵ), H block-diagonal of the H_e
     let maxd = (0..dim).map(|j| a[(j, j)]).fold(0.0, f64::max);
-    let lambda = JOINT_ANCHOR * maxd + f64::MIN_POSITIVE.sqrt();
-    for j in 0..dim {
-        a[(j, j)] += lambda;
+    let lambda = JOINT_ANCHOR * maxd;
+    for (x, &e) in free.iter().enumerate() {
+        let h = anchor.hold[e];
+        for k in 0..3 {
+            a[(3 * x + k, 3 * x + k)] += f64::MIN_POSITIVE.sqrt();
+            for l in 0..3 {
+                a[(3 * x + k, 3 * x + l)] += lambda * h[(k, l)];
+            }
+        }
     }
     let b = DVector::from_iterator(
         dim,
         free.iter().zip(&rhs).flat_map(|(&e, r)| {
-            let pull = r - lambda * (sk.joints[e] - anchor[e]);
+            let pull = r - lambda * (anchor.hold[e] * (sk.joints[e] - anchor.joints[e]));
             [pull.x, pull.y, pull.z]
         }),
     );

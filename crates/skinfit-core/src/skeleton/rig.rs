@@ -6,10 +6,10 @@
 //! ```text
 //! P_r = the root's position (free),   P_b = P_π(b) + R_π(b) (j_b − j_π(b)),
 //! t_b = P_b − R_b j_b,   v'ᵢᵖ = Σ_k w_ik (R_{b_ik}ᵖ vᵢᴿ + t_{b_ik}ᵖ),
-//! f = Σ_p Σ_i ‖v'ᵢᵖ − vᵢᵖ‖² + λ Σ_i (Uᵢ − 1)² + μ Σ_{e ≠ r} ‖j_e − ĵ_e‖²
+//! f = Σ_p Σ_i ‖v'ᵢᵖ − vᵢᵖ‖² + λ Σ_i (Uᵢ − 1)² + μ Σ_{e ≠ r} (j_e − ĵ_e)ᵀ H_e (j_e − ĵ_e)
 //! ```
 //!
-//! (μ: the alternation's joint penalty toward the topology's joints ĵ, λ_J = 10⁻³ of the
+//! (μ and H: the alternation's joint penalty toward the topology's joints ĵ, λ_J = 10⁻³ of the
 //! largest joint curvature, μ = λ_J · max h / 2 with h below), so every x is a rig: bone
 //! lengths fixed, only rotations animate below the root. Layout of x: the N·K weight
 //! parameters of [`Blend`] (w = u²/U on a fixed slot pattern); per frame p, the root position
@@ -30,7 +30,7 @@
 //! h = 2N; joint e along axis a, h = 2 Σᵢ W_ie² · Σ_p ((R_π(e)ᵖ − R_eᵖ)ᵀ(R_π(e)ᵖ − R_eᵖ))_aa,
 //! floored at 10⁻⁶ of the largest joint h (a joint that never bends is barely determined).
 
-use super::refit::{subtree_weights, Levers, JOINT_ANCHOR};
+use super::refit::{subtree_weights, Anchor, Levers, JOINT_ANCHOR};
 use super::Skeleton;
 use crate::animation::Animation;
 use crate::error::Result;
@@ -51,8 +51,8 @@ const JOINT_CURVATURE_FLOOR: f64 = 1e-6;
 pub struct Rig {
     pub skinning: Skinning,
     pub skeleton: Skeleton,
-    /// ĵ, the joints the penalty μ Σ_e ‖j_e − ĵ_e‖² holds the rest joints near.
-    pub anchor: Vec<Vector3<f64>>,
+    /// ĵ and H: the penalty μ Σ_e (j_e − ĵ_e)ᵀ H_e (j_e − ĵ_e) holds the rest joints near ĵ.
+    pub anchor: Anchor,
 }
 
 impl Refinable for Rig {
@@ -87,8 +87,8 @@ pub struct RigObjective<'a> {
     joint_index: Vec<Option<usize>>,
     /// R₀ of each (frame, bone), P·B.
     base: Vec<Matrix3<f64>>,
-    /// ĵ of each bone and μ of the joint penalty.
-    anchor: Vec<Vector3<f64>>,
+    /// ĵ and H of each bone and μ of the joint penalty.
+    anchor: Anchor,
     mu: f64,
     /// Parameters = σ ⊙ x (the first N·K entries are unused).
     sigma: Vec<f64>,
@@ -262,13 +262,9 @@ impl<'a> RigObjective<'a> {
         cost(self.anim, &self.blend, &bones, &q) + self.joint_penalty(&joints)
     }
 
-    /// μ Σ_e ‖j_e − ĵ_e‖² over the non-root joints.
+    /// μ Σ_e (j_e − ĵ_e)ᵀ H_e (j_e − ĵ_e) over the non-root joints.
     fn joint_penalty(&self, joints: &[Vector3<f64>]) -> f64 {
-        let d2: f64 = (0..self.bones)
-            .filter(|&b| self.joint_index[b].is_some())
-            .map(|b| (joints[b] - self.anchor[b]).norm_squared())
-            .sum();
-        self.mu * d2
+        self.mu * self.anchor.penalty(joints, self.root)
     }
 
     /// The rig x encodes: `like`'s tree, the joints and the (constrained) transforms of x,
@@ -364,7 +360,8 @@ impl Smooth for RigObjective<'_> {
         }
         for (b, k) in self.joint_index.iter().enumerate() {
             if let Some(k) = k {
-                let pull = 2.0 * self.mu * (joints[b] - self.anchor[b]);
+                let pull =
+                    2.0 * self.mu * (self.anchor.hold[b] * (joints[b] - self.anchor.joints[b]));
                 for a in 0..3 {
                     gjoints[3 * k + a] += pull[a];
                 }

@@ -22,6 +22,8 @@ pub(crate) struct Rig {
     pub parents: Vec<Option<usize>>,
     /// Joint (head) of each bone at rest.
     pub heads: Vec<Vector3<f64>>,
+    /// The skinning that made the animation.
+    pub truth: Skinning,
 }
 
 /// Bone b goes from heads[b] to tails[b]; `parents[b]`'s tail is b's head. `rings` rings of
@@ -142,6 +144,7 @@ pub(crate) fn rig(
         anim,
         parents: parents.to_vec(),
         heads,
+        truth,
     }
 }
 
@@ -394,6 +397,43 @@ fn rig_gradient_error(obj: &rig::RigObjective, x: &[f64], from: usize) -> f64 {
 }
 
 #[test]
+fn the_refit_brings_a_joint_the_motion_fixes_back_to_the_true_one() {
+    // a straight chain (ball joints): the joint between bones 1 and 2 found 3 % of the
+    // diagonal off along the chain, the direction a nearly straight chain fixes least
+    let parents = [None, Some(0), Some(1), Some(2)];
+    let dirs = [Vector3::x(); 4];
+    let truth = rig(&parents, &dirs, 24, 2, 3);
+    let diag = truth.anim.rest_diagonal();
+    let mut found = Skeleton {
+        parents: parents.to_vec(),
+        joints: truth.heads.clone(),
+    };
+    found.joints[2].x += 0.03 * diag;
+    let opts = FitOptions {
+        bones: 4,
+        max_influences: 2,
+        ..FitOptions::default()
+    };
+    let refit = RefitOptions::default();
+    let (_, sk, _) = solve(
+        &truth.anim,
+        truth.truth.clone(),
+        &found,
+        &opts,
+        &refit,
+        &mut |_| {},
+    )
+    .unwrap();
+    let off = (sk.joints[2] - truth.heads[2]).norm() / diag;
+    // (with the hold of 10⁻³ in every direction it stays 2.8·10⁻³ off)
+    assert!(
+        off < 1e-3,
+        "joint {} off by {off} of the diagonal",
+        sk.joints[2]
+    );
+}
+
+#[test]
 fn rig_gradient_matches_central_differences() {
     use crate::lbfgs::Smooth;
     // a chain with a branch, a rough free fit projected onto its found tree
@@ -415,7 +455,11 @@ fn rig_gradient_matches_central_differences() {
     let mut s = fit(&truth.anim, &opts, None, &|_| {}).unwrap().skinning;
     let skeleton = find(&truth.anim, &s);
     skeleton.constrain(&mut s);
-    let anchor = skeleton.joints.iter().map(|j| j.add_scalar(0.1)).collect();
+    let mut anchor = super::refit::Anchor::new(&s, &skeleton);
+    anchor
+        .joints
+        .iter_mut()
+        .for_each(|j| *j = j.add_scalar(0.1));
     let start = rig::Rig {
         skinning: s,
         skeleton,
