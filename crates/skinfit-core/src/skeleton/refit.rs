@@ -26,7 +26,10 @@
 //! directions and 10⁻³ in the others, which the data decide. With 10⁻⁶ in every direction the
 //! horse's hinges slid along their axes to half the model's diagonal beside the mesh for a
 //! 3 % lower error; with 10⁻³ in every direction a generated chain's joint stayed 1 % of the
-//! diagonal off along the chain, where the free fit's bones had put it. The weights are solved by the
+//! diagonal off along the chain, where the free fit's bones had put it. A joint the update
+//! takes out of its ball (the seam and reach of [`super::topology`]: the body's cross-section
+//! where the two bones meet) is put back on its surface: without it the data slid
+//! dembones-bone's joints along the limb to 39 % of the diagonal beside the mesh. The weights are solved by the
 //! free fit's own update ([`crate::weights::update`]): it takes any transforms. Each step
 //! cannot increase the error (up to the weights' K-truncation); the best state is returned.
 //!
@@ -35,6 +38,7 @@
 
 use super::joint;
 use super::rig::Rig;
+use super::topology::seam_balls;
 use super::Skeleton;
 use crate::animation::Animation;
 use crate::error::{Error, Result};
@@ -96,7 +100,7 @@ pub fn solve(
     opts: &RefitOptions,
     record: &mut dyn FnMut(IterationRecord),
 ) -> Result<Refitted> {
-    let anchor = Anchor::new(&start, skeleton);
+    let anchor = Anchor::new(anim, &start, skeleton);
     let (s, sk, stop) = alternate(
         anim,
         start,
@@ -186,19 +190,21 @@ fn alternate(
     Ok((best.1, best.2, stop))
 }
 
-/// Where the joint penalty holds each joint: ĵ_e, the joint the topology found, and H_e, how
-/// strongly in each direction ([`super::joint::hold`] of the bone and its parent in the free
-/// fit; the identity for the root, which has no penalty).
+/// Where the re-fit holds each joint: ĵ_e, the joint the topology found; H_e, how strongly in
+/// each direction ([`super::joint::hold`] of the bone and its parent in the free fit; the
+/// identity for the root, which has no penalty); and the ball (c_e, r_e) the joint stays in,
+/// the seam and reach the topology solved it in ([`super::topology::seam_balls`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Anchor {
     pub joints: Vec<Vector3<f64>>,
     pub hold: Vec<Matrix3<f64>>,
+    pub balls: Vec<(Vector3<f64>, f64)>,
 }
 
 impl Anchor {
-    /// The anchor of `skeleton`'s joints, found on the fit `s` (bones beyond `s` get the
-    /// identity; [`solve`] refuses such a pair anyway).
-    pub fn new(s: &Skinning, skeleton: &Skeleton) -> Self {
+    /// The anchor of `skeleton`'s joints, found on the fit `s` of `anim` (bones beyond `s` get
+    /// the identity and no ball; [`solve`] refuses such a skeleton anyway).
+    pub fn new(anim: &Animation, s: &Skinning, skeleton: &Skeleton) -> Self {
         let hold = (0..skeleton.num_bones())
             .map(|b| match skeleton.parents[b] {
                 Some(q) if b < s.num_bones && q < s.num_bones => joint::hold(s, b, q),
@@ -208,6 +214,7 @@ impl Anchor {
         Self {
             joints: skeleton.joints.clone(),
             hold,
+            balls: seam_balls(anim, s, skeleton),
         }
     }
 
@@ -220,6 +227,18 @@ impl Anchor {
                 d.dot(&(self.hold[b] * d))
             })
             .sum()
+    }
+
+    /// How far joint b lies outside its ball, (‖j − c‖ − r)₊, and the unit vector from c to j.
+    pub fn outside(&self, b: usize, j: &Vector3<f64>) -> (f64, Vector3<f64>) {
+        let (c, r) = self.balls[b];
+        let d = j - c;
+        let n = d.norm();
+        if n > r && n > 0.0 {
+            (n - r, d / n)
+        } else {
+            (0.0, Vector3::zeros())
+        }
     }
 }
 
@@ -459,7 +478,10 @@ fn update_joints(
         return Err(Error::Solver("the joint update is not finite".into()));
     }
     for (x, &e) in free.iter().enumerate() {
-        sk.joints[e] += Vector3::new(step[3 * x], step[3 * x + 1], step[3 * x + 2]);
+        // a joint that leaves its ball goes back to its surface
+        let j = sk.joints[e] + Vector3::new(step[3 * x], step[3 * x + 1], step[3 * x + 2]);
+        let (out, n) = anchor.outside(e, &j);
+        sk.joints[e] = j - out * n;
     }
     sk.constrain(s);
     Ok(squared_error(anim, s))

@@ -7,10 +7,13 @@
 //! P_r = the root's position (free),   P_b = P_π(b) + R_π(b) (j_b − j_π(b)),
 //! t_b = P_b − R_b j_b,   v'ᵢᵖ = Σ_k w_ik (R_{b_ik}ᵖ vᵢᴿ + t_{b_ik}ᵖ),
 //! f = Σ_p Σ_i ‖v'ᵢᵖ − vᵢᵖ‖² + λ Σ_i (Uᵢ − 1)² + μ Σ_{e ≠ r} (j_e − ĵ_e)ᵀ H_e (j_e − ĵ_e)
+//!     + ρ Σ_{e ≠ r} (‖j_e − c_e‖ − r_e)₊²
 //! ```
 //!
 //! (μ and H: the alternation's joint penalty toward the topology's joints ĵ, λ_J = 10⁻³ of the
-//! largest joint curvature, μ = λ_J · max h / 2 with h below), so every x is a rig: bone
+//! largest joint curvature, μ = λ_J · max h / 2 with h below; (c_e, r_e) the ball the
+//! alternation keeps the joint in, ρ = max h / 2: leaving it costs as much as the data's
+//! stiffest joint direction), so every x is a rig: bone
 //! lengths fixed, only rotations animate below the root. Layout of x: the N·K weight
 //! parameters of [`Blend`] (w = u²/U on a fixed slot pattern); per frame p, the root position
 //! P_rᵖ and every bone's rotation increment ω_bᵖ, R_bᵖ = exp(ω_bᵖ ×) R₀ (global rotations, R₀
@@ -90,6 +93,8 @@ pub struct RigObjective<'a> {
     /// ĵ and H of each bone and μ of the joint penalty.
     anchor: Anchor,
     mu: f64,
+    /// ρ of the penalty on leaving the balls.
+    rho: f64,
     /// Parameters = σ ⊙ x (the first N·K entries are unused).
     sigma: Vec<f64>,
     /// The start, unscaled.
@@ -180,6 +185,7 @@ impl<'a> RigObjective<'a> {
             base,
             anchor: rig.anchor.clone(),
             mu,
+            rho: top / 2.0,
             sigma,
             start: x,
         })
@@ -262,9 +268,14 @@ impl<'a> RigObjective<'a> {
         cost(self.anim, &self.blend, &bones, &q) + self.joint_penalty(&joints)
     }
 
-    /// μ Σ_e (j_e − ĵ_e)ᵀ H_e (j_e − ĵ_e) over the non-root joints.
+    /// μ Σ_e (j_e − ĵ_e)ᵀ H_e (j_e − ĵ_e) + ρ Σ_e (‖j_e − c_e‖ − r_e)₊² over the non-root
+    /// joints.
     fn joint_penalty(&self, joints: &[Vector3<f64>]) -> f64 {
-        self.mu * self.anchor.penalty(joints, self.root)
+        let out: f64 = (0..self.bones)
+            .filter(|&b| b != self.root)
+            .map(|b| self.anchor.outside(b, &joints[b]).0.powi(2))
+            .sum();
+        self.mu * self.anchor.penalty(joints, self.root) + self.rho * out
     }
 
     /// The rig x encodes: `like`'s tree, the joints and the (constrained) transforms of x,
@@ -360,8 +371,10 @@ impl Smooth for RigObjective<'_> {
         }
         for (b, k) in self.joint_index.iter().enumerate() {
             if let Some(k) = k {
+                let (out, n) = self.anchor.outside(b, &joints[b]);
                 let pull =
-                    2.0 * self.mu * (self.anchor.hold[b] * (joints[b] - self.anchor.joints[b]));
+                    2.0 * self.mu * (self.anchor.hold[b] * (joints[b] - self.anchor.joints[b]))
+                        + 2.0 * self.rho * out * n;
                 for a in 0..3 {
                     gjoints[3 * k + a] += pull[a];
                 }

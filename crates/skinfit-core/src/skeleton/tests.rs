@@ -455,7 +455,7 @@ fn rig_gradient_matches_central_differences() {
     let mut s = fit(&truth.anim, &opts, None, &|_| {}).unwrap().skinning;
     let skeleton = find(&truth.anim, &s);
     skeleton.constrain(&mut s);
-    let mut anchor = super::refit::Anchor::new(&s, &skeleton);
+    let mut anchor = super::refit::Anchor::new(&truth.anim, &s, &skeleton);
     anchor
         .joints
         .iter_mut()

@@ -47,9 +47,8 @@ pub fn find(anim: &Animation, s: &Skinning) -> Skeleton {
     let joints: Vec<PairJoint> = pairs
         .par_iter()
         .map(|&(a, b)| {
-            let apart = (moments.centroid(a) - moments.centroid(b)).norm();
-            let reach = moments.seam_radius(a, b).map_or(apart, |r| r.min(apart));
-            joint::solve(s, a, b, &moments.seam(a, b), reach)
+            let (seam, reach) = moments.ball(a, b);
+            joint::solve(s, a, b, &seam, reach)
         })
         .collect();
     let mut edges: Vec<(bool, f64, usize)> = pairs
@@ -95,6 +94,19 @@ pub fn find(anim: &Animation, s: &Skinning) -> Skeleton {
         parents,
         joints: positions,
     }
+}
+
+/// Per bone, the ball its joint is kept in (centre, radius): for a bone b with parent q the
+/// seam of the two in `s` and its reach, as [`find`] solves their joint in; for the root its
+/// joint and an infinite radius.
+pub fn seam_balls(anim: &Animation, s: &Skinning, skeleton: &Skeleton) -> Vec<(Vector3<f64>, f64)> {
+    let moments = BoneMoments::new(anim, s);
+    (0..skeleton.num_bones())
+        .map(|b| match skeleton.parents[b] {
+            Some(q) if b < s.num_bones && q < s.num_bones => moments.ball(b, q),
+            _ => (skeleton.joints[b], f64::INFINITY),
+        })
+        .collect()
 }
 
 /// The bone minimising Σ_b m_b·hops(r, b) over the tree (lowest index on ties).
@@ -216,6 +228,15 @@ impl<'a> BoneMoments<'a> {
             (sum, mass, _) if mass > 0.0 => sum / mass,
             _ => 0.5 * (self.centroid(a) + self.centroid(b)),
         }
+    }
+
+    /// The seam of bones a ≠ b and its reach: the seam's RMS radius, at most the distance of
+    /// the two centroids (that distance without a seam).
+    fn ball(&self, a: usize, b: usize) -> (Vector3<f64>, f64) {
+        let (a, b) = (a.min(b), a.max(b));
+        let apart = (self.centroid(a) - self.centroid(b)).norm();
+        let reach = self.seam_radius(a, b).map_or(apart, |r| r.min(apart));
+        (self.seam(a, b), reach)
     }
 
     /// √(Σᵢ mᵢ ‖vᵢ − s‖² / Σᵢ mᵢ), the RMS distance of the seam's vertices from its centre s
