@@ -92,9 +92,9 @@ fn search_section(h: &mut String, r: &Report) {
     let _ = write!(
         h,
         "<h2>Error against bandwidth</h2>\n<p>Target {}: {} by the written file. Every fit the search made, in \
-         each skeleton's fit space: exact fits (filled; what <code>--bones B</code> gives) and quick ones (hollow: \
-         on a vertex sample, locating B, or linear phases predicting the exact fits; the clustering starts it \
-         predicted from are left out); the dashed lines are the bounds, the red line the B written.</p>\n",
+         each skeleton's fit space: fits of the whole animation (filled: what <code>--bones B</code> gives, or that \
+         fit at B − 1 grown by one bone) and quick ones (hollow: on a vertex sample, locating B); the dashed \
+         lines are the bounds, the red line the B written.</p>\n",
         escape(&s.target),
         if s.met { "met" } else { "<b>not met</b>" }
     );
@@ -102,13 +102,12 @@ fn search_section(h: &mut String, r: &Report) {
         let points: Vec<RatePoint> = sk
             .curve
             .iter()
-            .filter(|c| c.fit != "start")
             .map(|c| RatePoint {
                 bones: c.bones,
                 bits_per_second: c.bits_per_second,
                 rms: c.rms,
                 max: c.max,
-                exact: c.fit == "exact",
+                exact: c.fit != "locate",
             })
             .collect();
         if s.skeletons.len() > 1 {

@@ -19,7 +19,8 @@ pub struct RatePoint {
     pub bits_per_second: u64,
     pub rms: f64,
     pub max: f64,
-    /// Fitted as a plain run with that B would be (else a quick locating fit).
+    /// A fit of the whole animation: as a plain run with that B, or grown from one at B − 1
+    /// (else a quick locating fit).
     pub exact: bool,
 }
 

@@ -294,8 +294,8 @@ pub struct SearchedSkeleton {
 pub struct CurveEntry {
     pub bones: usize,
     /// "locate" (a quick fit on a vertex sample, grown from a smaller one; its error is the
-    /// sample's), "linear" (the linear phase of a plain run), "start" (the clustering start of
-    /// a plain run) or "exact" (what a run with --bones B gives).
+    /// sample's), "exact" (what a run with --bones B gives) or "grown" (the exact fit at B − 1
+    /// grown by one bone and run on with the same options).
     pub fit: &'static str,
     pub rms: f64,
     pub max: f64,
@@ -314,9 +314,8 @@ impl From<&CurvePoint> for CurveEntry {
             bones: c.bones,
             fit: match c.stage {
                 Stage::Locate => "locate",
-                Stage::Linear => "linear",
-                Stage::Start => "start",
                 Stage::Exact => "exact",
+                Stage::Grown => "grown",
             },
             rms: c.error.rms,
             max: c.error.max,

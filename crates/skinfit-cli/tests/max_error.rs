@@ -35,33 +35,31 @@ fn a_target_gets_the_fewest_bones_that_meet_it_in_the_written_file() {
     let diag = f(&rep["error"]["diag"]);
     assert!((f(&search["rms_bound"]) - 0.005 * diag).abs() < 1e-12 * diag);
     assert!(f(&rep["error"]["rms"]) <= 0.005 * diag, "{}", rep["error"]);
-    // the curve: bandwidth per point, the exact fit at B meets, B − 1 was fitted exactly or
-    // predicted (a start or a linear phase) and its exact fit, if made, misses
+    // the curve: bandwidth per point, a fit of the whole animation at B (exact, or grown
+    // from B − 1) meets, and the exact fit at B − 1 misses
     let curve = search["skeletons"][0]["curve"].as_array().unwrap();
     for c in curve {
         let cb = c["bones"].as_u64().unwrap();
         assert_eq!(c["floats_per_frame"].as_u64(), Some(12 * cb));
         assert_eq!(c["bits_per_second"].as_u64(), Some(12 * cb * 64 * 24));
         assert!(f(&c["rms"]) > 0.0 && f(&c["max"]) >= f(&c["rms"]));
+        assert!(["locate", "exact", "grown"].contains(&c["fit"].as_str().unwrap()));
     }
     let at = |bones: u64, fit: &str| {
         curve
             .iter()
             .find(|c| c["bones"].as_u64() == Some(bones) && c["fit"] == fit)
     };
-    assert_eq!(
-        at(b, "exact").map(|c| c["meets"].clone()),
-        Some(true.into())
-    );
     assert!(
-        curve
+        [at(b, "exact"), at(b, "grown")]
             .iter()
-            .any(|c| c["bones"].as_u64() == Some(b - 1) && c["fit"] != "locate"),
+            .any(|c| c.is_some_and(|c| c["meets"] == true)),
         "{curve:?}"
     );
-    assert_ne!(
+    assert_eq!(
         at(b - 1, "exact").map(|c| c["meets"].clone()),
-        Some(true.into())
+        Some(false.into()),
+        "{curve:?}"
     );
     // and a plain run with one bone fewer does not meet it
     let fewer = dir.path().join("fewer.json");

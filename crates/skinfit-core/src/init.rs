@@ -367,7 +367,7 @@ fn fill_empty(labels: &mut [u32], err: &[f64], nb: usize) {
 
 /// The best rigid motion of each cluster in each frame of `frames`: T_bᵖ minimises
 /// Σ_{i ∈ b} ‖T vᵢᴿ − vᵢᵖ‖². Frame-major, |frames|·nb transforms; empty clusters get identity.
-fn fit_clusters(
+pub(crate) fn fit_clusters(
     anim: &Animation,
     labels: &[u32],
     nb: usize,

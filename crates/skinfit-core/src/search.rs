@@ -7,30 +7,29 @@
 //! over the bounds (a fit meets the target when r ≤ 1):
 //!
 //! 1. **Locate** with quick fits on a sample of the vertices and frames ([`sample`]), each
-//!    warm-started from the largest quick fit below it by splitting bones ([`grow`]) and run to the looser tolerance [`LOCATE_TOLERANCE`] (the reduced method for
-//!    `reduced`, else the linear method): bracket from B = 1 (each next B at least 1.25× and
-//!    at most 8× the last, where the log–log line through the last two points reaches r = 1,
-//!    with 20 % to spare), then bisect (the log–log interpolation, kept within the bracket's
-//!    middle half) until the bracket is at most [`LOCATE_RESOLUTION`] of its top, and take
-//!    the interpolation there, rounded.
-//! 2. **Calibrate**: fit that B exactly as a run with `bones = B` would ([`crate::fit`]). Its
-//!    error against its predictor's, ρ = e/e_predictor per bound, is what the run gains over
-//!    the predictor: a part of the run it makes first, a fraction of its cost. For `both` the
-//!    linear phase (kept and continued by L-BFGS), for a clustering start (`Init::Auto`) with
-//!    any other method the start itself (kept for the exact fit); with random weights the
-//!    exact fit is its own predictor (ρ = 1).
-//! 3. **Predict and confirm**: walk B down from the smallest exact fit that meets (up from the
-//!    largest that misses, when none does, but no further than the smallest B above it whose
-//!    quick fit met) on the predictors alone, judged against the bounds divided by ρ; fit the
-//!    predicted B exactly, recalibrate there, repeat until the exact
-//!    fits at B and B − 1 meet and miss — or until the predictor at B − 1 predicts a miss by
-//!    more than [`PROOF_BAND`], then B − 1 is not fitted to prove it.
+//!    warm-started from the largest quick fit below it by splitting bones ([`grow`]) and run to
+//!    the looser tolerance [`LOCATE_TOLERANCE`] (the reduced method for `reduced`, else the
+//!    linear method): bracket from B = 1 (each next B at least 1.25× and at most 8× the last,
+//!    where the log–log line through the last two points reaches r = 1, with 20 % to spare),
+//!    then bisect (the log–log interpolation, kept within the bracket's middle half) until the
+//!    bracket is at most [`LOCATE_RESOLUTION`] of its top, and take the interpolation there,
+//!    rounded: G.
+//! 2. **Prove and grow**: fit B = G − 1 exactly as a run with `bones = B` would
+//!    ([`crate::fit`]). When it misses, fit B + 1 from it, grown by one bone ([`split`]: the
+//!    worst bone's cluster split in two, every other bone and weight kept) and run with the
+//!    same options to the same stopping test; when that meets, B + 1 is the answer. When it
+//!    misses too, fit B + 1 exactly and go on from there. When the exact fit at B meets, walk
+//!    down with exact fits until one misses.
 //!
-//! The answer is thus the plain run's fit at its B. Every fit of the full animation shares one
-//! trajectory basis ([`Shared`]), and the quick fits one of the sample. A search is a handful
-//! of quick fits (together a fraction of one plain run), a few predictors and two or three
-//! exact fits, which dominate its cost (measured in the README).
-//! When nothing within `max_bones` meets the target, the result is the exact fit of least r
+//! The answer B thus has a fit that meets the target — the grown one, or the plain run's when
+//! the walk came down to it — and the plain run at B − 1 provably misses it: it was fitted,
+//! and its error is above the bound by more than the rounding of a written file can move it
+//! ([`Target::proof_limits`]). A grown fit starts near a converged one and skips the
+//! clustering, so it costs about half a plain run, and it is usually at least as good. Every
+//! fit of the full animation shares one trajectory basis ([`Shared`]), and the quick fits one
+//! of the sample. A search is a handful of quick fits (together a fraction of one plain run),
+//! the proving fit at B − 1 and the grown fit at B (measured in docs/benchmarks.md).
+//! When nothing within `max_bones` meets the target, the result is the fit of least r
 //! found, marked as not met.
 //!
 //! Bounds are judged on the model as solved, tightened by a safety margin ([`REL_MARGIN`],
@@ -42,7 +41,7 @@ use crate::error::{Error, Result};
 use crate::fit::{fit_shared, start, FitResult, IterationRecord, Shared};
 use crate::metrics::{measure_fit, ErrorMetrics};
 use crate::options::{FitOptions, Init, Method};
-use crate::skinning::Skinning;
+use crate::skinning::{Skinning, Weights};
 use crate::CHUNK;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
@@ -54,11 +53,6 @@ pub const REL_MARGIN: f64 = 1e-3;
 pub const FLOAT_SLACK: f64 = 1e-6;
 /// The linear tolerance of the quick fits that locate B (the user's, if looser).
 pub const LOCATE_TOLERANCE: f64 = 3e-3;
-/// A B whose exact fit is predicted to miss the target by more than this share is not fitted
-/// to prove it. The gain of the final method over its linear phase varies between
-/// neighbouring B (on horse-gallop by up to 14 %, where L-BFGS leaves a poor linear minimum), so
-/// the band is wide.
-pub const PROOF_BAND: f64 = 0.25;
 /// The sample the quick fits run on ([`sample`]) has at least about this many vertices …
 pub const SAMPLE_VERTICES: usize = 512;
 /// … and about this many frames, at least.
@@ -128,6 +122,21 @@ impl Target {
         }
     }
 
+    /// The bounds loosened by the same margin, `(1 + REL_MARGIN)`·bound + `FLOAT_SLACK`·diag: a
+    /// fit above one of these misses the target in any file written from it, so it proves
+    /// that its B is too few. An absent bound is +∞ (it proves nothing).
+    pub fn proof_limits(&self, diag: f64) -> Limits {
+        let judge = |b: Option<Bound>| {
+            b.map_or(f64::INFINITY, |b| {
+                b.resolve(diag) * (1.0 + REL_MARGIN) + FLOAT_SLACK * diag
+            })
+        };
+        Limits {
+            rms: judge(self.rms),
+            max_distance: judge(self.max_distance),
+        }
+    }
+
     /// Whether `m` meets every bound as given (no margin; relative bounds against `m.diag`):
     /// how a written file is judged.
     pub fn met_by(&self, m: &ErrorMetrics) -> bool {
@@ -168,34 +177,21 @@ impl Limits {
         self.ratio(m) <= 1.0
     }
 
-    /// Each bound divided by how much better (ρ < 1) the full fit did than the quick one.
-    fn scaled(&self, full: &ErrorMetrics, quick: &ErrorMetrics) -> Limits {
-        let rho = |a: f64, b: f64| {
-            if a > 0.0 && b > 0.0 {
-                (a / b).clamp(0.05, 20.0)
-            } else {
-                1.0
-            }
-        };
-        Limits {
-            rms: self.rms / rho(full.rms, quick.rms),
-            max_distance: self.max_distance / rho(full.max, quick.max),
-        }
+    /// Whether `m` is above some bound (with `INFINITY` for absent bounds: never).
+    pub fn exceeded_by(&self, m: &ErrorMetrics) -> bool {
+        m.rms > self.rms || m.max > self.max_distance
     }
 }
 
 /// Which kind of fit a curve point is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stage {
-    /// A quick linear fit grown from a smaller one (locating B).
+    /// A quick fit on the sample, grown from a smaller one (locating B).
     Locate,
-    /// The linear phase of a plain run with that B (predicting the exact fit of `both`).
-    Linear,
-    /// The clustering start of a plain run with that B (predicting the exact fit of the
-    /// other methods).
-    Start,
-    /// The fit a run with that many bones makes (calibrating, confirming).
+    /// The fit a run with that many bones makes (proving a B too few, or the answer).
     Exact,
+    /// The exact fit at B − 1 grown by one bone ([`split`]) and run on with the same options.
+    Grown,
 }
 
 /// One fit the search made.
@@ -207,13 +203,17 @@ pub struct CurvePoint {
     pub error: ErrorMetrics,
     /// Whether it meets the target (with the margin).
     pub meets: bool,
+    /// Whether it misses the target by more than the margin (a proof that B is too few, for
+    /// an exact fit).
+    pub misses: bool,
 }
 
 /// The outcome of a search.
 #[derive(Debug, Clone)]
 pub struct SearchResult {
-    /// The exact fit of the smallest B that meets the target; when none within `max_bones`
-    /// does, the exact fit of least r found.
+    /// A fit with the fewest bones B that meets the target while the exact fit at B − 1
+    /// provably misses it (the exact fit at B if it meets, else the grown one); when none
+    /// within `max_bones` meets it, the fit of least r found.
     pub fit: FitResult,
     /// Whether `fit` meets the target (with the margin).
     pub met: bool,
@@ -260,86 +260,65 @@ pub fn search(
         anim,
         opts,
         limits,
+        proof: target.proof_limits(anim.rest_diagonal()),
         max_bones,
         observe,
         shared: Shared::default(),
         sample_shared: Shared::default(),
         sample: &sample,
         quick: BTreeMap::new(),
-        predicted: BTreeMap::new(),
-        starts: BTreeMap::new(),
         exact: BTreeMap::new(),
+        grown: BTreeMap::new(),
         curve: Vec::new(),
     };
 
-    let first = s.locate(&limits)?.unwrap_or(max_bones);
-    s.exact_at(first)?;
+    let located = s.locate(&limits)?.unwrap_or(max_bones);
+    s.exact_at(located.saturating_sub(1).max(1))?;
     loop {
-        // the exact bracket: smallest B met, largest B below it not met
-        let hi = s.exact.iter().find(|(_, f)| f.meets).map(|(&b, _)| b);
-        let lo = s
-            .exact
-            .range(..hi.unwrap_or(usize::MAX))
-            .next_back()
-            .map_or(0, |(&b, _)| b);
-        match hi {
-            Some(h) if h - lo <= 1 => return Ok(s.finish(h)),
-            None if lo >= max_bones => {
-                let best = s
-                    .exact
-                    .iter()
-                    .min_by(|x, y| {
-                        limits
-                            .ratio(&x.1.error)
-                            .total_cmp(&limits.ratio(&y.1.error))
-                    })
-                    .map_or(lo, |(&b, _)| b);
-                return Ok(s.finish(best));
+        let proven =
+            |s: &Search, b: usize| b == 1 || s.exact.get(&(b - 1)).is_some_and(|f| f.misses);
+        if let Some(m) = s.smallest_met() {
+            if proven(&s, m) {
+                return Ok(s.finish(m));
             }
-            _ => {}
+            let below = m - 1;
+            if !s.exact.contains_key(&below) {
+                // the proof that m is the fewest, or a smaller answer
+                s.exact_at(below)?;
+            } else if below > 1 && !s.exact.contains_key(&(below - 1)) {
+                // the exact fit at m − 1 is within the margin: neither met nor a proof; a fit
+                // grown from m − 2 may still meet it
+                s.exact_at(below - 1)?;
+            } else if proven(&s, below) && !s.grown.contains_key(&below) {
+                s.grown_at(below)?;
+            } else {
+                // m − 1 cannot be met, nor shown to miss beyond the margin
+                return Ok(s.finish(m));
+            }
+            continue;
         }
-        // calibrate on the exact fit nearest the answer: ρ = its error over its predictor's
-        // (a start or a linear phase: a fraction of the run), which times ρ predicts the exact
-        // fit's at other B
-        let calib = hi.unwrap_or(lo);
-        let predicted = s.predictor(calib)?;
-        let scaled = limits.scaled(&s.exact[&calib].error, &predicted);
-        let b = match hi {
-            Some(h) => {
-                // down from h − 1 while the prediction meets the bounds
-                let mut b = h - 1;
-                let mut r = scaled.ratio(&s.predictor(b)?);
-                while r <= 1.0 && b > lo + 1 {
-                    b -= 1;
-                    r = scaled.ratio(&s.predictor(b)?);
-                }
-                if r <= 1.0 {
-                    b
-                } else if b + 1 < h {
-                    b + 1
-                } else if r > 1.0 + PROOF_BAND {
-                    // h − 1 is predicted to miss by more than the prediction errs
-                    return Ok(s.finish(h));
-                } else {
-                    b
-                }
-            }
-            None => {
-                // up from lo + 1 while the prediction misses, no further than the smallest
-                // B above lo whose quick fit met the target (a fit of the method itself)
-                let last = s
-                    .quick
-                    .range(lo + 1..)
-                    .find(|(_, f)| f.meets)
-                    .map_or(max_bones, |(&b, _)| b.min(max_bones));
-                let mut b = lo + 1;
-                while b < last && scaled.ratio(&s.predictor(b)?) > 1.0 {
-                    b += 1;
-                }
-                b
-            }
-        };
-        s.exact_at(b)?;
+        // nothing meets yet: on up from the largest exact fit
+        let top = *s.exact.keys().next_back().expect("an exact fit was made");
+        if top >= max_bones {
+            let best = s
+                .exact
+                .iter()
+                .chain(&s.grown)
+                .min_by(|x, y| {
+                    limits
+                        .ratio(&x.1.error)
+                        .total_cmp(&limits.ratio(&y.1.error))
+                        .then(x.0.cmp(y.0))
+                })
+                .map(|(&b, _)| b)
+                .expect("an exact fit was made");
+            return Ok(s.finish(best));
+        }
+        if s.exact[&top].misses && !s.grown.contains_key(&(top + 1)) {
+            s.grown_at(top + 1)?;
+        } else {
+            s.exact_at(top + 1)?;
+        }
     }
 }
 
@@ -366,21 +345,21 @@ struct Search<'a> {
     anim: &'a Animation,
     opts: &'a FitOptions,
     limits: Limits,
+    /// The loosened bounds a miss must exceed to prove its B too few.
+    proof: Limits,
     max_bones: usize,
     observe: &'a (dyn Fn(&IterationRecord) + Sync),
-    /// The basis every exact fit and linear phase shares (the reduced method's).
+    /// The basis every fit of the full animation shares (the reduced method's).
     shared: Shared,
     /// The vertex sample the quick fits run on ([`sample`]), and its basis.
     sample: &'a Animation,
     sample_shared: Shared,
     /// Quick (locating) fits by B.
     quick: BTreeMap<usize, Fitted>,
-    /// Predictor fits by B (linear phases of `both`, clustering starts).
-    predicted: BTreeMap<usize, Fitted>,
-    /// The starts of plain runs by B, kept for their exact fits.
-    starts: BTreeMap<usize, Skinning>,
     /// Exact fits by B.
     exact: BTreeMap<usize, Fitted>,
+    /// Fits grown from the exact fit one bone below, by B.
+    grown: BTreeMap<usize, Fitted>,
     curve: Vec<CurvePoint>,
 }
 
@@ -388,6 +367,7 @@ struct Fitted {
     fit: FitResult,
     error: ErrorMetrics,
     meets: bool,
+    misses: bool,
 }
 
 impl Search<'_> {
@@ -403,13 +383,29 @@ impl Search<'_> {
     /// Records a fit of `b` bones whose error on `anim` is `error`.
     fn record(&mut self, b: usize, stage: Stage, fit: FitResult, error: ErrorMetrics) -> Fitted {
         let meets = self.limits.met_by(&error);
+        let misses = self.proof.exceeded_by(&error);
         self.curve.push(CurvePoint {
             bones: b,
             stage,
             error,
             meets,
+            misses,
         });
-        Fitted { fit, error, meets }
+        Fitted {
+            fit,
+            error,
+            meets,
+            misses,
+        }
+    }
+
+    /// The smallest B with a fit (exact or grown) that meets the target.
+    fn smallest_met(&self) -> Option<usize> {
+        let first = |m: &BTreeMap<usize, Fitted>| m.iter().find(|(_, f)| f.meets).map(|(&b, _)| b);
+        match (first(&self.exact), first(&self.grown)) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        }
     }
 
     /// The quick fit's error at `b` (made if needed).
@@ -501,97 +497,49 @@ impl Search<'_> {
         }
     }
 
-    /// The predictor's error at `b` (made if needed), a cheap stand-in for the exact fit's
-    /// whose ratio to it varies slowly with B. For `both` the linear phase of a plain run
-    /// (about a tenth of it, continued by the exact fit); for a clustering start the start
-    /// itself (kept for the exact fit); else the exact fit (ρ = 1).
-    fn predictor(&mut self, b: usize) -> Result<ErrorMetrics> {
-        if let Some(f) = self.predicted.get(&b) {
-            return Ok(f.error);
-        }
-        let opts = self.options(b);
-        let f = match (opts.method, opts.init) {
-            (Method::Both, _) => {
-                let opts = FitOptions {
-                    method: Method::Linear,
-                    ..opts
-                };
-                let f = fit_shared(
-                    self.anim,
-                    &opts,
-                    start(self.anim, &opts, None)?,
-                    &self.shared,
-                    self.observe,
-                )?;
-                let error = measure_fit(self.anim, &f.skinning).metrics;
-                self.record(b, Stage::Linear, f, error)
-            }
-            (_, Init::Auto) => {
-                let s = start(self.anim, &opts, None)?;
-                let error = measure_fit(self.anim, &s).metrics;
-                self.starts.insert(b, s.clone());
-                let f = FitResult {
-                    skinning: s,
-                    history: Vec::new(),
-                    stops: Vec::new(),
-                };
-                self.record(b, Stage::Start, f, error)
-            }
-            _ => {
-                self.exact_at(b)?;
-                return Ok(self.exact[&b].error);
-            }
-        };
-        let error = f.error;
-        self.predicted.insert(b, f);
-        Ok(error)
-    }
-
-    /// The exact fit at `b` (made if needed): whether it meets the target. A run of `both` is
-    /// its linear phase then L-BFGS from there (none when smoothing), so the linear phase is
-    /// made (or reused) and continued; any other method runs from its start (made or reused),
-    /// as a plain run does.
-    fn exact_at(&mut self, b: usize) -> Result<bool> {
+    /// The exact fit at `b` (made if needed): a plain run's start and fit, on the shared basis.
+    fn exact_at(&mut self, b: usize) -> Result<()> {
         if !self.exact.contains_key(&b) {
             let opts = self.options(b);
-            let f = if opts.method == Method::Both {
-                self.predictor(b)?;
-                let mut lin = self.predicted[&b].fit.clone();
-                if !crate::linear::smooths(self.anim, &opts) {
-                    let lbfgs = FitOptions {
-                        method: Method::Lbfgs,
-                        ..opts
-                    };
-                    let rest =
-                        fit_shared(self.anim, &lbfgs, lin.skinning, &self.shared, self.observe)?;
-                    lin.skinning = rest.skinning;
-                    lin.history.extend(rest.history);
-                    lin.stops.extend(rest.stops);
-                }
-                lin
-            } else {
-                if opts.init == Init::Auto {
-                    // the start is the predictor: made once, its error recorded
-                    self.predictor(b)?;
-                }
-                let s = match self.starts.remove(&b) {
-                    Some(s) => s,
-                    None => start(self.anim, &opts, None)?,
-                };
-                fit_shared(self.anim, &opts, s, &self.shared, self.observe)?
-            };
+            let start = start(self.anim, &opts, None)?;
+            let f = fit_shared(self.anim, &opts, start, &self.shared, self.observe)?;
             let error = measure_fit(self.anim, &f.skinning).metrics;
             let f = self.record(b, Stage::Exact, f, error);
             self.exact.insert(b, f);
         }
-        Ok(self.exact[&b].meets)
+        Ok(())
     }
 
+    /// The fit at `b` grown from the exact fit at `b` − 1 by one bone ([`split`]) and run with
+    /// the options of a plain run at `b` (the same method and stopping test).
+    fn grown_at(&mut self, b: usize) -> Result<()> {
+        let opts = self.options(b);
+        let from = &self.exact[&(b - 1)].fit.skinning;
+        let grown = split(self.anim, from, b, opts.max_influences);
+        let f = fit_shared(self.anim, &opts, grown, &self.shared, self.observe)?;
+        let error = measure_fit(self.anim, &f.skinning).metrics;
+        let f = self.record(b, Stage::Grown, f, error);
+        self.grown.insert(b, f);
+        Ok(())
+    }
+
+    /// The result at `b`: the exact fit if it meets the target (or no grown fit is there),
+    /// else the grown one.
     fn finish(mut self, b: usize) -> SearchResult {
-        let f = self
-            .exact
-            .remove(&b)
-            .expect("the chosen B was fitted exactly");
+        let exact_meets = self.exact.get(&b).is_some_and(|f| f.meets);
+        let f = match (exact_meets, self.grown.remove(&b)) {
+            (false, Some(g)) if g.meets || !self.exact.contains_key(&b) => g,
+            (false, Some(g)) => {
+                // neither meets (the target was not reached): the one of least r
+                let e = self.exact.remove(&b).expect("fitted");
+                if self.limits.ratio(&g.error) < self.limits.ratio(&e.error) {
+                    g
+                } else {
+                    e
+                }
+            }
+            _ => self.exact.remove(&b).expect("the chosen B was fitted"),
+        };
         SearchResult {
             fit: f.fit,
             met: f.meets,
@@ -618,6 +566,49 @@ fn loglog(b0: f64, r0: f64, b1: f64, r1: f64) -> f64 {
 /// splitting clusters. The labels then go through the rigid clustering of
 /// [`crate::init::cluster_from`] (one-hot weights, K slots as `opts.max_influences` ≤ `to`).
 pub fn grow(anim: &Animation, s: &Skinning, to: usize, opts: &FitOptions) -> Skinning {
+    let (labels, nb) = split_labels(anim, s, to);
+    crate::init::cluster_from(anim, labels, nb, opts.max_influences.min(nb))
+}
+
+/// `s` with bones added up to `to` by the splits of [`grow`], keeping every bone and weight:
+/// each new bone gets the rigid motion (per frame, Procrustes) of the vertices split off to
+/// it, and each of those vertices moves its largest weight to it. The model a solver goes on
+/// from when B − 1 bones were already fitted (`k` weight slots, at least those of `s`).
+pub fn split(anim: &Animation, s: &Skinning, to: usize, k: usize) -> Skinning {
+    let nb0 = s.num_bones;
+    let (labels, nb) = split_labels(anim, s, to);
+    let all: Vec<usize> = (0..anim.num_frames()).collect();
+    let fitted = crate::init::fit_clusters(anim, &labels, nb, &all);
+    let transforms = (0..anim.num_frames())
+        .flat_map(|p| {
+            s.frame_transforms(p)
+                .iter()
+                .chain(&fitted[p * nb + nb0..(p + 1) * nb])
+                .copied()
+        })
+        .collect();
+    let k = k.max(s.weights.max_influences);
+    let mut weights = Weights::zeros(labels.len(), k);
+    let mut pairs = Vec::with_capacity(k);
+    for (i, &l) in labels.iter().enumerate() {
+        pairs.clear();
+        pairs.extend(s.weights.vertex(i));
+        if l as usize >= nb0 {
+            // slot 0 holds the largest weight: the bone the vertex was labelled by
+            pairs[0].0 = l as usize;
+        }
+        weights.set_vertex(i, &pairs);
+    }
+    Skinning {
+        num_bones: nb,
+        transforms,
+        weights,
+    }
+}
+
+/// Each vertex labelled by the bone it weighs most in `s`, then labels split as [`grow`]
+/// describes until there are `to` (or no label has two vertices): the labels and their count.
+fn split_labels(anim: &Animation, s: &Skinning, to: usize) -> (Vec<u32>, usize) {
     let n = anim.num_vertices();
     let pc = anim.num_frames();
     let err: Vec<f64> = (0..n)
@@ -688,7 +679,7 @@ pub fn grow(anim: &Animation, s: &Skinning, to: usize, opts: &FitOptions) -> Ski
         count.push(c_new);
         nb += 1;
     }
-    crate::init::cluster_from(anim, labels, nb, opts.max_influences.min(nb))
+    (labels, nb)
 }
 
 #[cfg(test)]
@@ -728,45 +719,97 @@ mod tests {
             assert_eq!(r.fit.skinning.num_bones, 5, "{method:?}: {:?}", r.curve);
             let e = measure_fit(&anim, &r.fit.skinning).metrics;
             assert!(e.rms <= share * anim.rest_diagonal(), "{e:?}");
-            // the one below was fitted (exactly, or its linear phase, far off) and misses
-            let below: Vec<_> = r
-                .curve
-                .iter()
-                .filter(|c| c.bones == 4 && c.stage != Stage::Locate)
-                .collect();
+            // the one below was fitted exactly and misses beyond the margin
             assert!(
-                !below.is_empty() && below.iter().all(|c| !c.meets),
+                r.curve
+                    .iter()
+                    .any(|c| c.bones == 4 && c.stage == Stage::Exact && c.misses),
                 "{:?}",
                 r.curve
             );
         }
     }
 
-    #[test]
-    fn the_result_is_the_plain_fit_at_its_b() {
-        let (anim, _) = synthetic(8, 400, 6, 6, 2, false);
-        let target = Target {
-            rms: None,
-            max_distance: Some(Bound::relative(0.02)),
+    /// The plain fit with `b` bones.
+    fn plain(anim: &Animation, o: &FitOptions, b: usize) -> Skinning {
+        let o = FitOptions {
+            bones: b,
+            max_influences: o.max_influences.min(b),
+            ..o.clone()
         };
-        let r = search(&anim, &opts(), &target, 16, &|_| {}).unwrap();
-        let b = r.fit.skinning.num_bones;
-        let plain = fit(&anim, &FitOptions { bones: b, ..opts() }, None, &|_| {}).unwrap();
-        assert_eq!(plain.skinning, r.fit.skinning);
-        assert!(target.met_by(&measure_fit(&anim, &r.fit.skinning).metrics));
-        if b > 1 {
-            let fewer = fit(
-                &anim,
-                &FitOptions {
-                    bones: b - 1,
-                    ..opts()
-                },
-                None,
-                &|_| {},
-            )
-            .unwrap();
-            assert!(!target.met_by(&measure_fit(&anim, &fewer.skinning).metrics));
+        fit(anim, &o, None, &|_| {}).unwrap().skinning
+    }
+
+    #[test]
+    fn the_result_meets_the_target_and_the_plain_fit_below_it_misses() {
+        let mut grown_results = 0;
+        for (seed, method) in [
+            (8, Method::Reduced),
+            (8, Method::Linear),
+            (4, Method::Reduced),
+        ] {
+            let (anim, _) = synthetic(seed, 400, 6, 6, 2, false);
+            let o = FitOptions { method, ..opts() };
+            let target = Target {
+                rms: None,
+                max_distance: Some(Bound::relative(0.02)),
+            };
+            let r = search(&anim, &o, &target, 16, &|_| {}).unwrap();
+            assert!(r.met, "{:?}", r.curve);
+            let b = r.fit.skinning.num_bones;
+            assert!(target.met_by(&measure_fit(&anim, &r.fit.skinning).metrics));
+            // the result is the plain fit at B, or the plain fit at B − 1 grown by one bone
+            // and run on with the same options
+            let exact = plain(&anim, &o, b);
+            if r.fit.skinning != exact {
+                assert!(b > 1, "{:?}", r.curve);
+                let ob = FitOptions {
+                    bones: b,
+                    max_influences: o.max_influences.min(b),
+                    ..o.clone()
+                };
+                let grown = split(&anim, &plain(&anim, &o, b - 1), b, ob.max_influences);
+                let grown = fit_from(&anim, &ob, grown, &|_| {}).unwrap().skinning;
+                assert_eq!(r.fit.skinning, grown, "{:?}", r.curve);
+                grown_results += 1;
+            }
+            if b > 1 {
+                let fewer = measure_fit(&anim, &plain(&anim, &o, b - 1)).metrics;
+                assert!(!target.met_by(&fewer), "{fewer:?}");
+            }
         }
+        // on these inputs the grown fit is the answer every time
+        assert_eq!(grown_results, 3);
+    }
+
+    #[test]
+    fn a_split_keeps_the_model_and_adds_the_worst_part_as_a_bone() {
+        let (anim, _) = synthetic(5, 600, 6, 10, 2, false);
+        let o = FitOptions {
+            method: Method::Linear,
+            ..opts()
+        };
+        let s = plain(&anim, &o, 3);
+        let grown = split(&anim, &s, 5, 2);
+        assert_eq!(grown.num_bones, 5);
+        assert!(grown.validate(600, 10).is_ok());
+        // the old bones move as before; the vertices moved to a new bone carry their weight
+        for p in 0..10 {
+            assert_eq!(&grown.frame_transforms(p)[..3], s.frame_transforms(p));
+        }
+        let moved: Vec<usize> = (0..600)
+            .filter(|&i| grown.weights.vertex(i).any(|(b, w)| b >= 3 && w > 0.0))
+            .collect();
+        assert!(!moved.is_empty());
+        for i in 0..600 {
+            let total: f64 = grown.weights.vertex(i).map(|(_, w)| w).sum();
+            assert!((total - 1.0).abs() < 1e-12);
+        }
+        // run on from there, it fits better than the three bones did
+        let before = crate::fit::squared_error(&anim, &s);
+        let o5 = FitOptions { bones: 5, ..o };
+        let after = fit_from(&anim, &o5, grown, &|_| {}).unwrap().skinning;
+        assert!(crate::fit::squared_error(&anim, &after) < 0.8 * before);
     }
 
     #[test]
@@ -803,8 +846,8 @@ mod tests {
         let r = search(&anim, &opts(), &rms_target(1e-3), 32, &|_| {}).unwrap();
         assert!(r.met, "{:?}", r.curve);
         assert_eq!(r.fit.skinning.num_bones, 6, "{:?}", r.curve);
-        let plain = fit(&anim, &FitOptions { bones: 6, ..opts() }, None, &|_| {}).unwrap();
-        assert_eq!(plain.skinning, r.fit.skinning);
+        let fewer = measure_fit(&anim, &plain(&anim, &opts(), 5)).metrics;
+        assert!(!rms_target(1e-3).met_by(&fewer), "{fewer:?}");
     }
 
     #[test]
@@ -814,7 +857,7 @@ mod tests {
         assert!(!r.met);
         assert!(r.fit.skinning.num_bones <= 3);
         let rms = measure_fit(&anim, &r.fit.skinning).metrics.rms;
-        for c in r.curve.iter().filter(|c| c.stage == Stage::Exact) {
+        for c in r.curve.iter().filter(|c| c.stage != Stage::Locate) {
             assert!(
                 !c.meets && c.error.rms >= rms * (1.0 - 1e-12),
                 "{c:?} vs {rms}"
@@ -876,6 +919,12 @@ mod tests {
         assert!((l.ratio(&m) - 0.15 / l.max_distance).abs() < 1e-12);
         let worse = ErrorMetrics { max: 0.25, ..m };
         assert!(!t.met_by(&worse) && !l.met_by(&worse));
+        // a proof of a miss needs the error above the bound loosened by the same margin
+        let p = t.proof_limits(2.0);
+        assert!((p.max_distance - (0.2 * (1.0 + REL_MARGIN) + 2.0 * FLOAT_SLACK)).abs() < 1e-15);
+        assert!(p.exceeded_by(&worse) && !p.exceeded_by(&m));
+        let close = ErrorMetrics { max: 0.2, ..m };
+        assert!(!l.met_by(&close) && !p.exceeded_by(&close));
         // a bound too small for f32 at this scale cannot be met at all
         let tiny = Target {
             rms: Some(Bound::absolute(1e-7)),
