@@ -13,9 +13,7 @@
 //!    where the log–log line through the last two points reaches r = 1, with 20 % to spare),
 //!    then bisect (the log–log interpolation, kept within the bracket's middle half) until the
 //!    bracket is at most [`LOCATE_RESOLUTION`] of its top, and take the interpolation there,
-//!    rounded: G. When the quick fits ran the linear method for another (`both`, `lbfgs`),
-//!    G is located again on their errors scaled by what the user's method gains on the
-//!    sample.
+//!    rounded: G.
 //! 2. **Prove and grow**: fit B = G − 1 exactly as a run with `bones = B` would
 //!    ([`crate::fit`]). When it misses, fit B + 1 from it, grown by one bone ([`split`]: the
 //!    worst bone's cluster split in two, every other bone and weight kept) and run with the
@@ -274,15 +272,7 @@ pub fn search(
         curve: Vec::new(),
     };
 
-    let located = match s.locate(&limits)? {
-        Some(g) => match s.calibrated(&limits)? {
-            // the quick fits ran another method: locate again on their errors scaled by
-            // what the user's method gains over it on the sample
-            Some(scaled) => s.locate(&scaled)?.unwrap_or(g),
-            None => g,
-        },
-        None => max_bones,
-    };
+    let located = s.locate(&limits)?.unwrap_or(max_bones);
     s.exact_at(located.saturating_sub(1).max(1))?;
     loop {
         let proven =
@@ -453,42 +443,6 @@ impl Search<'_> {
         let fit = fit_shared(anim, &opts, start, &self.sample_shared, self.observe)?;
         let error = measure_fit(anim, &fit.skinning).metrics;
         Ok(self.record(b, Stage::Locate, fit, error))
-    }
-
-    /// When the quick fits ran the linear method for another (`both`, `lbfgs`): the user's
-    /// method run on from the smallest quick fit that meets `limits` (on the sample; for
-    /// `both` its L-BFGS phase), and `limits` divided per bound by ρ = its error over the quick
-    /// fit's, so that the quick errors stand for the method's. None when the quick fits ran
-    /// the user's method (or `both` skips L-BFGS when smoothing).
-    fn calibrated(&mut self, limits: &Limits) -> Result<Option<Limits>> {
-        if matches!(self.opts.method, Method::Linear | Method::Reduced)
-            || crate::linear::smooths(self.anim, self.opts)
-        {
-            return Ok(None);
-        }
-        let Some((&b, q)) = self.quick.iter().find(|(_, f)| limits.met_by(&f.error)) else {
-            return Ok(None);
-        };
-        let opts = FitOptions {
-            method: Method::Lbfgs,
-            ..self.options(b.min(self.sample.num_vertices()))
-        };
-        let from = q.fit.skinning.clone();
-        let quick = q.error;
-        let f = fit_shared(self.sample, &opts, from, &self.sample_shared, self.observe)?;
-        let error = measure_fit(self.sample, &f.skinning).metrics;
-        self.record(b, Stage::Locate, f, error);
-        let rho = |a: f64, q: f64| {
-            if a > 0.0 && q > 0.0 {
-                (a / q).clamp(0.05, 20.0)
-            } else {
-                1.0
-            }
-        };
-        Ok(Some(Limits {
-            rms: limits.rms / rho(error.rms, quick.rms),
-            max_distance: limits.max_distance / rho(error.max, quick.max),
-        }))
     }
 
     /// The smallest B whose quick fit meets `limits`: bracketing up from what is known, then
