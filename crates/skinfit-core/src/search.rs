@@ -28,7 +28,7 @@
 //! clustering, so it costs about half a plain run, and it is usually at least as good. Every
 //! fit of the full animation shares one trajectory basis ([`Shared`]), and the quick fits one
 //! of the sample. A search is a handful of quick fits (together a fraction of one plain run),
-//! the proving fit at B − 1 and the grown fit at B (measured in docs/benchmarks.md).
+//! the proving fit at B − 1 and the grown fit at B (measured in the README).
 //! When nothing within `max_bones` meets the target, the result is the fit of least r
 //! found, marked as not met.
 //!
@@ -58,7 +58,7 @@ pub const SAMPLE_VERTICES: usize = 512;
 /// … and about this many frames, at least.
 pub const SAMPLE_FRAMES: usize = 100;
 /// Locating stops bisecting when the bracket is at most this share of its top, and
-/// interpolates, rounded (the exact fits and the predictor take it from there).
+/// interpolates, rounded (the exact fits take it from there).
 pub const LOCATE_RESOLUTION: f64 = 0.25;
 /// Frames the bone split compares trajectories on (evenly spaced).
 const SPLIT_FRAMES: usize = 16;
@@ -289,7 +289,7 @@ pub fn search(
                 // the exact fit at m − 1 is within the margin: neither met nor a proof; a fit
                 // grown from m − 2 may still meet it
                 s.exact_at(below - 1)?;
-            } else if proven(&s, below) && !s.grown.contains_key(&below) {
+            } else if below > 1 && proven(&s, below) && !s.grown.contains_key(&below) {
                 s.grown_at(below)?;
             } else {
                 // m − 1 cannot be met, nor shown to miss beyond the margin
