@@ -31,8 +31,8 @@ pub enum Axis {
     BitsPerSecond,
 }
 
-/// One plot: the RMS and the largest distance of every fit against `axis` (exact fits filled,
-/// quick ones hollow; the exact ones joined by a line), the bounds of `target_rms` and
+/// One plot: the RMS and the largest distance of every fit against `axis` (fits of the whole
+/// animation filled, quick ones hollow; the filled ones joined by a line), the bounds of `target_rms` and
 /// `target_max` (model units) as dashed lines, and `chosen` (a B) marked.
 pub fn rate_plot(
     points: &[RatePoint],
@@ -176,7 +176,7 @@ pub fn rate_plot(
         svg,
         "<text x=\"{:.1}\" y=\"16\" style=\"fill:{RMS_COLOUR}\">● RMS</text>\
          <text x=\"{:.1}\" y=\"16\" style=\"fill:{MAX_COLOUR}\">● largest distance</text>\
-         <text x=\"{:.1}\" y=\"16\">○ quick fit  ● exact fit</text></svg>",
+         <text x=\"{:.1}\" y=\"16\">○ quick fit  ● whole animation</text></svg>",
         x0,
         x0 + 70.0,
         x0 + 210.0
