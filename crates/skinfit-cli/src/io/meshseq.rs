@@ -14,7 +14,7 @@ use crate::io::source::{AnimatedGroup, ClipSampling, MeshPart, SkeletonParent, S
 use crate::io::ReadOptions;
 use nalgebra::{Matrix4, Vector3};
 use skinfit_core::{Animation, Clip};
-use std::io::{Read, Seek, SeekFrom, Write};
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 const PC2_MAGIC: &[u8; 12] = b"POINTCACHE2\0";
@@ -74,9 +74,15 @@ fn check_size(path: &Path, points: usize, samples: usize, max_bytes: Option<u64>
 /// Reads and checks the header of a PC2 file, and that the file holds all its data.
 pub fn read_pc2_header(path: &Path) -> Result<Pc2Header> {
     let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    header_of(&mut file, path)
+}
+
+/// [`read_pc2_header`] on an open `file` (named `path` in errors), which is left just past
+/// the header.
+fn header_of(file: &mut std::fs::File, path: &Path) -> Result<Pc2Header> {
     let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
     let mut bytes = Vec::with_capacity(32);
-    Read::by_ref(&mut file)
+    Read::by_ref(file)
         .take(32)
         .read_to_end(&mut bytes)
         .map_err(|e| Error::io(path, e))?;
@@ -124,12 +130,10 @@ pub fn read_pc2_header(path: &Path) -> Result<Pc2Header> {
 /// Reads a PC2 file, checking the header and that the data is complete; refuses, before
 /// reading the data, a cache that would take more than `max_bytes` ([`sequence_bytes`]).
 pub fn read_pc2(path: &Path, max_bytes: Option<u64>) -> Result<Pc2> {
-    let header = read_pc2_header(path)?;
+    let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let header = header_of(&mut file, path)?;
     check_size(path, header.points, header.samples, max_bytes)?;
     // straight into the positions, a block at a time: the file's bytes are never all held
-    let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    file.seek(SeekFrom::Start(32))
-        .map_err(|e| Error::io(path, e))?;
     let count = header.points * header.samples;
     let mut frames = Vec::with_capacity(count);
     let mut block = vec![0u8; 12 << 16];

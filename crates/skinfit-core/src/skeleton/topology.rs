@@ -171,8 +171,7 @@ fn touching_pairs(anim: &Animation, s: &Skinning) -> Vec<bool> {
 }
 
 /// Per-bone and per-pair weight sums over the rest pose.
-struct BoneMoments<'a> {
-    anim: &'a Animation,
+struct BoneMoments {
     nb: usize,
     /// m_b = Σᵢ w_ib
     mass: Vec<f64>,
@@ -180,16 +179,20 @@ struct BoneMoments<'a> {
     first: Vec<Vector3<f64>>,
     /// (Σᵢ mᵢ vᵢ, Σᵢ mᵢ, Σᵢ mᵢ ‖vᵢ‖²), mᵢ = min(w_ia, w_ib), at a·B + b, a < b
     seams: Vec<(Vector3<f64>, f64, f64)>,
+    /// The rest centroid of the whole mesh.
+    mesh_centroid: Vector3<f64>,
 }
 
-impl<'a> BoneMoments<'a> {
-    fn new(anim: &'a Animation, s: &Skinning) -> Self {
+impl BoneMoments {
+    fn new(anim: &Animation, s: &Skinning) -> Self {
         let nb = s.num_bones;
         let mut mass = vec![0.0; nb];
         let mut first = vec![Vector3::zeros(); nb];
         let mut seams = vec![(Vector3::zeros(), 0.0, 0.0); nb * nb];
+        let mut slots = Vec::with_capacity(s.weights.max_influences);
         for (i, v) in anim.rest.iter().enumerate() {
-            let slots: Vec<(usize, f64)> = s.weights.vertex(i).filter(|x| x.1 > 0.0).collect();
+            slots.clear();
+            slots.extend(s.weights.vertex(i).filter(|x| x.1 > 0.0));
             for (x, &(a, wa)) in slots.iter().enumerate() {
                 mass[a] += wa;
                 first[a] += wa * v;
@@ -203,11 +206,11 @@ impl<'a> BoneMoments<'a> {
             }
         }
         Self {
-            anim,
             nb,
             mass,
             first,
             seams,
+            mesh_centroid: anim.rest.iter().sum::<Vector3<f64>>() / anim.rest.len() as f64,
         }
     }
 
@@ -216,8 +219,7 @@ impl<'a> BoneMoments<'a> {
         if self.mass[b] > 0.0 {
             self.first[b] / self.mass[b]
         } else {
-            let rest = &self.anim.rest;
-            rest.iter().sum::<Vector3<f64>>() / rest.len() as f64
+            self.mesh_centroid
         }
     }
 
