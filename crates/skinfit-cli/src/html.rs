@@ -107,7 +107,7 @@ fn search_section(h: &mut String, r: &Report) {
                 bits_per_second: c.bits_per_second,
                 rms: c.rms,
                 max: c.max,
-                exact: c.fit != "locate",
+                whole: c.fit != "locate",
             })
             .collect();
         if s.skeletons.len() > 1 {

@@ -21,7 +21,7 @@ pub struct RatePoint {
     pub max: f64,
     /// A fit of the whole animation: as a plain run with that B, or grown from one at B − 1
     /// (else a quick locating fit).
-    pub exact: bool,
+    pub whole: bool,
 }
 
 /// The horizontal axis of a plot.
@@ -32,8 +32,8 @@ pub enum Axis {
 }
 
 /// One plot: the RMS and the largest distance of every fit against `axis` (fits of the whole
-/// animation filled, quick ones hollow; the filled ones joined by a line), the bounds of `target_rms` and
-/// `target_max` (model units) as dashed lines, and `chosen` (a B) marked.
+/// animation filled, quick ones hollow; the filled ones joined by a line), the bounds of
+/// `target_rms` and `target_max` (model units) as dashed lines, and `chosen` (a B) marked.
 pub fn rate_plot(
     points: &[RatePoint],
     target_rms: Option<f64>,
@@ -130,7 +130,7 @@ pub fn rate_plot(
         }
     }
     // the chosen B
-    if let Some(c) = points.iter().find(|p| p.exact && p.bones == chosen) {
+    if let Some(c) = points.iter().find(|p| p.whole && p.bones == chosen) {
         let x = sx(x_of(c));
         let _ = write!(
             svg,
@@ -140,9 +140,9 @@ pub fn rate_plot(
             y1 + 10.0
         );
     }
-    // the exact fits joined in B order, then every point
-    let mut exact: Vec<&RatePoint> = points.iter().filter(|p| p.exact).collect();
-    exact.sort_by_key(|p| p.bones);
+    // the fits of the whole animation joined in B order, then every point
+    let mut whole: Vec<&RatePoint> = points.iter().filter(|p| p.whole).collect();
+    whole.sort_by_key(|p| p.bones);
     for (value, colour) in [
         (
             &(|p: &RatePoint| p.rms) as &dyn Fn(&RatePoint) -> f64,
@@ -150,7 +150,7 @@ pub fn rate_plot(
         ),
         (&|p: &RatePoint| p.max, MAX_COLOUR),
     ] {
-        let line: Vec<String> = exact
+        let line: Vec<String> = whole
             .iter()
             .map(|p| format!("{:.1},{:.1}", sx(x_of(p)), sy(value(p))))
             .collect();
@@ -160,7 +160,7 @@ pub fn rate_plot(
             line.join(" ")
         );
         for p in points {
-            let fill = if p.exact { colour } else { "#fff" };
+            let fill = if p.whole { colour } else { "#fff" };
             let _ = write!(
                 svg,
                 "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"3.5\" fill=\"{fill}\" stroke=\"{colour}\"><title>B {}: {:.4e}{}</title></circle>",
@@ -168,7 +168,7 @@ pub fn rate_plot(
                 sy(value(p)),
                 p.bones,
                 value(p),
-                if p.exact { "" } else { " (quick fit)" }
+                if p.whole { "" } else { " (quick fit)" }
             );
         }
     }
@@ -195,12 +195,12 @@ mod tests {
             (8, 0.01, 0.1, true),
         ]
         .iter()
-        .map(|&(b, rms, max, exact)| RatePoint {
+        .map(|&(b, rms, max, whole)| RatePoint {
             bones: b,
             bits_per_second: 12 * 64 * 24 * b as u64,
             rms,
             max,
-            exact,
+            whole,
         })
         .collect()
     }

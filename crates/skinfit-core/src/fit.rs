@@ -296,6 +296,22 @@ pub fn squared_error(anim: &Animation, s: &Skinning) -> f64 {
     partial.iter().sum()
 }
 
+/// Per vertex, Σ_p ‖v'ᵢᵖ − vᵢᵖ‖² of `s` against `anim` (in parallel, independent of thread count).
+pub fn vertex_squared_errors(anim: &Animation, s: &Skinning) -> Vec<f64> {
+    use rayon::prelude::*;
+    (0..anim.num_vertices())
+        .into_par_iter()
+        .with_min_len(crate::CHUNK)
+        .map(|i| {
+            (0..anim.num_frames())
+                .map(|p| {
+                    (s.deform_vertex(p, i, &anim.rest[i]) - anim.position(p, i)).norm_squared()
+                })
+                .sum()
+        })
+        .collect()
+}
+
 /// A record for the state `s` reached at `iteration` of `phase`.
 pub fn record(anim: &Animation, s: &Skinning, phase: Phase, iteration: usize) -> IterationRecord {
     IterationRecord::new(anim, squared_error(anim, s), phase, iteration)

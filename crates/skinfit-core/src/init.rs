@@ -127,8 +127,9 @@ pub fn cluster(anim: &Animation, nb: usize, k: usize, seed: u64) -> Skinning {
     cluster_from(anim, labels, nb, k)
 }
 
-/// The frames the clustering looks at: at most `CLUSTER_FRAMES`, evenly spaced.
-fn cluster_frames(anim: &Animation) -> Vec<usize> {
+/// The frames the clustering (and the search's bone split) compares trajectories on: at most
+/// `CLUSTER_FRAMES`, evenly spaced.
+pub(crate) fn cluster_frames(anim: &Animation) -> Vec<usize> {
     let pc = anim.num_frames();
     if pc <= CLUSTER_FRAMES {
         (0..pc).collect()

@@ -106,21 +106,7 @@ pub fn solve(
 /// and the bones are refitted. The next weight update then grows the bone from its seed.
 /// Returns whether it moved a bone.
 pub fn reseed(anim: &Animation, s: &mut Skinning, opts: &FitOptions) -> Result<bool> {
-    use rayon::prelude::*;
-    let errors = |s: &Skinning| -> Vec<f64> {
-        (0..anim.num_vertices())
-            .into_par_iter()
-            .with_min_len(crate::CHUNK)
-            .map(|i| {
-                (0..anim.num_frames())
-                    .map(|p| {
-                        (s.deform_vertex(p, i, &anim.rest[i]) - anim.position(p, i)).norm_squared()
-                    })
-                    .sum()
-            })
-            .collect()
-    };
-    if !reseed_weights(anim, s, &errors) {
+    if !reseed_weights(anim, s, &|s| crate::fit::vertex_squared_errors(anim, s)) {
         return Ok(false);
     }
     bones::refit(anim, s, opts.bone_model, 4 * RIGID_SWEEPS)?;

@@ -38,12 +38,10 @@
 
 use crate::animation::Animation;
 use crate::error::{Error, Result};
-use crate::fit::{fit_shared, start, FitResult, IterationRecord, Shared};
+use crate::fit::{fit_shared, start, vertex_squared_errors, FitResult, IterationRecord, Shared};
 use crate::metrics::{measure_fit, ErrorMetrics};
 use crate::options::{FitOptions, Init, Method};
 use crate::skinning::{Skinning, Weights};
-use crate::CHUNK;
-use rayon::prelude::*;
 use std::collections::BTreeMap;
 
 /// A bound is judged tightened by this share of itself …
@@ -60,8 +58,6 @@ pub const SAMPLE_FRAMES: usize = 100;
 /// Locating stops bisecting when the bracket is at most this share of its top, and
 /// interpolates, rounded (the exact fits take it from there).
 pub const LOCATE_RESOLUTION: f64 = 0.25;
-/// Frames the bone split compares trajectories on (evenly spaced).
-const SPLIT_FRAMES: usize = 16;
 
 /// One error bound: `value` in model units, or with `relative` a share of the rest diagonal
 /// (0.001 = 0.1 %).
@@ -111,24 +107,21 @@ impl Target {
     /// The bounds in model units for a model of diagonal `diag`, tightened by
     /// `REL_MARGIN`·bound + `FLOAT_SLACK`·diag; an absent bound is +∞.
     pub fn limits(&self, diag: f64) -> Limits {
-        let judge = |b: Option<Bound>| {
-            b.map_or(f64::INFINITY, |b| {
-                b.resolve(diag) * (1.0 - REL_MARGIN) - FLOAT_SLACK * diag
-            })
-        };
-        Limits {
-            rms: judge(self.rms),
-            max_distance: judge(self.max_distance),
-        }
+        self.moved_by_margin(diag, -1.0)
     }
 
     /// The bounds loosened by the same margin, `(1 + REL_MARGIN)`·bound + `FLOAT_SLACK`·diag: a
     /// fit above one of these misses the target in any file written from it, so it proves
     /// that its B is too few. An absent bound is +∞ (it proves nothing).
     pub fn proof_limits(&self, diag: f64) -> Limits {
+        self.moved_by_margin(diag, 1.0)
+    }
+
+    /// Each bound moved by `sign`·(`REL_MARGIN`·bound + `FLOAT_SLACK`·diag); absent: +∞.
+    fn moved_by_margin(&self, diag: f64, sign: f64) -> Limits {
         let judge = |b: Option<Bound>| {
             b.map_or(f64::INFINITY, |b| {
-                b.resolve(diag) * (1.0 + REL_MARGIN) + FLOAT_SLACK * diag
+                b.resolve(diag) * (1.0 + sign * REL_MARGIN) + sign * FLOAT_SLACK * diag
             })
         };
         Limits {
@@ -272,7 +265,7 @@ pub fn search(
         curve: Vec::new(),
     };
 
-    let located = s.locate(&limits)?.unwrap_or(max_bones);
+    let located = s.locate()?.unwrap_or(max_bones);
     s.exact_at(located.saturating_sub(1).max(1))?;
     loop {
         let proven =
@@ -445,10 +438,11 @@ impl Search<'_> {
         Ok(self.record(b, Stage::Locate, fit, error))
     }
 
-    /// The smallest B whose quick fit meets `limits`: bracketing up from what is known, then
+    /// The smallest B whose quick fit meets the target: bracketing up from what is known, then
     /// bisecting. None when even `max_bones` does not.
-    fn locate(&mut self, limits: &Limits) -> Result<Option<usize>> {
+    fn locate(&mut self) -> Result<Option<usize>> {
         self.quick_error(1)?;
+        let limits = self.limits;
         loop {
             let r = |f: &Fitted| limits.ratio(&f.error);
             let hi = self
@@ -610,28 +604,11 @@ pub fn split(anim: &Animation, s: &Skinning, to: usize, k: usize) -> Skinning {
 /// describes until there are `to` (or no label has two vertices): the labels and their count.
 fn split_labels(anim: &Animation, s: &Skinning, to: usize) -> (Vec<u32>, usize) {
     let n = anim.num_vertices();
-    let pc = anim.num_frames();
-    let err: Vec<f64> = (0..n)
-        .into_par_iter()
-        .with_min_len(CHUNK)
-        .map(|i| {
-            (0..pc)
-                .map(|p| {
-                    (s.deform_vertex(p, i, &anim.rest[i]) - anim.position(p, i)).norm_squared()
-                })
-                .sum()
-        })
-        .collect();
+    let err = vertex_squared_errors(anim, s);
     // slots hold non-zero weights first, largest first: slot 0 is the dominant bone
     let k0 = s.weights.max_influences;
     let mut labels: Vec<u32> = (0..n).map(|i| s.weights.bones[i * k0]).collect();
-    let frames: Vec<usize> = if pc <= SPLIT_FRAMES {
-        (0..pc).collect()
-    } else {
-        (0..SPLIT_FRAMES)
-            .map(|j| j * (pc - 1) / (SPLIT_FRAMES - 1))
-            .collect()
-    };
+    let frames = crate::init::cluster_frames(anim);
     let traj_dist = |i: usize, j: usize| -> f64 {
         frames
             .iter()

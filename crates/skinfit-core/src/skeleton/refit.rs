@@ -222,11 +222,13 @@ impl Anchor {
     pub fn penalty(&self, joints: &[Vector3<f64>], root: usize) -> f64 {
         (0..joints.len())
             .filter(|&b| b != root)
-            .map(|b| {
-                let d = joints[b] - self.joints[b];
-                d.dot(&(self.hold[b] * d))
-            })
+            .map(|b| (joints[b] - self.joints[b]).dot(&self.pull(b, &joints[b])))
             .sum()
+    }
+
+    /// H_b (j − ĵ_b): half the penalty's gradient at joint b placed at `j`.
+    pub fn pull(&self, b: usize, j: &Vector3<f64>) -> Vector3<f64> {
+        self.hold[b] * (j - self.joints[b])
     }
 
     /// How far joint b lies outside its ball, (‖j − c‖ − r)₊, and the unit vector from c to j.
@@ -464,7 +466,7 @@ fn update_joints(
     let b = DVector::from_iterator(
         dim,
         free.iter().zip(&rhs).flat_map(|(&e, r)| {
-            let pull = r - lambda * (anchor.hold[e] * (sk.joints[e] - anchor.joints[e]));
+            let pull = r - lambda * anchor.pull(e, &sk.joints[e]);
             [pull.x, pull.y, pull.z]
         }),
     );

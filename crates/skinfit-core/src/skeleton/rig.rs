@@ -373,8 +373,7 @@ impl Smooth for RigObjective<'_> {
             if let Some(k) = k {
                 let (out, n) = self.anchor.outside(b, &joints[b]);
                 let pull =
-                    2.0 * self.mu * (self.anchor.hold[b] * (joints[b] - self.anchor.joints[b]))
-                        + 2.0 * self.rho * out * n;
+                    2.0 * self.mu * self.anchor.pull(b, &joints[b]) + 2.0 * self.rho * out * n;
                 for a in 0..3 {
                     gjoints[3 * k + a] += pull[a];
                 }
