@@ -21,6 +21,7 @@ use serde_json::{json, Map, Value};
 use skinfit_core::skinning::canonical_order;
 use skinfit_core::{Skeleton, Skinning};
 use std::collections::{BTreeMap, BTreeSet};
+use std::ops::Range;
 
 pub use crate::io::gltf::pack::Format;
 
@@ -466,14 +467,8 @@ impl Writer<'_> {
             .collect();
         attributes.insert("POSITION".into(), Value::from(position));
         for set in 0..slots / 4 {
-            let js: Vec<u32> = joints
-                .chunks(slots)
-                .flat_map(|c| c[set * 4..set * 4 + 4].iter().copied())
-                .collect();
-            let ws: Vec<f32> = weights
-                .chunks(slots)
-                .flat_map(|c| c[set * 4..set * 4 + 4].iter().copied())
-                .collect();
+            let js = slot_set(&joints, slots, set);
+            let ws = slot_set(&weights, slots, set);
             let bytes: Vec<u8> = if wide {
                 js.iter().flat_map(|&j| (j as u16).to_le_bytes()).collect()
             } else {
@@ -570,17 +565,9 @@ impl Writer<'_> {
                     }
                     (with, values)
                 };
-                let window = |v: &[[f32; 3]]| v[frames.clone()].iter().flatten().copied().collect();
+                let window = |v: &[_]| flat_window(v, frames.clone());
                 let t = kind(&|tr| tr.translations.as_deref().map(window));
-                let r = kind(&|tr| {
-                    Some(
-                        tr.rotations[frames.clone()]
-                            .iter()
-                            .flatten()
-                            .copied()
-                            .collect(),
-                    )
-                });
+                let r = kind(&|tr| Some(flat_window(&tr.rotations, frames.clone())));
                 let s = kind(&|tr| tr.scales.as_deref().map(window));
                 let tracks = [
                     ("translation", "VEC3", 3, t),
@@ -698,7 +685,7 @@ impl Writer<'_> {
 /// closely as f32 allows. Err(i) for a vertex without weight.
 fn vertex_influences(
     fit: &Skinning,
-    range: std::ops::Range<usize>,
+    range: Range<usize>,
     slots: usize,
 ) -> std::result::Result<(Vec<u32>, Vec<f32>), usize> {
     let mut joints = Vec::with_capacity(range.len() * slots);
@@ -727,6 +714,15 @@ fn vertex_influences(
         }
     }
     Ok((joints, weights))
+}
+
+/// Slots 4·set .. 4·set + 4 of each vertex's `slots` values: the data of JOINTS_set or
+/// WEIGHTS_set.
+fn slot_set<T: Copy>(values: &[T], slots: usize, set: usize) -> Vec<T> {
+    values
+        .chunks(slots)
+        .flat_map(|c| c[set * 4..set * 4 + 4].iter().copied())
+        .collect()
 }
 
 /// Drops `extras.targetNames` (and `extras` if that leaves it empty).
@@ -896,6 +892,11 @@ fn drop_empty_animations(json: &mut Value) {
     if anims.is_empty() {
         json.as_object_mut().unwrap().remove("animations");
     }
+}
+
+/// The samples `frames` of a track, flattened.
+fn flat_window<const W: usize>(samples: &[[f32; W]], frames: Range<usize>) -> Vec<f32> {
+    samples[frames].iter().flatten().copied().collect()
 }
 
 fn f32_bytes(values: &[f32]) -> Vec<u8> {
