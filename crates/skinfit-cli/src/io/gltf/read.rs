@@ -618,13 +618,7 @@ pub fn read_gltf(path: &Path, opts: &ReadOptions) -> Result<Source> {
 
 /// Samples the animated meshes of a loaded document (see the module doc for which).
 pub fn read_document(doc: GltfFile, opts: &ReadOptions) -> Result<Source> {
-    let mut read = None;
-    sample_document(&doc, opts, Windows::All, &mut |groups, clips| {
-        read = Some((groups, clips));
-        Ok(())
-    })?;
-    let (groups, clips) = read.ok_or_else(|| Error::Internal("nothing sampled".into()))?;
-    Ok(Source { doc, groups, clips })
+    read_windowed(doc, opts, Windows::All).map(|(src, _)| src)
 }
 
 /// As [`read_document`], but only the frames `window` of the sampling (the frames of all
@@ -636,8 +630,13 @@ pub fn read_document_frames(
     opts: &ReadOptions,
     window: Range<usize>,
 ) -> Result<(Source, usize)> {
+    read_windowed(doc, opts, Windows::One(window))
+}
+
+/// The `Source` of the one window `windows` names, and the frames of the whole sampling.
+fn read_windowed(doc: GltfFile, opts: &ReadOptions, windows: Windows) -> Result<(Source, usize)> {
     let mut read = None;
-    let total = sample_document(&doc, opts, Windows::One(window), &mut |groups, clips| {
+    let total = sample_document(&doc, opts, windows, &mut |groups, clips| {
         read = Some((groups, clips));
         Ok(())
     })?;
@@ -751,10 +750,12 @@ fn sample_document(
             path, opts, &hierarchy, &rest_pose, &instances, &geometry, clips, samplings,
         )
     };
-    match windows {
+    // the frames `span` in windows of `step`
+    let (span, step) = match windows {
         Windows::All => {
             let groups = sample(&clips, &samplings)?;
             visit(groups, samplings)?;
+            return Ok(total_frames);
         }
         Windows::One(w) => {
             if w.start >= w.end || w.end > total_frames {
@@ -763,18 +764,16 @@ fn sample_document(
                     w.start, w.end
                 )));
             }
-            let (clips, samplings) = cut_to_window(&clips, &samplings, &w);
-            let groups = sample(&clips, &samplings)?;
-            visit(groups, samplings)?;
+            let n = w.len();
+            (w, n)
         }
-        Windows::Blocks(block) => {
-            for start in (0..total_frames).step_by(block) {
-                let w = start..(start + block).min(total_frames);
-                let (clips, samplings) = cut_to_window(&clips, &samplings, &w);
-                let groups = sample(&clips, &samplings)?;
-                visit(groups, samplings)?;
-            }
-        }
+        Windows::Blocks(block) => (0..total_frames, block),
+    };
+    for start in span.clone().step_by(step) {
+        let w = start..(start + step).min(span.end);
+        let (clips, samplings) = cut_to_window(&clips, &samplings, &w);
+        let groups = sample(&clips, &samplings)?;
+        visit(groups, samplings)?;
     }
     Ok(total_frames)
 }
