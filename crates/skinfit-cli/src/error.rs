@@ -19,9 +19,9 @@ pub enum Error {
         file: PathBuf,
         source: std::io::Error,
     },
-    /// A job estimated to need `needed` bytes, more than its `limit` (the option
-    /// `read.max_bytes` of `CompressOptions`; exit code 2). The command line names its flag
-    /// instead (`cli::describe`).
+    /// A read or a fit estimated to need `needed` bytes, more than its `limit`
+    /// (`ReadOptions::max_bytes`, the option `read.max_bytes` of `CompressOptions`; exit code
+    /// 2). The command line names its flag instead (`cli::describe`).
     #[error("{}", over_memory(what, *needed, *limit, "read.max_bytes"))]
     OverMemory {
         what: String,
@@ -64,11 +64,12 @@ impl Error {
     }
 }
 
-/// The message of an [`Error::OverMemory`] about `what`, calling the limit `limit_name`.
+/// The message of an [`Error::OverMemory`] about `what`, calling the limit `limit_name`
+/// (the need rounded up, the limit down, so that the one is always more than the other).
 pub fn over_memory(what: &str, needed: u64, limit: u64, limit_name: &str) -> String {
     format!(
         "{what} needs about {} MiB, more than the {limit_name} limit of {} MiB",
-        needed >> 20,
+        needed.div_ceil(1 << 20),
         limit >> 20
     )
 }

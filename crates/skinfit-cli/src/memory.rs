@@ -1,4 +1,5 @@
-//! Estimates what a job needs before the big allocations, and refuses jobs past the limit.
+//! Estimates what a job needs before the big allocations, and refuses jobs past the limit:
+//! the one check of the memory limit, for the readers and for the fit.
 
 use crate::error::{Error, Result};
 use skinfit_core::FitOptions;
@@ -25,14 +26,15 @@ pub fn default_limit() -> u64 {
     }
 }
 
-/// Refuses a job whose estimate exceeds `limit` bytes, naming both.
-pub fn check(what: &str, needed: u64, limit: u64) -> Result<()> {
-    if needed > limit {
-        return Err(Error::OverMemory {
-            what: what.into(),
+/// Refuses `what` (e.g. "reading a.pc2 (10 points × 3 frames)") when its estimate `needed`
+/// exceeds `limit` bytes (`None`: no limit), naming both.
+pub fn check(what: impl FnOnce() -> String, needed: u64, limit: Option<u64>) -> Result<()> {
+    match limit {
+        Some(limit) if needed > limit => Err(Error::OverMemory {
+            what: what(),
             needed,
             limit,
-        });
+        }),
+        _ => Ok(()),
     }
-    Ok(())
 }

@@ -121,17 +121,17 @@ pub fn compress(
     let src = io::read_source(inputs, &opts.read)?;
     warnings.extend(read::scene_notes(&src));
     let frames = src.num_frames();
-    if let Some(limit) = opts.read.max_bytes {
-        memory::check(
-            &format!(
-                "{} ({} vertices × {frames} frames)",
+    memory::check(
+        || {
+            format!(
+                "fitting {} ({} vertices × {frames} frames)",
                 first.display(),
                 src.num_vertices()
-            ),
-            memory::estimate_compress(src.num_vertices(), frames, fit_opts),
-            limit,
-        )?;
-    }
+            )
+        },
+        memory::estimate_compress(src.num_vertices(), frames, fit_opts),
+        opts.read.max_bytes,
+    )?;
 
     let mut fits = Vec::with_capacity(src.groups.len());
     let mut solved = Vec::with_capacity(src.groups.len());

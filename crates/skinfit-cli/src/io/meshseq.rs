@@ -12,6 +12,7 @@ use crate::error::{Error, Result};
 use crate::io::obj::ObjMesh;
 use crate::io::source::{AnimatedGroup, ClipSampling, MeshPart, SkeletonParent, Source};
 use crate::io::ReadOptions;
+use crate::memory;
 use nalgebra::{Matrix4, Vector3};
 use skinfit_core::{Animation, Clip};
 use std::io::{Read, Write};
@@ -56,19 +57,16 @@ pub fn sequence_bytes(points: usize, samples: usize) -> u64 {
 
 /// Refuses, before it is read, a sequence that would take more than `max_bytes`.
 fn check_size(path: &Path, points: usize, samples: usize, max_bytes: Option<u64>) -> Result<()> {
-    let need = sequence_bytes(points, samples);
-    match max_bytes {
-        Some(limit) if need > limit => Err(Error::input(
-            path,
+    memory::check(
+        || {
             format!(
-                "{points} points × {samples} frames need about {} MiB, more than the memory \
-                 limit of {} MiB",
-                need.div_ceil(1 << 20),
-                limit >> 20
-            ),
-        )),
-        _ => Ok(()),
-    }
+                "reading {} ({points} points × {samples} frames)",
+                path.display()
+            )
+        },
+        sequence_bytes(points, samples),
+        max_bytes,
+    )
 }
 
 /// Reads and checks the header of a PC2 file, and that the file holds all its data.

@@ -20,6 +20,7 @@ use crate::io::gltf::json::{Root, MODE_TRIANGLES};
 use crate::io::gltf::scene::{Hierarchy, Pose};
 use crate::io::source::{AnimatedGroup, ClipSampling, MeshPart, Rig, SkeletonParent, Source};
 use crate::io::ReadOptions;
+use crate::memory;
 use nalgebra::{Matrix4, Vector3, Vector4};
 use rayon::prelude::*;
 use skinfit_core::skinning::canonical_order;
@@ -425,21 +426,18 @@ fn check_sampling_size(
             ),
         ));
     }
-    if let Some(limit) = max_bytes {
-        let need = vertex_frames * BYTES_PER_VERTEX_FRAME as f64 + frames * frame_bytes as f64;
-        if need > limit as f64 {
-            return Err(Error::input(
-                path,
-                format!(
-                    "sampling {frames} frames × {vertices} vertices needs about {} MiB, more \
-                     than the memory limit of {} MiB",
-                    (need / (1u64 << 20) as f64).ceil(),
-                    limit >> 20
-                ),
-            ));
-        }
-    }
-    Ok(())
+    // whole numbers far below 2⁶³ once under MAX_VERTEX_FRAMES
+    let need = vertex_frames * BYTES_PER_VERTEX_FRAME as f64 + frames * frame_bytes as f64;
+    memory::check(
+        || {
+            format!(
+                "sampling {} ({vertices} vertices × {frames} frames)",
+                path.display()
+            )
+        },
+        need as u64,
+        max_bytes,
+    )
 }
 
 /// The mesh instances of the default scene, in scene order, that `clips` animate (see the
