@@ -2,6 +2,7 @@
 //! report.
 
 use skinfit_cli::{compress, BoneSearch, CompressOptions};
+use skinfit_core::search::Stage;
 use skinfit_core::{Bound, Target};
 use std::path::{Path, PathBuf};
 
@@ -43,7 +44,7 @@ fn compress_with_a_target_reports_its_curve_and_meets_it() {
     assert!(sk
         .curve
         .iter()
-        .any(|c| c.fit != "locate" && c.bones == r.bones && c.meets));
+        .any(|c| c.fit != Stage::Locate && c.bones == r.bones && c.meets));
     // the bound in world units is 3 % of the diagonal the report measures with
     let bound = s.max_distance_bound.unwrap();
     assert!((bound - 0.03 * r.error.diag).abs() < 1e-12);

@@ -5,6 +5,7 @@ use crate::mesh_view::{error_legend, view_svg, Colouring, Mesh, View, MAX_TRIANG
 use crate::rate_plot::{rate_plot, Axis, RatePoint};
 use crate::report::Report;
 use skinfit_core::metrics::ErrorReport;
+use skinfit_core::search::Stage;
 use std::fmt::Write as _;
 
 const WIDTH: f64 = 720.0;
@@ -107,7 +108,7 @@ fn search_section(h: &mut String, r: &Report) {
                 bits_per_second: c.bits_per_second,
                 rms: c.rms,
                 max: c.max,
-                whole: c.fit != "locate",
+                whole: c.fit != Stage::Locate,
             })
             .collect();
         if s.skeletons.len() > 1 {

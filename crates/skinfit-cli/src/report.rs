@@ -293,10 +293,9 @@ pub struct SearchedSkeleton {
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct CurveEntry {
     pub bones: usize,
-    /// "locate" (a quick fit on a vertex sample, grown from a smaller one; its error is the
-    /// sample's), "exact" (what a run with --bones B gives) or "grown" (the exact fit at B − 1
-    /// grown by one bone and run on with the same options).
-    pub fit: &'static str,
+    /// Which kind of fit it is, written as [`stage_name`] says.
+    #[serde(serialize_with = "serialize_stage")]
+    pub fit: Stage,
     pub rms: f64,
     pub max: f64,
     pub erms: f64,
@@ -312,11 +311,7 @@ impl From<&CurvePoint> for CurveEntry {
         let b = Bandwidth::new(0, c.bones);
         Self {
             bones: c.bones,
-            fit: match c.stage {
-                Stage::Locate => "locate",
-                Stage::Exact => "exact",
-                Stage::Grown => "grown",
-            },
+            fit: c.stage,
             rms: c.error.rms,
             max: c.error.max,
             erms: c.error.erms,
@@ -326,6 +321,21 @@ impl From<&CurvePoint> for CurveEntry {
             meets: c.meets,
         }
     }
+}
+
+/// "locate" (a quick fit on a vertex sample, grown from a smaller one; its error is the
+/// sample's), "exact" (what a run with --bones B gives) or "grown" (the exact fit at B − 1
+/// grown by one bone and run on with the same options).
+pub fn stage_name(stage: Stage) -> &'static str {
+    match stage {
+        Stage::Locate => "locate",
+        Stage::Exact => "exact",
+        Stage::Grown => "grown",
+    }
+}
+
+fn serialize_stage<S: serde::Serializer>(stage: &Stage, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(stage_name(*stage))
 }
 
 /// The record of a failed run.
