@@ -7,13 +7,9 @@ use skinfit_cli::io::gltf::read::read_gltf;
 use skinfit_cli::io::ReadOptions;
 use skinfit_cli::{compress, CompressOptions};
 use skinfit_core::FitOptions;
-use std::path::Path;
 
-fn sample(name: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("samples")
-        .join(name)
-}
+mod common;
+use common::sample;
 
 fn round_trip(name: &str, fit: &FitOptions, ext: &str) {
     let dir = tempfile::tempdir().unwrap();

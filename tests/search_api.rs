@@ -4,13 +4,9 @@
 use skinfit_cli::{compress, BoneSearch, CompressOptions};
 use skinfit_core::search::Stage;
 use skinfit_core::{Bound, Target};
-use std::path::{Path, PathBuf};
 
-fn sample(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("samples")
-        .join(name)
-}
+mod common;
+use common::sample;
 
 #[test]
 fn compress_with_a_target_reports_its_curve_and_meets_it() {

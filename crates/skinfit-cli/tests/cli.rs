@@ -2,8 +2,7 @@
 
 mod common;
 
-use common::{report, s, samples, skinfit};
-use std::path::Path;
+use common::{glb_chunks, report, s, samples, skinfit};
 
 #[test]
 fn compresses_the_sample_and_reports_the_written_error() {
@@ -270,13 +269,6 @@ fn verbose_lbfgs_progress_says_f_and_the_decrease() {
     assert!(summary.contains("lbfgs: iteration cap (20)"), "{summary}");
 }
 
-/// The JSON chunk of a .glb file.
-fn glb_json(path: &Path) -> serde_json::Value {
-    let bytes = std::fs::read(path).unwrap();
-    let len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
-    serde_json::from_slice(&bytes[20..20 + len]).unwrap()
-}
-
 #[test]
 fn skeleton_writes_a_rig_with_rotation_tracks_below_one_root() {
     let dir = tempfile::tempdir().unwrap();
@@ -343,7 +335,7 @@ fn skeleton_writes_a_rig_with_rotation_tracks_below_one_root() {
     );
     assert!(written < 10.0, "erms_diag {written}");
     // the nodes: the skin's joints in the reported tree, one translation track (the root)
-    let doc = glb_json(&out);
+    let (doc, _) = glb_chunks(&std::fs::read(&out).unwrap());
     let joints: Vec<u64> = doc["skins"][0]["joints"]
         .as_array()
         .unwrap()

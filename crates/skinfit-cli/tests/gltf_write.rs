@@ -293,19 +293,7 @@ struct Parsed {
 fn parse(bytes: &[u8], format: Format) -> Parsed {
     match format {
         Format::Glb => {
-            assert_eq!(&bytes[0..4], b"glTF");
-            let total = u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize;
-            assert_eq!(total, bytes.len());
-            let jlen = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
-            let json: Value = serde_json::from_slice(&bytes[20..20 + jlen]).unwrap();
-            let at = 20 + jlen;
-            let bin = if at < bytes.len() {
-                let blen = u32::from_le_bytes(bytes[at..at + 4].try_into().unwrap()) as usize;
-                assert_eq!(&bytes[at + 4..at + 8], b"BIN\0");
-                bytes[at + 8..at + 8 + blen].to_vec()
-            } else {
-                Vec::new()
-            };
+            let (json, bin) = common::glb_chunks(bytes);
             assert!(json["buffers"][0].get("uri").is_none());
             Parsed { json, bin }
         }

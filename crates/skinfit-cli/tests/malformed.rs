@@ -13,7 +13,8 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::Instant;
 
 mod common;
-use common::Gltf;
+use common::{s, skinfit, Gltf};
+use skinfit_cli::io::meshseq::pc2_bytes;
 
 /// An n×n grid in z = 0 with two morph targets (a bump along z, a shear along x) whose
 /// weights are animated over `keys` evenly spaced key times in [0, duration].
@@ -70,18 +71,7 @@ fn base() -> Gltf {
 
 /// A PC2 cache of `frames` (each a list of points).
 fn pc2(frames: &[Vec<[f32; 3]>]) -> Vec<u8> {
-    let mut out = b"POINTCACHE2\0".to_vec();
-    out.extend_from_slice(&1i32.to_le_bytes());
-    out.extend_from_slice(&(frames[0].len() as i32).to_le_bytes());
-    out.extend_from_slice(&0f32.to_le_bytes());
-    out.extend_from_slice(&1f32.to_le_bytes());
-    out.extend_from_slice(&(frames.len() as i32).to_le_bytes());
-    for v in frames.iter().flatten() {
-        for c in v {
-            out.extend_from_slice(&c.to_le_bytes());
-        }
-    }
-    out
+    pc2_bytes(&frames.concat(), frames[0].len(), 0.0, 1.0).unwrap()
 }
 
 /// An OBJ quad (two triangles) moved up by `dy`.
@@ -105,17 +95,6 @@ fn quad_frames(count: usize) -> Vec<Vec<[f32; 3]>> {
             ]
         })
         .collect()
-}
-
-fn skinfit(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_skinfit"))
-        .args(args)
-        .output()
-        .expect("run skinfit")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// Every file in `dir`, recursively, with its bytes.

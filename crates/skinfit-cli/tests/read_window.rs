@@ -3,11 +3,13 @@
 use skinfit_cli::io::gltf::doc::GltfFile;
 use skinfit_cli::io::gltf::read::{read_document_frames, read_gltf};
 use skinfit_cli::io::ReadOptions;
-use std::path::Path;
+
+mod common;
+use common::samples;
 
 #[test]
 fn windows_read_the_frames_of_the_whole_file() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../samples");
+    let root = samples();
     for name in ["dembones-bone.glb", "RiggedSimple/RiggedSimple.glb"] {
         let path = root.join(name);
         let opts = ReadOptions::default();
@@ -42,7 +44,7 @@ fn windows_read_the_frames_of_the_whole_file() {
 
 #[test]
 fn empty_or_out_of_range_windows_are_errors() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../samples/dembones-bone.glb");
+    let path = samples().join("dembones-bone.glb");
     let opts = ReadOptions::default();
     for window in [5..5, 99..101, 200..210] {
         let got = read_document_frames(GltfFile::load(&path).unwrap(), &opts, window.clone());

@@ -167,6 +167,24 @@ impl Gltf {
     }
 }
 
+/// The JSON and the BIN chunk (empty without one) of .glb `bytes`, checking the container's
+/// magic, total length and chunk type.
+pub fn glb_chunks(bytes: &[u8]) -> (Value, Vec<u8>) {
+    let u32_at = |at: usize| u32::from_le_bytes(bytes[at..at + 4].try_into().unwrap()) as usize;
+    assert_eq!(&bytes[0..4], b"glTF");
+    assert_eq!(u32_at(8), bytes.len());
+    let jlen = u32_at(12);
+    let json: Value = serde_json::from_slice(&bytes[20..20 + jlen]).unwrap();
+    let at = 20 + jlen;
+    let bin = if at < bytes.len() {
+        assert_eq!(&bytes[at + 4..at + 8], b"BIN\0");
+        bytes[at + 8..at + 8 + u32_at(at)].to_vec()
+    } else {
+        Vec::new()
+    };
+    (json, bin)
+}
+
 /// Components of an accessor type.
 pub fn components(kind: &str) -> usize {
     match kind {
