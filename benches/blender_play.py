@@ -11,7 +11,7 @@ it connected (use_connect) and how far its head lies from its parent's tail.
 """
 
 import json
-import struct
+import os
 import sys
 
 import numpy as np
@@ -19,6 +19,9 @@ import numpy as np
 np.bool = bool  # Blender 3.4's glTF importer still uses the alias NumPy 1.24 removed
 
 import bpy  # noqa: E402
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "peers"))
+from peerlib import write_pc2  # noqa: E402
 
 
 def main():
@@ -58,9 +61,7 @@ def main():
             ev.to_mesh_clear()
         out.append(np.concatenate(pts))
     data = np.asarray(out, dtype="<f4")
-    with open(out_pc2, "wb") as fh:
-        fh.write(b"POINTCACHE2\0" + struct.pack("<iiffi", 1, data.shape[1], 0.0, 1.0, data.shape[0]))
-        fh.write(data.tobytes())
+    write_pc2(out_pc2, data)
     summary = {"bone_heuristic": heuristic, "armatures": len(armatures), "bones": len(bones), "frames": len(frames),
                "vertices": int(data.shape[1]),
                "connected": sum(b["use_connect"] for b in bones),

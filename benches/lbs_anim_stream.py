@@ -12,10 +12,12 @@ usage: lbs_anim_stream.py TOOLS_DIR --out PREFIX -N N -P P -B B -K K [--seed S]
 
 import argparse
 import os
-import struct
 import sys
 
 import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "peers"))
+from peerlib import pc2_header  # noqa: E402
 
 
 def main():
@@ -41,7 +43,7 @@ def main():
     n = verts.shape[0]
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
     with open(a.out + ".pc2", "wb") as f:
-        f.write(struct.pack("<12siiffi", b"POINTCACHE2\0", 1, n, 0.0, 1.0, a.P))
+        f.write(pc2_header(n, a.P))
         for p in range(a.P):
             # v = Σ_k w_k (R_{b_k} v + t_{b_k}) over each vertex's K influences
             R, t = M[p, idx, :3, :3], M[p, idx, :3, 3]  # (N, K, 3, 3), (N, K, 3)

@@ -6,36 +6,31 @@
 
 use criterion::{black_box, Criterion};
 use nalgebra::{Matrix3, Vector3};
+use skinfit_cli::io::meshseq::read_pc2;
 use skinfit_core::lbfgs::Objective;
 use skinfit_core::{Animation, BoneTransform, FitOptions, Skinning, Weights};
+use std::path::Path;
 use std::time::Instant;
 
 const DEFAULT_PATH: &str = "/work/shared/data/meshseq/horse-gallop.pc2";
 /// Parameters whose finite differences are timed.
 const FD_SUBSET: usize = 64;
 
-/// Reads a PC2 cache (32-byte header: magic, version, points, start, rate, samples; then f32
-/// xyz) into an animation whose rest pose is frame 0.
-fn read_pc2(path: &str) -> Result<Animation, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
-    if bytes.len() < 32 || &bytes[..12] != b"POINTCACHE2\0" {
-        return Err(format!("{path}: not a PC2 file"));
-    }
-    let int = |o: usize| i32::from_le_bytes(bytes[o..o + 4].try_into().unwrap());
-    let (n, p) = (int(16) as usize, int(28) as usize);
-    if bytes.len() < 32 + 12 * n * p {
-        return Err(format!("{path}: truncated ({n} points × {p} samples)"));
-    }
-    let f = |k: usize| f32::from_le_bytes(bytes[32 + 4 * k..36 + 4 * k].try_into().unwrap());
-    let frames: Vec<[f32; 3]> = (0..n * p)
-        .map(|j| [f(3 * j), f(3 * j + 1), f(3 * j + 2)])
-        .collect();
-    let rest = frames[..n]
+/// The PC2 cache at `path` (the crate's reader) as an animation whose rest pose is frame 0.
+fn read_animation(path: &str) -> Result<Animation, String> {
+    let cache = read_pc2(Path::new(path), None).map_err(|e| e.to_string())?;
+    let (n, p) = (cache.points, cache.samples());
+    let rest = cache.frames[..n]
         .iter()
         .map(|v| Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64))
         .collect();
-    Animation::new(rest, frames, Animation::single_clip("all", p, 30.0), vec![])
-        .map_err(|e| format!("{path}: {e}"))
+    Animation::new(
+        rest,
+        cache.frames,
+        Animation::single_clip("all", p, 30.0),
+        vec![],
+    )
+    .map_err(|e| format!("{path}: {e}"))
 }
 
 /// A plausible start for timing: B evenly spaced vertices as bone centres, each vertex on its
@@ -101,11 +96,11 @@ fn median_secs(runs: usize, mut f: impl FnMut()) -> f64 {
 
 fn main() {
     let path = std::env::var("SKINFIT_HORSE").unwrap_or_else(|_| DEFAULT_PATH.into());
-    if !std::path::Path::new(&path).exists() {
+    if !Path::new(&path).exists() {
         eprintln!("objective bench: {path} not found, skipping");
         return;
     }
-    let anim = match read_pc2(&path) {
+    let anim = match read_animation(&path) {
         Ok(a) => a,
         Err(e) => {
             eprintln!("objective bench: {e}, skipping");

@@ -1,4 +1,5 @@
-"""Shared pieces of the peer comparison: PC2 and OBJ reading, LBS, and skinfit's error metrics.
+"""Shared pieces of the benchmarks: PC2 reading and writing, OBJ reading, LBS, and skinfit's
+error metrics.
 
 The metrics follow crates/skinfit-core/src/metrics.rs exactly. With V the reference's 3NP
 coordinates (frames x vertices x xyz), V' the approximation's and D = V - V':
@@ -16,6 +17,7 @@ import struct
 import numpy as np
 
 _PC2_HEADER = struct.Struct("<12siiffi")
+_PC2_MAGIC = b"POINTCACHE2\0"
 
 
 def read_pc2(path):
@@ -25,12 +27,25 @@ def read_pc2(path):
         if len(head) < _PC2_HEADER.size:
             raise SystemExit(f"{path}: too short for a PC2 header")
         magic, version, n, _start, _rate, p = _PC2_HEADER.unpack(head)
-        if magic != b"POINTCACHE2\0" or version != 1:
+        if magic != _PC2_MAGIC or version != 1:
             raise SystemExit(f"{path}: not a version-1 PC2 file")
         data = np.fromfile(f, dtype="<f4", count=n * p * 3)
     if data.size != n * p * 3:
         raise SystemExit(f"{path}: {data.size} floats, the header promises {n * p * 3}")
     return data.reshape(p, n, 3)
+
+
+def pc2_header(points, samples, start=0.0, rate=1.0):
+    """The 32-byte header of a version-1 PC2 file of `samples` frames of `points` points."""
+    return _PC2_HEADER.pack(_PC2_MAGIC, 1, points, start, rate, samples)
+
+
+def write_pc2(path, frames):
+    """Writes frames (P, N, 3) as a PC2 point cache of float32 (start frame 0, rate 1)."""
+    data = np.ascontiguousarray(frames, dtype="<f4")
+    with open(path, "wb") as f:
+        f.write(pc2_header(data.shape[1], data.shape[0]))
+        f.write(data.tobytes())
 
 
 def read_obj_faces(path):
