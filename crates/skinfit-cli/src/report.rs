@@ -91,7 +91,9 @@ pub struct Bytes {
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct HistoryEntry {
-    pub phase: &'static str,
+    /// Written as [`phase_name`] says.
+    #[serde(serialize_with = "serialize_phase")]
+    pub phase: Phase,
     pub iteration: usize,
     pub erms: f64,
     /// L-BFGS: the objective f.
@@ -105,7 +107,7 @@ pub struct HistoryEntry {
 impl From<&IterationRecord> for HistoryEntry {
     fn from(r: &IterationRecord) -> Self {
         Self {
-            phase: phase_name(r.phase),
+            phase: r.phase,
             iteration: r.iteration,
             erms: r.erms,
             objective: r.objective,
@@ -123,6 +125,10 @@ pub fn phase_name(p: Phase) -> &'static str {
         Phase::SkeletonLbfgs => "skeleton-lbfgs",
         Phase::Reduced => "reduced",
     }
+}
+
+fn serialize_phase<S: serde::Serializer>(phase: &Phase, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(phase_name(*phase))
 }
 
 /// One fitted skeleton (one per animated mesh, or one for all with --merge).
@@ -186,7 +192,9 @@ impl SkeletonReport {
 /// How one solver phase of a group stopped.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct PhaseStop {
-    pub phase: &'static str,
+    /// Written as [`phase_name`] says.
+    #[serde(serialize_with = "serialize_phase")]
+    pub phase: Phase,
     /// Written as [`stop_name`] says.
     #[serde(serialize_with = "serialize_stop")]
     pub by: Stop,
@@ -214,7 +222,7 @@ impl PhaseStop {
             .stops
             .iter()
             .map(|&(phase, stop)| Self {
-                phase: phase_name(phase),
+                phase,
                 by: stop,
                 iterations: fitted
                     .history
@@ -356,8 +364,15 @@ impl Report {
                 .stopped
                 .iter()
                 .map(|s| match s.by {
-                    Stop::IterationCap => format!("{}: iteration cap ({})", s.phase, s.iterations),
-                    by => format!("{}: {} after {}", s.phase, stop_name(by), s.iterations),
+                    Stop::IterationCap => {
+                        format!("{}: iteration cap ({})", phase_name(s.phase), s.iterations)
+                    }
+                    by => format!(
+                        "{}: {} after {}",
+                        phase_name(s.phase),
+                        stop_name(by),
+                        s.iterations
+                    ),
                 })
                 .collect();
             phases.join(", ")
