@@ -259,11 +259,7 @@ fn frame_plot(rms: &[f64], max: &[f64]) -> String {
 /// One line chart of `values` over the frames, scaled to its own maximum, with a dashed
 /// marker at that maximum.
 fn series_plot(values: &[f64], colour: &str, label: &str) -> String {
-    let top = values
-        .iter()
-        .copied()
-        .fold(0.0, f64::max)
-        .max(f64::MIN_POSITIVE);
+    let top = plot_top(values);
     let n = values.len().max(2) - 1;
     let x = |i: usize| MARGIN + (WIDTH - 2.0 * MARGIN) * i as f64 / n as f64;
     let y = |v: f64| HEIGHT - MARGIN + (2.0 * MARGIN - HEIGHT) * v / top;
@@ -293,11 +289,7 @@ fn series_plot(values: &[f64], colour: &str, label: &str) -> String {
 
 /// A histogram of `values` in `bins` equal bins from 0 to the largest value.
 fn histogram(values: &[f64], bins: usize) -> String {
-    let top = values
-        .iter()
-        .copied()
-        .fold(0.0, f64::max)
-        .max(f64::MIN_POSITIVE);
+    let top = plot_top(values);
     let mut counts = vec![0usize; bins];
     for &v in values {
         counts[((v / top * bins as f64) as usize).min(bins - 1)] += 1;
@@ -343,6 +335,15 @@ fn axes(top: f64, last: usize, xlabel: &str) -> String {
         l - 4.0,
         l - 4.0
     )
+}
+
+/// The top of a plot's value axis: the largest of `values`, above 0 even when all are 0.
+fn plot_top(values: &[f64]) -> f64 {
+    values
+        .iter()
+        .copied()
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE)
 }
 
 fn argmax(v: &[f64]) -> usize {
