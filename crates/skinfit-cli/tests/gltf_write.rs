@@ -312,6 +312,16 @@ fn parse(bytes: &[u8], format: Format) -> Parsed {
     }
 }
 
+/// The names of a document's nodes (those that have one).
+fn node_names(json: &Value) -> Vec<&str> {
+    json["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|n| n["name"].as_str())
+        .collect()
+}
+
 impl Parsed {
     /// Accessor `a` as f64 components (FLOAT, UNSIGNED_BYTE or UNSIGNED_SHORT, tightly packed).
     fn read(&self, a: usize) -> (Vec<f64>, usize) {
@@ -640,12 +650,7 @@ fn skinned_input_loses_its_old_skeleton_but_keeps_what_hangs_on_it() {
     let bytes = write_skinned(&src, std::slice::from_ref(&fit), Format::Glb).unwrap();
     let out = parse(&bytes, Format::Glb);
     let j = &out.json;
-    let names: Vec<&str> = j["nodes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter_map(|n| n["name"].as_str())
-        .collect();
+    let names = node_names(j);
     // The camera keeps its parents (old joints), the emptied mesh node goes.
     assert!(
         names.contains(&"eye") && names.contains(&"old_knee") && names.contains(&"old_hip"),
@@ -689,12 +694,7 @@ fn skinned_input_without_dependants_drops_the_old_joints() {
     let bytes = write_skinned(&src, std::slice::from_ref(&fit), Format::Glb).unwrap();
     let out = parse(&bytes, Format::Glb);
     let j = &out.json;
-    let names: Vec<&str> = j["nodes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter_map(|n| n["name"].as_str())
-        .collect();
+    let names = node_names(j);
     assert!(
         !names.contains(&"old_hip") && !names.contains(&"old_knee"),
         "{names:?}"
