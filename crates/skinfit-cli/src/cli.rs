@@ -425,7 +425,7 @@ mod tests {
     /// The library names the memory limit by its option, the command line by its flag.
     #[test]
     fn memory_limit_is_named_by_option_then_by_flag() {
-        let e = crate::memory::check(|| "job".into(), 3 << 20, Some(2 << 20)).unwrap_err();
+        let e = crate::memory::check("job", 3 << 20, Some(2 << 20)).unwrap_err();
         assert_eq!(
             e.to_string(),
             "job needs about 3 MiB, more than the read.max_bytes limit of 2 MiB"
@@ -435,7 +435,7 @@ mod tests {
             "job needs about 3 MiB, more than the --max-memory limit of 2 MiB"
         );
         assert_eq!(e.exit_code(), 2);
-        assert!(crate::memory::check(|| "job".into(), 2 << 20, Some(2 << 20)).is_ok());
-        assert!(crate::memory::check(|| "job".into(), 3 << 20, None).is_ok());
+        assert!(crate::memory::check("job", 2 << 20, Some(2 << 20)).is_ok());
+        assert!(crate::memory::check("job", 3 << 20, None).is_ok());
     }
 }

@@ -28,10 +28,10 @@ pub fn default_limit() -> u64 {
 
 /// Refuses `what` (e.g. "reading a.pc2 (10 points × 3 frames)") when its estimate `needed`
 /// exceeds `limit` bytes (`None`: no limit), naming both.
-pub fn check(what: impl FnOnce() -> String, needed: u64, limit: Option<u64>) -> Result<()> {
+pub fn check(what: &str, needed: u64, limit: Option<u64>) -> Result<()> {
     match limit {
         Some(limit) if needed > limit => Err(Error::OverMemory {
-            what: what(),
+            what: what.into(),
             needed,
             limit,
         }),

@@ -122,13 +122,11 @@ pub fn compress(
     warnings.extend(read::scene_notes(&src));
     let frames = src.num_frames();
     memory::check(
-        || {
-            format!(
-                "fitting {} ({} vertices × {frames} frames)",
-                first.display(),
-                src.num_vertices()
-            )
-        },
+        &format!(
+            "fitting {} ({} vertices × {frames} frames)",
+            first.display(),
+            src.num_vertices()
+        ),
         memory::estimate_compress(src.num_vertices(), frames, fit_opts),
         opts.read.max_bytes,
     )?;

@@ -58,12 +58,10 @@ pub fn sequence_bytes(points: usize, samples: usize) -> u64 {
 /// Refuses, before it is read, a sequence that would take more than `max_bytes`.
 fn check_size(path: &Path, points: usize, samples: usize, max_bytes: Option<u64>) -> Result<()> {
     memory::check(
-        || {
-            format!(
-                "reading {} ({points} points × {samples} frames)",
-                path.display()
-            )
-        },
+        &format!(
+            "reading {} ({points} points × {samples} frames)",
+            path.display()
+        ),
         sequence_bytes(points, samples),
         max_bytes,
     )

@@ -426,15 +426,13 @@ fn check_sampling_size(
             ),
         ));
     }
-    // whole numbers far below 2⁶³ once under MAX_VERTEX_FRAMES
+    // finite under MAX_VERTEX_FRAMES (and `as u64` saturates, never wraps)
     let need = vertex_frames * BYTES_PER_VERTEX_FRAME as f64 + frames * frame_bytes as f64;
     memory::check(
-        || {
-            format!(
-                "sampling {} ({vertices} vertices × {frames} frames)",
-                path.display()
-            )
-        },
+        &format!(
+            "sampling {} ({vertices} vertices × {frames} frames)",
+            path.display()
+        ),
         need as u64,
         max_bytes,
     )
