@@ -106,16 +106,21 @@ fn kernels(c: &mut Criterion) {
     group.bench_function("basis", |bench| {
         bench.iter(|| Basis::new(&anim, opts.basis_tolerance, opts.seed))
     });
-    group.bench_function("weight-update-reduced", |bench| {
-        bench.iter_batched(
-            || start.clone(),
-            |mut s| {
-                weights::update_reduced(&anim, &basis, &mut s, opts.max_influences, None);
-                s
-            },
-            BatchSize::SmallInput,
-        )
-    });
+    for (name, swap) in [
+        ("weight-update-reduced", false),
+        ("weight-update-reduced-swaps", true),
+    ] {
+        group.bench_function(name, |bench| {
+            bench.iter_batched(
+                || start.clone(),
+                |mut s| {
+                    weights::update_reduced(&anim, &basis, &mut s, opts.max_influences, None, swap);
+                    s
+                },
+                BatchSize::SmallInput,
+            )
+        });
+    }
     group.bench_function("bone-update-reduced", |bench| {
         bench.iter_batched(
             || start.clone(),

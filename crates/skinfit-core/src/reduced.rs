@@ -33,6 +33,14 @@
 //! basis leaves out (finer progress cannot show: [`crate::fit::fit_from`] then goes on with the
 //! linear method against the frames, which resolves it; the start itself may already be there,
 //! as an input's own rig is).
+//!
+//! The swap stage: when the window or the fixed-point test first says converged, the run goes
+//! on from the best state for [`SWAP_ITERATIONS`] more iterations whose weight update adds the
+//! swap search of [`weights::update_reduced`] (a vertex cut to K bones may trade a kept bone for
+//! a dropped one). Cutting to the K largest weights is where most of a K-sparse fit's error
+//! comes from; the swaps lower it by a further 3–18 % on the ten sequences measured
+//! (docs/methods.md), for about three iterations' cost. Then the run stops as converged (or
+//! earlier, by the same tests).
 
 use crate::anderson::Anderson;
 use crate::animation::Animation;
@@ -58,6 +66,8 @@ pub const SWEEPS: usize = 2;
 pub const DEPTH: usize = 4;
 /// The most iterations, a guard only: the stopping test ends the run.
 pub const MAX_ITERATIONS: usize = 2000;
+/// Iterations of the swap stage that ends a converged run (see the module).
+pub const SWAP_ITERATIONS: usize = 3;
 
 /// How a reduced run ended.
 #[derive(Debug, Clone)]
@@ -103,9 +113,11 @@ pub fn solve(
     let mut accel = Anderson::new(DEPTH);
     // whether this iteration starts plainly from the best state (after an undone step)
     let mut from_best = false;
+    // iterations done in the swap stage, once it has begun
+    let mut swapping: Option<usize> = None;
     for it in 1..=MAX_ITERATIONS {
         let x = frame.pack(&s.transforms);
-        weights::update_reduced(anim, basis, &mut s, k, None);
+        weights::update_reduced(anim, basis, &mut s, k, None, swapping.is_some());
         let sq_error = bone_update(anim, basis, &mut s, opts.bone_model, SWEEPS)?;
         let prev = *bests.last().unwrap_or(&first);
         let r = IterationRecord {
@@ -130,7 +142,21 @@ pub fn solve(
         // fixed point: every further step would repeat it
         let stuck = !improved && from_best;
         let floor = sq_error <= 10.0 * basis.residual;
-        if window || stuck || rms <= linear::RMS_FLOOR * diag || floor {
+        let exact = rms <= linear::RMS_FLOOR * diag || floor;
+        if let Some(done) = swapping.as_mut() {
+            *done += 1;
+        }
+        if (window || stuck) && swapping.is_none() && !exact {
+            // converged without swaps: the swap stage goes on from the best state
+            swapping = Some(0);
+            s = best.1.clone();
+            bests.clear();
+            bests.push(best.0);
+            accel.reset();
+            from_best = false;
+            continue;
+        }
+        if window || stuck || exact || swapping.is_some_and(|d| d >= SWAP_ITERATIONS) {
             stop = Stop::Converged;
             at_basis_floor = floor && rms > linear::RMS_FLOOR * diag;
             break;
@@ -417,7 +443,7 @@ mod tests {
         let basis = Basis::new(&anim, 1e-9, 0);
         let mut s = truth.clone();
         s.weights = crate::skinning::Weights::zeros(400, 3);
-        weights::update_reduced(&anim, &basis, &mut s, 3, None);
+        weights::update_reduced(&anim, &basis, &mut s, 3, None, false);
         let worst = (0..400)
             .map(|i| {
                 let mut d = [0.0f64; 5];
@@ -427,6 +453,78 @@ mod tests {
             })
             .fold(0.0, f64::max);
         assert!(worst < 1e-6, "largest weight error {worst}");
+    }
+
+    /// Σ_p ‖Σ_b w_b T_bᵖ vᵢᴿ − vᵢᵖ‖² for weights `w` (pairs) and the bones of `s`.
+    fn vertex_error(anim: &Animation, s: &Skinning, i: usize, w: &[(usize, f64)]) -> f64 {
+        (0..anim.num_frames())
+            .map(|p| {
+                let tf = s.frame_transforms(p);
+                let x: Vector3<f64> = w
+                    .iter()
+                    .map(|&(b, wb)| wb * tf[b].apply(&anim.rest[i]))
+                    .sum();
+                (x - anim.position(p, i)).norm_squared()
+            })
+            .sum()
+    }
+
+    #[test]
+    fn the_swap_search_finds_the_best_pair_where_the_cut_does_not() {
+        // exact LBS with 4 bones a vertex, fitted with K = 2 on the true bones: the 2 largest
+        // weights of the 4-bone optimum are often not the best pair
+        let (anim, truth) = synthetic(47, 400, 6, 8, 4, false);
+        let basis = Basis::new(&anim, 1e-9, 0);
+        let fit = |swap: bool| {
+            let mut s = truth.clone();
+            s.weights = crate::skinning::Weights::zeros(400, 2);
+            weights::update_reduced(&anim, &basis, &mut s, 2, None, swap);
+            s
+        };
+        let (cut, swapped) = (fit(false), fit(true));
+        let (mut best_pair, mut cut_best) = (0, 0);
+        for i in 0..400 {
+            let e_cut = vertex_error(&anim, &cut, i, &cut.weights.vertex(i).collect::<Vec<_>>());
+            let e_swap = vertex_error(
+                &anim,
+                &swapped,
+                i,
+                &swapped.weights.vertex(i).collect::<Vec<_>>(),
+            );
+            // the best pair by brute force: w ∈ [0, 1] on bones (a, b) in closed form
+            let mut e_best = f64::INFINITY;
+            for a in 0..6 {
+                for b in a + 1..6 {
+                    let (ea, eb) = (
+                        vertex_error(&anim, &truth, i, &[(a, 1.0)]),
+                        vertex_error(&anim, &truth, i, &[(b, 1.0)]),
+                    );
+                    let eh = vertex_error(&anim, &truth, i, &[(a, 0.5), (b, 0.5)]);
+                    // e(w) = ea·w + eb·(1 − w) − c·w(1 − w) is quadratic: c from e(½)
+                    let c = 2.0 * (ea + eb) - 4.0 * eh;
+                    let w = if c > 0.0 {
+                        (0.5 - (ea - eb) / (2.0 * c)).clamp(0.0, 1.0)
+                    } else {
+                        0.0
+                    };
+                    let e = ea * w + eb * (1.0 - w) - c * w * (1.0 - w);
+                    e_best = e_best.min(e.min(ea).min(eb));
+                }
+            }
+            let tol = 1e-9 * (1.0 + e_best);
+            assert!(
+                e_swap <= e_cut + tol,
+                "vertex {i}: swaps {e_swap} > cut {e_cut}"
+            );
+            assert!(e_swap >= e_best - tol, "vertex {i}: below the best pair");
+            best_pair += (e_swap <= e_best + tol) as usize;
+            cut_best += (e_cut <= e_best + tol) as usize;
+        }
+        assert!(
+            cut_best < 390,
+            "the case should need swaps: {cut_best} of 400 cut right"
+        );
+        assert_eq!(best_pair, 400, "the swaps reach the best pair");
     }
 
     #[test]

@@ -30,6 +30,8 @@ use rayon::prelude::*;
 /// The reduced weight update tries, besides a vertex's current bones, the CANDIDATES·K bones
 /// that fit it best alone (Q_bb); the linear method's tries all.
 pub const CANDIDATES: usize = 3;
+/// Rounds of the swap search (one swap a round) when a vertex's weights are cut to K bones.
+pub const SWAP_ROUNDS: usize = 2;
 
 /// The ten (k, l), k ≤ l, index pairs of a symmetric 4×4 quadratic form.
 const PAIRS: [(usize, usize); 10] = [
@@ -98,18 +100,24 @@ pub struct Smoothing<'a> {
 /// influences. The current weights warm-start each vertex. Deterministic, parallel.
 pub fn update(anim: &Animation, s: &mut Skinning, k: usize, smooth: Option<Smoothing>) {
     let rows = row_transforms(s);
-    solve_all(anim, s, k, smooth, &rows, Source::Frames(&rows));
+    solve_all(anim, s, k, smooth, &rows, Source::Frames(&rows), false);
 }
 
 /// [`update`] against the trajectories in `basis` (vᵢ ≈ U cᵢ): u_b = Σ_p T̃_bᵖᵀ vᵢᵖ becomes
 /// (T_bᵀU) cᵢ, 4Br per vertex instead of 12BP, and ‖vᵢ‖² becomes ‖cᵢ‖² (the part of vᵢ outside
 /// the basis adds the same constant to every choice of weights).
+///
+/// With `swap`, a vertex whose optimum uses more than K bones is not only cut to its K largest
+/// weights: a swap search then trades one kept bone for one the cut dropped, the swap that
+/// lowers the vertex's error most, for up to [`SWAP_ROUNDS`] rounds ([`crate::reduced`] runs
+/// its last iterations this way).
 pub fn update_reduced(
     anim: &Animation,
     basis: &Basis,
     s: &mut Skinning,
     k: usize,
     smooth: Option<Smoothing>,
+    swap: bool,
 ) {
     let rows = row_transforms(s);
     let proj = DMatrix::from_row_slice(
@@ -117,7 +125,15 @@ pub fn update_reduced(
         basis.rank,
         &project_rows(&rows, s.num_bones, basis),
     );
-    solve_all(anim, s, k, smooth, &rows, Source::Basis { basis, proj });
+    solve_all(
+        anim,
+        s,
+        k,
+        smooth,
+        &rows,
+        Source::Basis { basis, proj },
+        swap,
+    );
 }
 
 fn solve_all(
@@ -127,6 +143,7 @@ fn solve_all(
     smooth: Option<Smoothing>,
     rows: &[f64],
     source: Source,
+    swap: bool,
 ) {
     let nb = s.num_bones;
     let n = anim.num_vertices();
@@ -144,6 +161,7 @@ fn solve_all(
         coef,
         old: &s.weights,
         smooth,
+        swap,
     };
     let mut out = Weights::zeros(n, k);
     out.bones
@@ -284,6 +302,8 @@ struct Context<'a> {
     coef: Vec<[f64; 10]>,
     old: &'a Weights,
     smooth: Option<Smoothing<'a>>,
+    /// Whether a vertex cut to K bones goes on to the swap search ([`SWAP_ROUNDS`]).
+    swap: bool,
 }
 
 /// Per-thread buffers of the vertex solves (no allocation per vertex).
@@ -299,6 +319,9 @@ struct Scratch {
     cand: Vec<usize>,
     order: Vec<usize>,
     keep: Vec<usize>,
+    /// Bones the truncation to K dropped, and a trial support of the swap search.
+    pool: Vec<usize>,
+    trial: Vec<usize>,
     pairs: Vec<(usize, f64)>,
     qp: SimplexQp,
 }
@@ -313,6 +336,8 @@ impl Scratch {
             cand: Vec::with_capacity(nb),
             order: Vec::with_capacity(nb),
             keep: Vec::with_capacity(nb),
+            pool: Vec::with_capacity(nb),
+            trial: Vec::with_capacity(nb),
             pairs: Vec::with_capacity(nb),
             qp: SimplexQp::new(nb),
         }
@@ -421,6 +446,8 @@ impl Context<'_> {
         sc.pairs.extend(sc.qp.support());
         if sc.pairs.len() > self.k {
             sc.pairs.sort_by(crate::skinning::canonical_order);
+            sc.pool.clear();
+            sc.pool.extend(sc.pairs[self.k..].iter().map(|&(b, _)| b));
             sc.pairs.truncate(self.k);
             sc.keep.clear();
             sc.keep.extend(sc.pairs.iter().map(|&(b, _)| b));
@@ -428,6 +455,36 @@ impl Context<'_> {
                 .solve(&sc.diag, &sc.c, &mut column, floor, &sc.keep, &sc.pairs);
             sc.pairs.clear();
             sc.pairs.extend(sc.qp.support());
+            if self.swap {
+                // swap search: each round makes the one trade of a kept bone for a dropped
+                // one that lowers the vertex's error most; a trial is valued by its optimum
+                // under Σ w = 1 alone and counts only when all its weights are positive
+                let mut value = sc.qp.value(&sc.c);
+                for _ in 0..SWAP_ROUNDS {
+                    let mut best = None;
+                    let mut lowest = value - 1e-9 * value.abs();
+                    for a in 0..sc.keep.len() {
+                        for d in 0..sc.pool.len() {
+                            sc.trial.clear();
+                            sc.trial.extend_from_slice(&sc.keep);
+                            sc.trial[a] = sc.pool[d];
+                            let trial = &sc.trial;
+                            let v = sc.qp.equality_value(&sc.c, &mut column, floor, trial);
+                            if let Some(v) = v.filter(|&v| v < lowest) {
+                                best = Some((a, d));
+                                lowest = v;
+                            }
+                        }
+                    }
+                    let Some((a, d)) = best else { break };
+                    std::mem::swap(&mut sc.keep[a], &mut sc.pool[d]);
+                    value = lowest;
+                    sc.qp
+                        .solve(&sc.diag, &sc.c, &mut column, floor, &sc.keep, &[]);
+                    sc.pairs.clear();
+                    sc.pairs.extend(sc.qp.support());
+                }
+            }
         }
         write_slots(&mut sc.pairs, out_b, out_w);
     }
@@ -635,6 +692,56 @@ impl SimplexQp {
                 1.0 / self.free.len() as f64
             };
         }
+    }
+
+    /// wᵀ Q w − 2 cᵀ w at the last solution (Q from the columns it read).
+    pub fn value(&self, c: &[f64]) -> f64 {
+        let nb = self.nb;
+        let mut v = 0.0;
+        for &a in &self.free {
+            let qa: f64 = self
+                .free
+                .iter()
+                .map(|&b| self.cols[a * nb + b] * self.w[b])
+                .sum();
+            v += self.w[a] * (qa - 2.0 * c[a]);
+        }
+        v
+    }
+
+    /// The value wᵀ Q w − 2 cᵀ w of the optimum on exactly the variables `set` under Σ w = 1
+    /// alone, when every wⱼ there is positive (then it is the QP's optimum on `set`); None
+    /// otherwise. With (Q + ρI) w = c + α1 and Σ w = 1 the value is α − cᵀw − ρ‖w‖². Leaves the
+    /// solver needing a [`Self::solve`] before [`Self::support`] is read again.
+    pub fn equality_value(
+        &mut self,
+        c: &[f64],
+        column: &mut dyn FnMut(usize, &mut [f64]),
+        ridge: f64,
+        set: &[usize],
+    ) -> Option<f64> {
+        let nb = self.nb;
+        for &j in &self.free {
+            self.w[j] = 0.0;
+            self.in_free[j] = false;
+        }
+        self.free.clear();
+        self.free.extend_from_slice(set);
+        self.factored = 0;
+        for &j in set {
+            if !self.have[j] {
+                column(j, &mut self.cols[j * nb..(j + 1) * nb]);
+                self.have[j] = true;
+            }
+        }
+        let alpha = self.equality_optimum(c, ridge);
+        let x = &self.x[..set.len()];
+        if x.iter().any(|&z| z <= 0.0) {
+            return None;
+        }
+        let cx: f64 = set.iter().zip(x).map(|(&j, z)| c[j] * z).sum();
+        let xx: f64 = x.iter().map(|z| z * z).sum();
+        Some(alpha - cx - self.rho * xx)
     }
 
     /// F = {the allowed j minimising Q_jj − 2 c_j}, w = e_j.
