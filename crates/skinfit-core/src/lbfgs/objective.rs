@@ -56,10 +56,8 @@ pub struct Objective<'a> {
     centres: Vec<Vector3<f64>>,
     /// Rigid only: R₀ of each (frame, bone), P·B.
     base: Vec<Matrix3<f64>>,
-    /// Bone parameters = σ ⊙ x (the first N·K entries are unused).
-    sigma: Vec<f64>,
-    /// The start, unscaled.
-    start: Vec<f64>,
+    /// x ↔ the parameters.
+    scaled: Scaled,
 }
 
 impl<'a> Objective<'a> {
@@ -144,14 +142,13 @@ impl<'a> Objective<'a> {
             blend,
             centres,
             base,
-            sigma,
-            start: x,
+            scaled: Scaled { sigma, start: x },
         })
     }
 
     /// Length of x.
     pub fn num_params(&self) -> usize {
-        self.start.len()
+        self.scaled.start.len()
     }
 
     /// Number of weight parameters (they come first in x).
@@ -161,14 +158,7 @@ impl<'a> Objective<'a> {
 
     /// x at the start (ω = 0 for rigid bones).
     pub fn start_params(&self) -> Vec<f64> {
-        let mut x: Vec<f64> = self
-            .start
-            .iter()
-            .zip(&self.sigma)
-            .map(|(v, s)| v / s)
-            .collect();
-        self.blend.precondition(&mut x, true);
-        x
+        self.scaled.start_params(&self.blend)
     }
 
     fn dof(&self) -> usize {
@@ -180,14 +170,7 @@ impl<'a> Objective<'a> {
 
     /// The unscaled parameters σ ⊙ x.
     fn unscale(&self, x: &[f64]) -> Vec<f64> {
-        assert_eq!(
-            x.len(),
-            self.sigma.len(),
-            "parameter vector of the wrong length"
-        );
-        let mut q: Vec<f64> = x.iter().zip(&self.sigma).map(|(v, s)| v * s).collect();
-        self.blend.precondition(&mut q, false);
-        q
+        self.scaled.unscale(&self.blend, x)
     }
 
     /// The P·B bones encoded in the unscaled parameters q.
@@ -277,8 +260,7 @@ impl<'a> Objective<'a> {
         let penalty = self.blend.gradient(self.anim, &bones, u, &w, gu);
         // chain rule for the scaling: ∂f/∂x = Aᵀ ∂f/∂q with q = A x (A: σ ⊙ for bones, the
         // symmetric per-vertex preconditioner for weights)
-        grad.iter_mut().zip(&self.sigma).for_each(|(g, s)| *g *= s);
-        self.blend.precondition(&mut grad, false);
+        self.scaled.chain(&self.blend, &mut grad);
         Evaluation {
             data: per_frame.iter().sum(),
             penalty,
@@ -298,13 +280,8 @@ impl<'a> Objective<'a> {
             return;
         }
         let off = self.blend.num_params();
-        for (j, r0) in self.base.iter_mut().enumerate() {
-            let o = off + j * 6;
-            let s = &self.sigma[o..o + 3];
-            let w = Vector3::new(x[o] * s[0], x[o + 1] * s[1], x[o + 2] * s[2]);
-            *r0 = Rotation3::new(w).into_inner() * *r0;
-            x[o..o + 3].fill(0.0);
-        }
+        self.scaled
+            .fold_rotations(&mut self.base, x, |j| off + j * 6);
     }
 
     /// The model x encodes (weights by [`Blend::to_weights`]; a vertex whose weights are all
@@ -323,6 +300,65 @@ impl<'a> Objective<'a> {
             num_bones: self.bones,
             transforms,
             weights,
+        }
+    }
+}
+
+/// The scaled x of an objective whose parameters q start with the N·K weight parameters of a
+/// [`Blend`]: q = σ ⊙ x, the weights' part also through the blend's per-vertex preconditioner.
+pub(crate) struct Scaled {
+    /// σ (the first N·K entries are unused: the preconditioner scales the weights).
+    pub sigma: Vec<f64>,
+    /// The start, unscaled.
+    pub start: Vec<f64>,
+}
+
+impl Scaled {
+    /// x at the start.
+    pub fn start_params(&self, blend: &Blend) -> Vec<f64> {
+        let mut x: Vec<f64> = self
+            .start
+            .iter()
+            .zip(&self.sigma)
+            .map(|(v, s)| v / s)
+            .collect();
+        blend.precondition(&mut x, true);
+        x
+    }
+
+    /// The unscaled parameters q of x.
+    pub fn unscale(&self, blend: &Blend, x: &[f64]) -> Vec<f64> {
+        assert_eq!(
+            x.len(),
+            self.sigma.len(),
+            "parameter vector of the wrong length"
+        );
+        let mut q: Vec<f64> = x.iter().zip(&self.sigma).map(|(v, s)| v * s).collect();
+        blend.precondition(&mut q, false);
+        q
+    }
+
+    /// ∂f/∂q → ∂f/∂x in place, the chain rule for q = A x (A: σ ⊙ for the rest, the
+    /// symmetric per-vertex preconditioner for the weights).
+    pub fn chain(&self, blend: &Blend, grad: &mut [f64]) {
+        grad.iter_mut().zip(&self.sigma).for_each(|(g, s)| *g *= s);
+        blend.precondition(grad, false);
+    }
+
+    /// R₀ ← exp([ω]×)·R₀ for each base rotation j, ω the rotation increment at `at(j)` of x
+    /// (three entries), which is then set to 0: the model x encodes is unchanged.
+    pub fn fold_rotations(
+        &self,
+        base: &mut [Matrix3<f64>],
+        x: &mut [f64],
+        at: impl Fn(usize) -> usize,
+    ) {
+        for (j, r0) in base.iter_mut().enumerate() {
+            let o = at(j);
+            let s = &self.sigma[o..o + 3];
+            let w = Vector3::new(x[o] * s[0], x[o + 1] * s[1], x[o + 2] * s[2]);
+            *r0 = Rotation3::new(w).into_inner() * *r0;
+            x[o..o + 3].fill(0.0);
         }
     }
 }

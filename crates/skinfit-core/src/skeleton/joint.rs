@@ -20,7 +20,7 @@
 //! ‖x − x₀‖ = reach).
 
 use crate::skinning::Skinning;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, SymmetricEigen, Vector3, U3};
 
 /// Relative size of the ridge toward the prior.
 const RIDGE: f64 = 1e-3;
@@ -48,20 +48,19 @@ pub struct PairJoint {
 /// at most `reach` from it.
 pub fn solve(s: &Skinning, a: usize, b: usize, prior: &Vector3<f64>, reach: f64) -> PairJoint {
     let frames = s.num_frames();
+    let bend = Bend::new(s, a, b);
     // about the prior, for accuracy far from the origin: x = x₀ + y, d′ = D x₀ + d
-    let mut ata = Matrix3::zeros();
     let mut atd = Vector3::zeros();
     let mut cos_sum = 0.0;
     for p in 0..frames {
         let (ta, tb) = (s.transform(p, a), s.transform(p, b));
         let d = ta.m - tb.m;
         let dd = d * prior + (ta.t - tb.t);
-        ata += d.transpose() * d;
         atd += d.transpose() * dd;
         cos_sum += 1.0 - d.norm_squared() / 4.0;
     }
     // y = −Σ_k q_k (q_kᵀ Σ Dᵀd′) / (ℓ_k + λ) over the directions the motion fixes
-    let eig = ata.symmetric_eigen();
+    let eig = &bend.eigen;
     let top = eig.eigenvalues.max();
     let step = |lambda: f64| {
         let mut y = Vector3::zeros();
@@ -73,7 +72,7 @@ pub fn solve(s: &Skinning, a: usize, b: usize, prior: &Vector3<f64>, reach: f64)
         }
         y
     };
-    let mut lambda = RIDGE * ata.trace() / 3.0 + f64::MIN_POSITIVE.sqrt();
+    let mut lambda = RIDGE * bend.matrix.trace() / 3.0 + f64::MIN_POSITIVE.sqrt();
     let mut y = step(lambda);
     if y.norm() > reach {
         // ‖y(λ)‖ falls as λ grows: bisect log λ between λ and a λ that lands inside
@@ -113,12 +112,7 @@ pub fn solve(s: &Skinning, a: usize, b: usize, prior: &Vector3<f64>, reach: f64)
 /// the body) and leaves it to the data elsewhere (an isotropic hold kept a chain's joint
 /// along the chain where the free fit's bones had put it, 1 % of the diagonal off).
 pub fn hold(s: &Skinning, a: usize, b: usize) -> Matrix3<f64> {
-    let mut ata = Matrix3::zeros();
-    for p in 0..s.num_frames() {
-        let d = s.transform(p, a).m - s.transform(p, b).m;
-        ata += d.transpose() * d;
-    }
-    let eig = ata.symmetric_eigen();
+    let eig = Bend::new(s, a, b).eigen;
     let top = eig.eigenvalues.max();
     let mut h = Matrix3::zeros();
     for k in 0..3 {
@@ -131,6 +125,28 @@ pub fn hold(s: &Skinning, a: usize, b: usize) -> Matrix3<f64> {
         h += share * q * q.transpose();
     }
     h
+}
+
+/// How firmly the relative motion of two bones fixes their joint: Σ_p D_pᵀD_p (D_p = R_aᵖ −
+/// R_bᵖ, the same for the pair either way round) and its eigen-decomposition Q diag(ℓ) Qᵀ, ℓ_k
+/// the curvature of the joint's gap along q_k.
+struct Bend {
+    matrix: Matrix3<f64>,
+    eigen: SymmetricEigen<f64, U3>,
+}
+
+impl Bend {
+    fn new(s: &Skinning, a: usize, b: usize) -> Self {
+        let mut matrix = Matrix3::zeros();
+        for p in 0..s.num_frames() {
+            let d = s.transform(p, a).m - s.transform(p, b).m;
+            matrix += d.transpose() * d;
+        }
+        Self {
+            matrix,
+            eigen: matrix.symmetric_eigen(),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -168,6 +184,21 @@ mod tests {
         }
     }
 
+    /// A hinge: the second bone turns about the z axis through `elbow` only, over 8 frames.
+    fn hinge(elbow: Vector3<f64>) -> Skinning {
+        let mut transforms = Vec::new();
+        for p in 0..8 {
+            let r = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.2 * p as f64);
+            transforms.push(BoneTransform::IDENTITY);
+            transforms.push(BoneTransform::new(*r.matrix(), elbow - r * elbow));
+        }
+        Skinning {
+            num_bones: 2,
+            transforms,
+            weights: Weights::zeros(1, 1),
+        }
+    }
+
     #[test]
     fn recovers_the_elbow_of_a_two_bone_limb() {
         let elbow = Vector3::new(3.0, 1.0, -2.0);
@@ -187,18 +218,7 @@ mod tests {
     fn a_hinge_puts_the_joint_on_its_axis_nearest_the_prior() {
         // the lower bone turns about the z axis through the elbow only: the joint is any
         // point of that line; the prior picks the one at its own height
-        let elbow = Vector3::new(1.0, 2.0, 0.0);
-        let mut transforms = Vec::new();
-        for p in 0..8 {
-            let r = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.2 * p as f64);
-            transforms.push(BoneTransform::IDENTITY);
-            transforms.push(BoneTransform::new(*r.matrix(), elbow - r * elbow));
-        }
-        let s = Skinning {
-            num_bones: 2,
-            transforms,
-            weights: Weights::zeros(1, 1),
-        };
+        let s = hinge(Vector3::new(1.0, 2.0, 0.0));
         let j = solve(&s, 0, 1, &Vector3::new(1.5, 2.5, 0.7), 10.0);
         assert!(
             (j.position - Vector3::new(1.0, 2.0, 0.7)).norm() < 1e-3,
@@ -212,17 +232,7 @@ mod tests {
     fn the_hold_is_full_along_a_hinge_axis_only() {
         // a hinge about z: held along z, barely across it
         let elbow = Vector3::new(1.0, 2.0, 0.0);
-        let mut transforms = Vec::new();
-        for p in 0..8 {
-            let r = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.2 * p as f64);
-            transforms.push(BoneTransform::IDENTITY);
-            transforms.push(BoneTransform::new(*r.matrix(), elbow - r * elbow));
-        }
-        let hinge = Skinning {
-            num_bones: 2,
-            transforms,
-            weights: Weights::zeros(1, 1),
-        };
+        let hinge = hinge(elbow);
         let z = Vector3::z();
         let want = z * z.transpose() + FIXED_HOLD * (Matrix3::identity() - z * z.transpose());
         assert!(

@@ -52,13 +52,12 @@ impl Skeleton {
     /// from the root, children by index).
     pub fn order(&self) -> Vec<usize> {
         let children = self.children();
-        let mut order = vec![self.root()];
-        let mut k = 0;
-        while k < order.len() {
-            order.extend(&children[order[k]]);
-            k += 1;
-        }
-        order
+        breadth_first(self.num_bones(), self.root(), |b| {
+            children[b].iter().map(|&c| (c, ()))
+        })
+        .into_iter()
+        .map(|(b, _)| b)
+        .collect()
     }
 
     /// The children of each bone, increasing.
@@ -123,6 +122,31 @@ impl Skeleton {
             }
         }
     }
+}
+
+/// The nodes of a graph on `n` nodes reachable from `start`, breadth first, each with the
+/// node it was reached from and the label of that edge (`None` for `start`): `next(a)` lists
+/// a's (neighbour, edge label) pairs, met in its order.
+pub(crate) fn breadth_first<T, I: IntoIterator<Item = (usize, T)>>(
+    n: usize,
+    start: usize,
+    mut next: impl FnMut(usize) -> I,
+) -> Vec<(usize, Option<(usize, T)>)> {
+    let mut seen = vec![false; n];
+    seen[start] = true;
+    let mut out = vec![(start, None)];
+    let mut k = 0;
+    while k < out.len() {
+        let a = out[k].0;
+        k += 1;
+        for (b, label) in next(a) {
+            if !seen[b] {
+                seen[b] = true;
+                out.push((b, Some((a, label))));
+            }
+        }
+    }
+    out
 }
 
 #[cfg(test)]

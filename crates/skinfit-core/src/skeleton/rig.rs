@@ -38,7 +38,7 @@ use super::Skeleton;
 use crate::animation::Animation;
 use crate::error::Result;
 use crate::lbfgs::blend::{Blend, Bone};
-use crate::lbfgs::objective::{axial, check_start, cost, left_jacobian, scale};
+use crate::lbfgs::objective::{axial, check_start, cost, left_jacobian, scale, Scaled};
 use crate::lbfgs::{Evaluation, Refinable, Smooth};
 use crate::options::FitOptions;
 use crate::skinning::Skinning;
@@ -95,10 +95,8 @@ pub struct RigObjective<'a> {
     mu: f64,
     /// ρ of the penalty on leaving the balls.
     rho: f64,
-    /// Parameters = σ ⊙ x (the first N·K entries are unused).
-    sigma: Vec<f64>,
-    /// The start, unscaled.
-    start: Vec<f64>,
+    /// x ↔ the parameters.
+    scaled: Scaled,
 }
 
 impl<'a> RigObjective<'a> {
@@ -186,8 +184,7 @@ impl<'a> RigObjective<'a> {
             anchor: rig.anchor.clone(),
             mu,
             rho: top / 2.0,
-            sigma,
-            start: x,
+            scaled: Scaled { sigma, start: x },
         })
     }
 
@@ -208,14 +205,7 @@ impl<'a> RigObjective<'a> {
 
     /// The unscaled parameters σ ⊙ x.
     fn unscale(&self, x: &[f64]) -> Vec<f64> {
-        assert_eq!(
-            x.len(),
-            self.sigma.len(),
-            "parameter vector of the wrong length"
-        );
-        let mut q: Vec<f64> = x.iter().zip(&self.sigma).map(|(v, s)| v * s).collect();
-        self.blend.precondition(&mut q, false);
-        q
+        self.scaled.unscale(&self.blend, x)
     }
 
     /// The rest joints in the unscaled parameters q (the root's fixed).
@@ -308,14 +298,7 @@ impl<'a> RigObjective<'a> {
 
 impl Smooth for RigObjective<'_> {
     fn start_params(&self) -> Vec<f64> {
-        let mut x: Vec<f64> = self
-            .start
-            .iter()
-            .zip(&self.sigma)
-            .map(|(v, s)| v / s)
-            .collect();
-        self.blend.precondition(&mut x, true);
-        x
+        self.scaled.start_params(&self.blend)
     }
 
     /// Frames in parallel, each back-propagating through the tree (module doc); the joints'
@@ -380,8 +363,7 @@ impl Smooth for RigObjective<'_> {
             }
         }
         let penalty = self.blend.gradient(self.anim, &bones, u, &w, gu);
-        grad.iter_mut().zip(&self.sigma).for_each(|(g, s)| *g *= s);
-        self.blend.precondition(&mut grad, false);
+        self.scaled.chain(&self.blend, &mut grad);
         Evaluation {
             data: per_frame.iter().map(|f| f.0).sum(),
             penalty: penalty + self.joint_penalty(&joints),
@@ -392,12 +374,8 @@ impl Smooth for RigObjective<'_> {
     /// R₀ ← exp(ω×) R₀ for every (frame, bone), ω = 0 in x.
     fn recentre(&mut self, x: &mut [f64]) {
         let (nk, nb, len) = (self.blend.num_params(), self.bones, self.frame_len());
-        for (j, r0) in self.base.iter_mut().enumerate() {
-            let o = nk + (j / nb) * len + 3 + 3 * (j % nb);
-            let s = &self.sigma[o..o + 3];
-            let w = Vector3::new(x[o] * s[0], x[o + 1] * s[1], x[o + 2] * s[2]);
-            *r0 = Rotation3::new(w).into_inner() * *r0;
-            x[o..o + 3].fill(0.0);
-        }
+        self.scaled.fold_rotations(&mut self.base, x, |j| {
+            nk + (j / nb) * len + 3 + 3 * (j % nb)
+        });
     }
 }

@@ -205,6 +205,23 @@ fn erms_diag(anim: &Animation, s: &Skinning) -> f64 {
     .erms_diag
 }
 
+/// The free fit of `anim` with `opts`, the re-fit under the skeleton found on it (default
+/// re-fit options) and its skeleton.
+fn fit_and_refit(anim: &Animation, opts: &FitOptions) -> (Skinning, Skinning, Skeleton) {
+    let free = fit(anim, opts, None, &|_| {}).unwrap().skinning;
+    let found = find(anim, &free);
+    let (s, sk, _) = solve(
+        anim,
+        free.clone(),
+        &found,
+        opts,
+        &RefitOptions::default(),
+        &mut |_| {},
+    )
+    .unwrap();
+    (free, s, sk)
+}
+
 #[test]
 fn a_generated_hierarchy_is_found_again() {
     let truth = branching(3);
@@ -216,17 +233,7 @@ fn a_generated_hierarchy_is_found_again() {
         iterations: 40,
         ..FitOptions::default()
     };
-    let free = fit(&truth.anim, &opts, None, &|_| {}).unwrap().skinning;
-    let found = find(&truth.anim, &free);
-    let (s, sk, _) = solve(
-        &truth.anim,
-        free.clone(),
-        &found,
-        &opts,
-        &RefitOptions::default(),
-        &mut |_| {},
-    )
-    .unwrap();
+    let (free, s, sk) = fit_and_refit(&truth.anim, &opts);
     let name = match_bones(&truth, &s);
     let mut sorted = name.clone();
     sorted.sort();
@@ -273,17 +280,7 @@ fn constrained_fit_keeps_local_translations_constant() {
         iterations: 10,
         ..FitOptions::default()
     };
-    let free = fit(&truth.anim, &opts, None, &|_| {}).unwrap().skinning;
-    let found = find(&truth.anim, &free);
-    let (s, sk, _) = solve(
-        &truth.anim,
-        free,
-        &found,
-        &opts,
-        &RefitOptions::default(),
-        &mut |_| {},
-    )
-    .unwrap();
+    let (_, s, sk) = fit_and_refit(&truth.anim, &opts);
     assert_eq!(sk.parents.iter().filter(|p| p.is_none()).count(), 1);
     for b in 0..nb {
         let (_, t0) = sk.local(&s, 0, b);
@@ -359,17 +356,7 @@ fn rotation_free_axis_turns_keep_unit_quaternions() {
         method: Method::Linear,
         ..FitOptions::default()
     };
-    let free = fit(&truth.anim, &opts, None, &|_| {}).unwrap().skinning;
-    let sk = find(&truth.anim, &free);
-    let (s, _, _) = solve(
-        &truth.anim,
-        free,
-        &sk,
-        &opts,
-        &RefitOptions::default(),
-        &mut |_| {},
-    )
-    .unwrap();
+    let (_, s, _) = fit_and_refit(&truth.anim, &opts);
     for t in &s.transforms {
         assert!((t.m.transpose() * t.m - Matrix3::identity()).norm() < 1e-9);
     }

@@ -20,7 +20,7 @@
 //! total weight Σᵢ w_ib (the most central bone: the torso of a character, not a hand).
 
 use super::joint::{self, PairJoint};
-use super::Skeleton;
+use super::{breadth_first, Skeleton};
 use crate::animation::Animation;
 use crate::skinning::Skinning;
 use nalgebra::Vector3;
@@ -74,20 +74,10 @@ pub fn find(anim: &Animation, s: &Skinning) -> Skeleton {
     let mut parents = vec![None; nb];
     let mut positions = vec![Vector3::zeros(); nb];
     positions[root] = moments.centroid(root);
-    let mut queue = vec![root];
-    let mut seen = vec![false; nb];
-    seen[root] = true;
-    let mut k = 0;
-    while k < queue.len() {
-        let a = queue[k];
-        k += 1;
-        for &(b, e) in &tree[a] {
-            if !seen[b] {
-                seen[b] = true;
-                parents[b] = Some(a);
-                positions[b] = joints[e].position;
-                queue.push(b);
-            }
+    for (b, from) in breadth_first(nb, root, |a| tree[a].iter().copied()) {
+        if let Some((a, e)) = from {
+            parents[b] = Some(a);
+            positions[b] = joints[e].position;
         }
     }
     Skeleton {
@@ -114,18 +104,8 @@ fn median(tree: &[Vec<(usize, usize)>], mass: &[f64]) -> usize {
     let nb = tree.len();
     let cost = |r: usize| {
         let mut hops = vec![usize::MAX; nb];
-        hops[r] = 0;
-        let mut queue = vec![r];
-        let mut k = 0;
-        while k < queue.len() {
-            let a = queue[k];
-            k += 1;
-            for &(b, _) in &tree[a] {
-                if hops[b] == usize::MAX {
-                    hops[b] = hops[a] + 1;
-                    queue.push(b);
-                }
-            }
+        for (b, from) in breadth_first(nb, r, |a| tree[a].iter().copied()) {
+            hops[b] = from.map_or(0, |(a, _)| hops[a] + 1);
         }
         (0..nb).map(|b| mass[b] * hops[b] as f64).sum::<f64>()
     };

@@ -68,7 +68,7 @@ impl SkeletonPose {
                 let mut translations = Vec::with_capacity(frames);
                 let mut rotations = Vec::with_capacity(frames);
                 let mut scales = Vec::with_capacity(if rigid { 0 } else { frames });
-                let mut previous: Option<UnitQuaternion<f64>> = None;
+                let mut previous = None;
                 for p in 0..frames {
                     let t = fit.transform(p, b);
                     let pos = t.apply(&c);
@@ -78,11 +78,7 @@ impl SkeletonPose {
                     } else {
                         closest_rotation_scale(&t.m, &covariances[b])
                     };
-                    let mut q = UnitQuaternion::from_rotation_matrix(&r);
-                    if previous.is_some_and(|prev| prev.coords.dot(&q.coords) < 0.0) {
-                        q = UnitQuaternion::new_unchecked(-q.into_inner());
-                    }
-                    previous = Some(q);
+                    let q = continuing(&mut previous, UnitQuaternion::from_rotation_matrix(&r));
                     rotations.push(quaternion_f32(&q));
                     scales.push([s.x as f32, s.y as f32, s.z as f32]);
                 }
@@ -128,18 +124,10 @@ impl SkeletonPose {
             })
             .collect();
         // the world rest frames as a viewer chains the written (f32) rest TRS
-        let as_f64 = |q: &[f32; 4]| {
-            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                q[3] as f64,
-                q[0] as f64,
-                q[1] as f64,
-                q[2] as f64,
-            ))
-        };
         let mut world = vec![(UnitQuaternion::identity(), Vector3::zeros()); nb];
         for b in sk.order() {
             let t = Vector3::from(rest_translations[b].map(|x| x as f64));
-            let r = as_f64(&rest_rotations[b]);
+            let r = quaternion_f64(&rest_rotations[b]);
             world[b] = match sk.parents[b] {
                 Some(q) => (world[q].0 * r, world[q].1 + world[q].0 * t),
                 None => (r, t),
@@ -148,7 +136,7 @@ impl SkeletonPose {
         let tracks = (0..nb)
             .into_par_iter()
             .map(|b| {
-                let mut previous: Option<UnitQuaternion<f64>> = None;
+                let mut previous = None;
                 let mut rotations = Vec::with_capacity(frames);
                 let mut translations = Vec::with_capacity(frames);
                 let into = sk.parents[b].map_or(UnitQuaternion::identity(), |q| axes[q].inverse());
@@ -156,11 +144,7 @@ impl SkeletonPose {
                     let (q, t) = sk.local(fit, p, b);
                     translations.push(f32s(&t));
                     let turn = UnitQuaternion::from_rotation_matrix(&closest_rotation(&q));
-                    let mut q = into * turn * axes[b];
-                    if previous.is_some_and(|prev| prev.coords.dot(&q.coords) < 0.0) {
-                        q = UnitQuaternion::new_unchecked(-q.into_inner());
-                    }
-                    previous = Some(q);
+                    let q = continuing(&mut previous, into * turn * axes[b]);
                     rotations.push(quaternion_f32(&q));
                 }
                 JointTrack {
@@ -182,14 +166,7 @@ impl SkeletonPose {
 
     /// IBM_b = W_b⁻¹, W_b = (bind rotation, centre): column-major 4×4.
     pub fn inverse_bind(&self, b: usize) -> [f32; 16] {
-        let q = self.bind_rotations[b];
-        let r = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-            q[3] as f64,
-            q[0] as f64,
-            q[1] as f64,
-            q[2] as f64,
-        ))
-        .inverse();
+        let r = quaternion_f64(&self.bind_rotations[b]).inverse();
         let c = Vector3::from(self.centers[b].map(|x| x as f64));
         let m = r.to_rotation_matrix();
         let t = -(m * c);
@@ -348,6 +325,32 @@ fn quaternion_f32(q: &UnitQuaternion<f64>) -> [f32; 4] {
     out
 }
 
+/// The unit quaternion of [x, y, z, w] as written (normalised in f64).
+fn quaternion_f64(q: &[f32; 4]) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        q[3] as f64,
+        q[0] as f64,
+        q[1] as f64,
+        q[2] as f64,
+    ))
+}
+
+/// `q` or −q (the same rotation), whichever is nearer `previous`, the track's last sample,
+/// which it then becomes: a track without sign flips, which would play as a full turn.
+fn continuing(
+    previous: &mut Option<UnitQuaternion<f64>>,
+    q: UnitQuaternion<f64>,
+) -> UnitQuaternion<f64> {
+    let q = match previous {
+        Some(prev) if prev.coords.dot(&q.coords) < 0.0 => {
+            UnitQuaternion::new_unchecked(-q.into_inner())
+        }
+        _ => q,
+    };
+    *previous = Some(q);
+    q
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -439,10 +442,7 @@ mod tests {
             assert!(track.scales.is_none());
             let c = Vector3::from_iterator(pose.centers[b].iter().map(|&x| x as f64));
             for p in 0..12 {
-                let q = track.rotations[p].map(|x| x as f64);
-                let uq = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                    q[3], q[0], q[1], q[2],
-                ));
+                let uq = quaternion_f64(&track.rotations[p]);
                 let t = track.translations.as_ref().unwrap()[p];
                 let t = Vector3::from_iterator(t.iter().map(|&x| x as f64));
                 // L·IBM applied to a rest point x: R (x − c) + t must equal T(x).
