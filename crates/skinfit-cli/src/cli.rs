@@ -320,6 +320,7 @@ impl CompressArgs {
             patience: self.patience,
             reduced_tolerance: self.reduced_tolerance,
             basis_tolerance: self.basis_tolerance,
+            swap_stage: FitOptions::default().swap_stage,
             seed: self.seed,
             smooth: self.smooth,
             lbfgs: LbfgsOptions {

@@ -90,7 +90,7 @@ pub struct FitOptions {
     pub init: Init,
     /// Rigid or affine bones (default rigid).
     pub bone_model: BoneModel,
-    /// Solver (default both).
+    /// Solver (default reduced).
     pub method: Method,
     /// Most linear (ALS) iterations (default 30).
     pub iterations: usize,
@@ -105,6 +105,12 @@ pub struct FitOptions {
     /// The reduced method's basis leaves out at most this share of the motion,
     /// ‖V − UC‖ ≤ ε ‖V − V̄‖ (default 1e-4; see [`crate::basis`]).
     pub basis_tolerance: f64,
+    /// Whether the reduced method ends a converged run with its swap stage (default true; see
+    /// [`crate::reduced`]). A fit that seeds a skeleton leaves it out: the swaps choose
+    /// weight supports for free bones, and the skeleton's re-fit, which runs its own swap
+    /// search, starts better from the alternation's plain fixed point (horse-gallop B 20: rig
+    /// E_RMS_r 2.18 against 2.43 from the swapped fit).
+    pub swap_stage: bool,
     /// Seed of every random choice (default 0).
     pub seed: u64,
     /// Weight smoothness: λ of a Laplacian term over mesh neighbours, 0 = off (default).
@@ -126,6 +132,7 @@ impl Default for FitOptions {
             patience: 1,
             reduced_tolerance: 1e-2,
             basis_tolerance: 1e-4,
+            swap_stage: true,
             seed: 0,
             smooth: 0.0,
             lbfgs: LbfgsOptions::default(),

@@ -40,7 +40,8 @@
 //! a dropped one). Cutting to the K largest weights is where most of a K-sparse fit's error
 //! comes from; the swaps lower it by a further 3–18 % on the ten sequences measured
 //! (docs/methods.md), for about three iterations' cost. Then the run stops as converged (or
-//! earlier, by the same tests).
+//! earlier, by the same tests). [`FitOptions::swap_stage`] leaves the stage out (a fit that
+//! seeds a skeleton).
 
 use crate::anderson::Anderson;
 use crate::animation::Animation;
@@ -146,7 +147,7 @@ pub fn solve(
         if let Some(done) = swapping.as_mut() {
             *done += 1;
         }
-        if (window || stuck) && swapping.is_none() && !exact {
+        if (window || stuck) && swapping.is_none() && !exact && opts.swap_stage {
             // converged without swaps: the swap stage goes on from the best state
             swapping = Some(0);
             s = best.1.clone();
@@ -472,22 +473,38 @@ mod tests {
     #[test]
     fn the_swap_search_finds_the_best_pair_where_the_cut_does_not() {
         // exact LBS with 4 bones a vertex, fitted with K = 2 on the true bones: the 2 largest
-        // weights of the 4-bone optimum are often not the best pair
+        // weights of the 4-bone optimum are often not the best pair. Both updates with a swap
+        // search: through the basis (this method's) and over the frames (the skeleton's re-fit)
         let (anim, truth) = synthetic(47, 400, 6, 8, 4, false);
         let basis = Basis::new(&anim, 1e-9, 0);
-        let fit = |swap: bool| {
-            let mut s = truth.clone();
-            s.weights = crate::skinning::Weights::zeros(400, 2);
-            weights::update_reduced(&anim, &basis, &mut s, 2, None, swap);
-            s
-        };
-        let (cut, swapped) = (fit(false), fit(true));
+        for frames in [false, true] {
+            let fit = |swap: bool| {
+                let mut s = truth.clone();
+                s.weights = crate::skinning::Weights::zeros(400, 2);
+                match (frames, swap) {
+                    (false, _) => weights::update_reduced(&anim, &basis, &mut s, 2, None, swap),
+                    (true, false) => weights::update(&anim, &mut s, 2, None),
+                    (true, true) => weights::update_with_swaps(&anim, &mut s, 2),
+                }
+                s
+            };
+            swaps_reach_the_best_pair(&anim, &truth, &fit(false), &fit(true));
+        }
+    }
+
+    /// Every vertex of `swapped` at least as good as in `cut`, and at the brute-force best pair.
+    fn swaps_reach_the_best_pair(
+        anim: &Animation,
+        truth: &Skinning,
+        cut: &Skinning,
+        swapped: &Skinning,
+    ) {
         let (mut best_pair, mut cut_best) = (0, 0);
         for i in 0..400 {
-            let e_cut = vertex_error(&anim, &cut, i, &cut.weights.vertex(i).collect::<Vec<_>>());
+            let e_cut = vertex_error(anim, cut, i, &cut.weights.vertex(i).collect::<Vec<_>>());
             let e_swap = vertex_error(
-                &anim,
-                &swapped,
+                anim,
+                swapped,
                 i,
                 &swapped.weights.vertex(i).collect::<Vec<_>>(),
             );
@@ -496,10 +513,10 @@ mod tests {
             for a in 0..6 {
                 for b in a + 1..6 {
                     let (ea, eb) = (
-                        vertex_error(&anim, &truth, i, &[(a, 1.0)]),
-                        vertex_error(&anim, &truth, i, &[(b, 1.0)]),
+                        vertex_error(anim, truth, i, &[(a, 1.0)]),
+                        vertex_error(anim, truth, i, &[(b, 1.0)]),
                     );
-                    let eh = vertex_error(&anim, &truth, i, &[(a, 0.5), (b, 0.5)]);
+                    let eh = vertex_error(anim, truth, i, &[(a, 0.5), (b, 0.5)]);
                     // e(w) = ea·w + eb·(1 − w) − c·w(1 − w) is quadratic: c from e(½)
                     let c = 2.0 * (ea + eb) - 4.0 * eh;
                     let w = if c > 0.0 {

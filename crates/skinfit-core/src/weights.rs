@@ -103,6 +103,13 @@ pub fn update(anim: &Animation, s: &mut Skinning, k: usize, smooth: Option<Smoot
     solve_all(anim, s, k, smooth, &rows, Source::Frames(&rows), false);
 }
 
+/// [`update`] with the swap search of [`update_reduced`]: a vertex cut to K bones may then trade
+/// a kept bone for one the cut dropped. The skeleton's re-fit solves its weights this way.
+pub fn update_with_swaps(anim: &Animation, s: &mut Skinning, k: usize) {
+    let rows = row_transforms(s);
+    solve_all(anim, s, k, None, &rows, Source::Frames(&rows), true);
+}
+
 /// [`update`] against the trajectories in `basis` (vᵢ ≈ U cᵢ): u_b = Σ_p T̃_bᵖᵀ vᵢᵖ becomes
 /// (T_bᵀU) cᵢ, 4Br per vertex instead of 12BP, and ‖vᵢ‖² becomes ‖cᵢ‖² (the part of vᵢ outside
 /// the basis adds the same constant to every choice of weights).

@@ -30,8 +30,12 @@
 //! takes out of its ball (the seam and reach of [`super::topology`]: the body's cross-section
 //! where the two bones meet) is put back on its surface: without it the data slid
 //! dembones-bone's joints along the limb to 39 % of the diagonal beside the mesh. The weights are solved by the
-//! free fit's own update ([`crate::weights::update`]): it takes any transforms. Each step
-//! cannot increase the error (up to the weights' K-truncation); the best state is returned.
+//! free fit's own update with its swap search ([`crate::weights::update_with_swaps`]: it takes
+//! any transforms; a vertex cut to K bones may trade a kept bone for a dropped one). The
+//! supports the free bones liked are not the rig's: without the swaps horse-gallop's rig
+//! (B 20) ended at E_RMS_r 2.31, with them 2.18, and with `--method both` 2.27 against 2.13.
+//! Each step cannot increase the error (up to the weights' K-truncation); the best state is
+//! returned.
 //!
 //! The alternation moves one block at a time; L-BFGS on the rig ([`super::rig`]: all of them
 //! together, the joints too, with slot swaps between rounds) then takes the best state on.
@@ -159,7 +163,7 @@ fn alternate(
     let mut stop = Stop::IterationCap;
     let mut stalled = 0;
     for it in 1..=opts.iterations {
-        weights::update(anim, &mut s, k, None);
+        weights::update_with_swaps(anim, &mut s, k);
         sub = subtree_weights(&s, &sk);
         rotations(anim, &mut s, &sk, &sub, SWEEPS);
         let sq_error = update_joints(anim, &mut s, &mut sk, &sub, anchor)?;
