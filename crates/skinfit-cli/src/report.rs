@@ -92,7 +92,7 @@ pub struct Bytes {
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct HistoryEntry {
     /// Written as [`phase_name`] says.
-    #[serde(serialize_with = "serialize_phase")]
+    #[serde(serialize_with = "by_name")]
     pub phase: Phase,
     pub iteration: usize,
     pub erms: f64,
@@ -127,8 +127,32 @@ pub fn phase_name(p: Phase) -> &'static str {
     }
 }
 
-fn serialize_phase<S: serde::Serializer>(phase: &Phase, s: S) -> Result<S::Ok, S::Error> {
-    s.serialize_str(phase_name(*phase))
+/// A solver kind that the report writes by its name: [`Phase`], [`Stop`] and [`Stage`].
+trait Named: Copy {
+    fn name(self) -> &'static str;
+}
+
+impl Named for Phase {
+    fn name(self) -> &'static str {
+        phase_name(self)
+    }
+}
+
+impl Named for Stop {
+    fn name(self) -> &'static str {
+        stop_name(self)
+    }
+}
+
+impl Named for Stage {
+    fn name(self) -> &'static str {
+        stage_name(self)
+    }
+}
+
+/// Serialises a [`Named`] kind as its name (`#[serde(serialize_with = "by_name")]`).
+fn by_name<T: Named, S: serde::Serializer>(value: &T, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(value.name())
 }
 
 /// One fitted skeleton (one per animated mesh, or one for all with --merge).
@@ -193,10 +217,10 @@ impl SkeletonReport {
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct PhaseStop {
     /// Written as [`phase_name`] says.
-    #[serde(serialize_with = "serialize_phase")]
+    #[serde(serialize_with = "by_name")]
     pub phase: Phase,
     /// Written as [`stop_name`] says.
-    #[serde(serialize_with = "serialize_stop")]
+    #[serde(serialize_with = "by_name")]
     pub by: Stop,
     pub iterations: usize,
 }
@@ -209,10 +233,6 @@ pub fn stop_name(stop: Stop) -> &'static str {
         Stop::IterationCap => "iteration cap",
         Stop::NoProgress => "no progress",
     }
-}
-
-fn serialize_stop<S: serde::Serializer>(stop: &Stop, s: S) -> Result<S::Ok, S::Error> {
-    s.serialize_str(stop_name(*stop))
 }
 
 impl PhaseStop {
@@ -302,7 +322,7 @@ pub struct SearchedSkeleton {
 pub struct CurveEntry {
     pub bones: usize,
     /// Which kind of fit it is, written as [`stage_name`] says.
-    #[serde(serialize_with = "serialize_stage")]
+    #[serde(serialize_with = "by_name")]
     pub fit: Stage,
     pub rms: f64,
     pub max: f64,
@@ -340,10 +360,6 @@ pub fn stage_name(stage: Stage) -> &'static str {
         Stage::Exact => "exact",
         Stage::Grown => "grown",
     }
-}
-
-fn serialize_stage<S: serde::Serializer>(stage: &Stage, s: S) -> Result<S::Ok, S::Error> {
-    s.serialize_str(stage_name(*stage))
 }
 
 /// The record of a failed run.
