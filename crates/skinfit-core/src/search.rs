@@ -373,8 +373,22 @@ impl Search<'_> {
         }
     }
 
-    /// Records a fit of `b` bones whose error on `anim` is `error`.
-    fn record(&mut self, b: usize, stage: Stage, fit: FitResult, error: ErrorMetrics) -> Fitted {
+    /// The fit of `b` bones that `opts` makes from `start`, measured and recorded: on the
+    /// sample for [`Stage::Locate`], else on the full animation (each with its shared basis).
+    fn run(
+        &mut self,
+        b: usize,
+        stage: Stage,
+        opts: &FitOptions,
+        start: Skinning,
+    ) -> Result<Fitted> {
+        let (anim, shared) = if stage == Stage::Locate {
+            (self.sample, &self.sample_shared)
+        } else {
+            (self.anim, &self.shared)
+        };
+        let fit = fit_shared(anim, opts, start, shared, self.observe)?;
+        let error = measure_fit(anim, &fit.skinning).metrics;
         let meets = self.limits.met_by(&error);
         let misses = self.proof.exceeded_by(&error);
         self.curve.push(CurvePoint {
@@ -384,12 +398,12 @@ impl Search<'_> {
             meets,
             misses,
         });
-        Fitted {
+        Ok(Fitted {
             fit,
             error,
             meets,
             misses,
-        }
+        })
     }
 
     /// The smallest B with a fit (exact or grown) that meets the target.
@@ -433,9 +447,7 @@ impl Search<'_> {
             Some(f) => grow(anim, &f.skinning, b_sample, &opts),
             None => start(anim, &opts, None)?,
         };
-        let fit = fit_shared(anim, &opts, start, &self.sample_shared, self.observe)?;
-        let error = measure_fit(anim, &fit.skinning).metrics;
-        Ok(self.record(b, Stage::Locate, fit, error))
+        self.run(b, Stage::Locate, &opts, start)
     }
 
     /// The smallest B whose quick fit meets the target: bracketing up from what is known, then
@@ -496,9 +508,7 @@ impl Search<'_> {
         if !self.exact.contains_key(&b) {
             let opts = self.options(b);
             let start = start(self.anim, &opts, None)?;
-            let f = fit_shared(self.anim, &opts, start, &self.shared, self.observe)?;
-            let error = measure_fit(self.anim, &f.skinning).metrics;
-            let f = self.record(b, Stage::Exact, f, error);
+            let f = self.run(b, Stage::Exact, &opts, start)?;
             self.exact.insert(b, f);
         }
         Ok(())
@@ -510,9 +520,7 @@ impl Search<'_> {
         let opts = self.options(b);
         let from = &self.exact[&(b - 1)].fit.skinning;
         let grown = split(self.anim, from, b, opts.max_influences);
-        let f = fit_shared(self.anim, &opts, grown, &self.shared, self.observe)?;
-        let error = measure_fit(self.anim, &f.skinning).metrics;
-        let f = self.record(b, Stage::Grown, f, error);
+        let f = self.run(b, Stage::Grown, &opts, grown)?;
         self.grown.insert(b, f);
         Ok(())
     }
