@@ -74,14 +74,22 @@ pub fn fit(
     observe: &(dyn Fn(&IterationRecord) + Sync),
 ) -> Result<FitResult> {
     let opts = &opts.clamped_to_rig(given);
-    let start = start(anim, opts, given)?;
+    let start = start_clamped(anim, opts, given)?;
     fit_from(anim, opts, start, observe)
 }
 
 /// The model [`fit`] starts from: the options checked against `anim` (and `given`), then
 /// `opts.init`. [`fit`] is this, then [`fit_from`] (with the options [`FitOptions::clamped_to_rig`]).
 pub fn start(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) -> Result<Skinning> {
-    let opts = &opts.clamped_to_rig(given);
+    start_clamped(anim, &opts.clamped_to_rig(given), given)
+}
+
+/// [`start`] with options already [`FitOptions::clamped_to_rig`].
+fn start_clamped(
+    anim: &Animation,
+    opts: &FitOptions,
+    given: Option<&Skinning>,
+) -> Result<Skinning> {
     check_options(anim, opts, given)?;
     init::initialise(anim, opts, given)
 }
@@ -107,8 +115,9 @@ pub struct Shared {
 
 impl Shared {
     /// The basis of `anim` for `opts` (made now if this is the first use). Every use of one
-    /// `Shared` must be on the same animation with the same `basis_tolerance` and `seed`.
-    pub fn basis(&self, anim: &Animation, opts: &FitOptions) -> &Basis {
+    /// `Shared` must be on the same animation with the same `basis_tolerance` and `seed`: a
+    /// use with other basis options is an [`Error::InvalidOption`].
+    pub fn basis(&self, anim: &Animation, opts: &FitOptions) -> Result<&Basis> {
         let (tol, seed, basis) = self.basis.get_or_init(|| {
             (
                 opts.basis_tolerance,
@@ -116,11 +125,17 @@ impl Shared {
                 Basis::new(anim, opts.basis_tolerance, opts.seed),
             )
         });
-        assert!(
-            *tol == opts.basis_tolerance && *seed == opts.seed,
-            "a Shared basis reused with other basis options"
-        );
-        basis
+        if *tol != opts.basis_tolerance || *seed != opts.seed {
+            return Err(Error::InvalidOption {
+                name: "basis-tolerance",
+                reason: format!(
+                    "a shared basis made with tolerance {tol} and seed {seed} reused with \
+                     tolerance {} and seed {}",
+                    opts.basis_tolerance, opts.seed
+                ),
+            });
+        }
+        Ok(basis)
     }
 }
 
@@ -148,7 +163,7 @@ pub fn fit_shared(
     let mut stops = Vec::new();
     let mut skinning = start;
     if opts.method == Method::Reduced && !smooths {
-        let basis = shared.basis(anim, opts);
+        let basis = shared.basis(anim, opts)?;
         let out = reduced::solve(anim, basis, skinning, opts, &mut record)?;
         stops.push((Phase::Reduced, out.stop));
         skinning = out.skinning;
