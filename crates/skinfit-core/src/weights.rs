@@ -326,9 +326,8 @@ struct Scratch {
     cand: Vec<usize>,
     order: Vec<usize>,
     keep: Vec<usize>,
-    /// Bones the truncation to K dropped, and a trial support of the swap search.
+    /// Bones the truncation to K dropped (the swap search's pool).
     pool: Vec<usize>,
-    trial: Vec<usize>,
     pairs: Vec<(usize, f64)>,
     qp: SimplexQp,
 }
@@ -344,7 +343,6 @@ impl Scratch {
             order: Vec::with_capacity(nb),
             keep: Vec::with_capacity(nb),
             pool: Vec::with_capacity(nb),
-            trial: Vec::with_capacity(nb),
             pairs: Vec::with_capacity(nb),
             qp: SimplexQp::new(nb),
         }
@@ -463,34 +461,9 @@ impl Context<'_> {
             sc.pairs.clear();
             sc.pairs.extend(sc.qp.support());
             if self.swap {
-                // swap search: each round makes the one trade of a kept bone for a dropped
-                // one that lowers the vertex's error most; a trial is valued by its optimum
-                // under Σ w = 1 alone and counts only when all its weights are positive
-                let mut value = sc.qp.value(&sc.c);
-                for _ in 0..SWAP_ROUNDS {
-                    let mut best = None;
-                    let mut lowest = value - 1e-9 * value.abs();
-                    for a in 0..sc.keep.len() {
-                        for d in 0..sc.pool.len() {
-                            sc.trial.clear();
-                            sc.trial.extend_from_slice(&sc.keep);
-                            sc.trial[a] = sc.pool[d];
-                            let trial = &sc.trial;
-                            let v = sc.qp.equality_value(&sc.c, &mut column, floor, trial);
-                            if let Some(v) = v.filter(|&v| v < lowest) {
-                                best = Some((a, d));
-                                lowest = v;
-                            }
-                        }
-                    }
-                    let Some((a, d)) = best else { break };
-                    std::mem::swap(&mut sc.keep[a], &mut sc.pool[d]);
-                    value = lowest;
-                    sc.qp
-                        .solve(&sc.diag, &sc.c, &mut column, floor, &sc.keep, &[]);
-                    sc.pairs.clear();
-                    sc.pairs.extend(sc.qp.support());
-                }
+                let sets = (&mut sc.keep[..], &mut sc.pool[..]);
+                sc.qp
+                    .swap_search(&sc.diag, &sc.c, &mut column, floor, sets, &mut sc.pairs);
             }
         }
         write_slots(&mut sc.pairs, out_b, out_w);
@@ -534,6 +507,8 @@ pub struct SimplexQp {
     inv: Vec<f64>,
     x: Vec<f64>,
     y: Vec<f64>,
+    /// A trial support of [`Self::swap_search`].
+    trial: Vec<usize>,
 }
 
 impl SimplexQp {
@@ -553,6 +528,7 @@ impl SimplexQp {
             inv: vec![0.0; nb],
             x: vec![0.0; nb],
             y: vec![0.0; nb],
+            trial: Vec::with_capacity(nb),
         }
     }
 
@@ -583,12 +559,7 @@ impl SimplexQp {
         start: &[(usize, f64)],
     ) {
         let nb = self.nb;
-        for &j in &self.free {
-            self.w[j] = 0.0;
-            self.in_free[j] = false;
-        }
-        self.free.clear();
-        self.factored = 0;
+        self.clear_free();
         self.banned.iter_mut().for_each(|b| *b = false);
         // warm start, restricted to `allowed` (caller guarantees indices < nb)
         let total: f64 = start
@@ -609,12 +580,7 @@ impl SimplexQp {
         }
         let mut last_added = usize::MAX;
         for _ in 0..(4 * nb + 20) {
-            for &j in &self.free {
-                if !self.have[j] {
-                    column(j, &mut self.cols[j * nb..(j + 1) * nb]);
-                    self.have[j] = true;
-                }
-            }
+            self.read_free_columns(column);
             let alpha = self.equality_optimum(c, ridge);
             let f = self.free.len();
             if (0..f).all(|a| self.x[a] > 0.0) {
@@ -701,6 +667,49 @@ impl SimplexQp {
         }
     }
 
+    /// The swap search after a [`Self::solve`] on `keep` (the K bones a cut kept; `pool` the
+    /// bones it dropped) whose support is in `pairs`: each of up to [`SWAP_ROUNDS`] rounds
+    /// makes the one trade of a kept bone for a dropped one that lowers the value most (by
+    /// more than 1e-9 of it), a trial valued by [`Self::equality_value`] (its optimum under
+    /// Σ w = 1 alone, counted only when all its weights are positive), solves again on the
+    /// new `keep` and puts that support in `pairs`. Leaves the solver needing a
+    /// [`Self::solve`] before [`Self::support`] is read again.
+    pub fn swap_search(
+        &mut self,
+        diag: &[f64],
+        c: &[f64],
+        column: &mut dyn FnMut(usize, &mut [f64]),
+        ridge: f64,
+        (keep, pool): (&mut [usize], &mut [usize]),
+        pairs: &mut Vec<(usize, f64)>,
+    ) {
+        let mut trial = std::mem::take(&mut self.trial);
+        let mut value = self.value(c);
+        for _ in 0..SWAP_ROUNDS {
+            let mut best = None;
+            let mut lowest = value - 1e-9 * value.abs();
+            for a in 0..keep.len() {
+                for (d, &dropped) in pool.iter().enumerate() {
+                    trial.clear();
+                    trial.extend_from_slice(keep);
+                    trial[a] = dropped;
+                    let v = self.equality_value(c, column, ridge, &trial);
+                    if let Some(v) = v.filter(|&v| v < lowest) {
+                        best = Some((a, d));
+                        lowest = v;
+                    }
+                }
+            }
+            let Some((a, d)) = best else { break };
+            std::mem::swap(&mut keep[a], &mut pool[d]);
+            value = lowest;
+            self.solve(diag, c, column, ridge, keep, &[]);
+            pairs.clear();
+            pairs.extend(self.support());
+        }
+        self.trial = trial;
+    }
+
     /// wᵀ Q w − 2 cᵀ w at the last solution (Q from the columns it read).
     pub fn value(&self, c: &[f64]) -> f64 {
         let nb = self.nb;
@@ -727,20 +736,9 @@ impl SimplexQp {
         ridge: f64,
         set: &[usize],
     ) -> Option<f64> {
-        let nb = self.nb;
-        for &j in &self.free {
-            self.w[j] = 0.0;
-            self.in_free[j] = false;
-        }
-        self.free.clear();
+        self.clear_free();
         self.free.extend_from_slice(set);
-        self.factored = 0;
-        for &j in set {
-            if !self.have[j] {
-                column(j, &mut self.cols[j * nb..(j + 1) * nb]);
-                self.have[j] = true;
-            }
-        }
+        self.read_free_columns(column);
         let alpha = self.equality_optimum(c, ridge);
         let x = &self.x[..set.len()];
         if x.iter().any(|&z| z <= 0.0) {
@@ -749,6 +747,27 @@ impl SimplexQp {
         let cx: f64 = set.iter().zip(x).map(|(&j, z)| c[j] * z).sum();
         let xx: f64 = x.iter().map(|z| z * z).sum();
         Some(alpha - cx - self.rho * xx)
+    }
+
+    /// Reads the columns Q_·j of F not read yet.
+    fn read_free_columns(&mut self, column: &mut dyn FnMut(usize, &mut [f64])) {
+        let nb = self.nb;
+        for &j in &self.free {
+            if !self.have[j] {
+                column(j, &mut self.cols[j * nb..(j + 1) * nb]);
+                self.have[j] = true;
+            }
+        }
+    }
+
+    /// F = ∅, w = 0 (and no rows of `chol` valid).
+    fn clear_free(&mut self) {
+        for &j in &self.free {
+            self.w[j] = 0.0;
+            self.in_free[j] = false;
+        }
+        self.free.clear();
+        self.factored = 0;
     }
 
     /// F = {the allowed j minimising Q_jj − 2 c_j}, w = e_j.
