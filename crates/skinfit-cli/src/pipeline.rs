@@ -102,11 +102,10 @@ pub fn compress(
         .ok_or_else(|| Error::Usage("no input given".into()))?;
     check_output(first, output, opts.force)?;
     let format = Format::from_path(output)?;
-    // a fit that seeds a skeleton leaves out the reduced method's swap stage: the re-fit runs
-    // its own swap search from the alternation's plain fixed point (FitOptions::swap_stage)
-    let fit_opts = &FitOptions {
-        swap_stage: opts.fit.swap_stage && opts.skeleton.is_none(),
-        ..opts.fit.clone()
+    // a fit (or search) that seeds a skeleton is one with the seed's options
+    let fit_opts = &match opts.skeleton {
+        Some(_) => skeleton::seed_options(&opts.fit),
+        None => opts.fit.clone(),
     };
     if opts.skeleton.is_some() && fit_opts.bone_model == BoneModel::Affine {
         return Err(Error::Usage(

@@ -109,8 +109,8 @@ fn main() -> Result<(), Box<dyn Error>> {
             other => return Err(format!("unknown method {other}").into()),
         };
     }
-    // as the command line does for --skeleton (FitOptions::swap_stage)
-    opts.swap_stage = false;
+    // the free fit seeds the skeleton
+    let opts = skeleton::seed_options(&opts);
     let result = fit(&anim, &opts, None, &|_| {})?;
     let free = result.skinning;
     let found = skeleton::find(&anim, &free);

@@ -106,10 +106,8 @@ pub struct FitOptions {
     /// ‖V − UC‖ ≤ ε ‖V − V̄‖ (default 1e-4; see [`crate::basis`]).
     pub basis_tolerance: f64,
     /// Whether the reduced method ends a converged run with its swap stage (default true; see
-    /// [`crate::reduced`]). A fit that seeds a skeleton leaves it out: the swaps choose
-    /// weight supports for free bones, and the skeleton's re-fit, which runs its own swap
-    /// search, starts better from the alternation's plain fixed point (horse-gallop B 20: rig
-    /// E_RMS_r 2.18 against 2.43 from the swapped fit).
+    /// [`crate::reduced`]). A fit that seeds a skeleton leaves it out
+    /// ([`crate::skeleton::seed_options`], which says why).
     pub swap_stage: bool,
     /// Seed of every random choice (default 0).
     pub seed: u64,

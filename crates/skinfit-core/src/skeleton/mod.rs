@@ -24,7 +24,7 @@ use crate::skinning::Skinning;
 use crate::transform::BoneTransform;
 use nalgebra::{Matrix3, Vector3};
 
-pub use refit::{solve, RefitOptions};
+pub use refit::{seed_options, solve, RefitOptions};
 pub use topology::find;
 
 /// A tree over B bones and the rest-pose position of each bone's joint.

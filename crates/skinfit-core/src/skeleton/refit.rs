@@ -90,7 +90,20 @@ impl Default for RefitOptions {
     }
 }
 
-/// Re-fits `start` (any fit with `skeleton.num_bones()` rigid bones, K = `fit.max_influences`)
+/// The options of the free fit that seeds [`super::find`] and [`solve`]: `fit` without the
+/// reduced method's swap stage ([`FitOptions::swap_stage`]). The swaps choose weight supports
+/// for free bones; the re-fit, which runs its own swap search, starts better from the
+/// alternation's plain fixed point (horse-gallop B 20: rig E_RMS_r 2.18 against 2.43 from the
+/// swapped fit). A caller that fits the seed of a skeleton fits it with these options.
+pub fn seed_options(fit: &FitOptions) -> FitOptions {
+    FitOptions {
+        swap_stage: false,
+        ..fit.clone()
+    }
+}
+
+/// Re-fits `start` (any fit with `skeleton.num_bones()` rigid bones, K = `fit.max_influences`;
+/// the free fit's, with [`seed_options`])
 /// under the joint constraint of `skeleton`, whose joints are refined too: the alternation
 /// until `opts` says stop (or the error is below [`RMS_FLOOR`]), then L-BFGS on the rig
 /// ([`super::rig`], the options of `fit.lbfgs`; none with `max_iterations` 0). `record` sees
