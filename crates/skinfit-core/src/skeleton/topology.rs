@@ -39,7 +39,7 @@ pub fn find(anim: &Animation, s: &Skinning) -> Skeleton {
             joints: vec![moments.centroid(0)],
         };
     }
-    let touching = touching_pairs(anim, s);
+    let touching = touching_pairs(anim, s, &moments);
     let pairs: Vec<(usize, usize)> = (0..nb)
         .flat_map(|a| (a + 1..nb).map(move |b| (a, b)))
         .collect();
@@ -115,9 +115,10 @@ fn median(tree: &[Vec<(usize, usize)>], mass: &[f64]) -> usize {
         .map_or(0, |x| x.1)
 }
 
-/// Whether bones a and b touch, at `a·B + b` (symmetric): some vertex has weight on both, or
-/// a triangle edge joins a vertex whose largest weight is on a to one whose largest is on b.
-fn touching_pairs(anim: &Animation, s: &Skinning) -> Vec<bool> {
+/// Whether bones a and b touch, at `a·B + b` (symmetric): some vertex has weight on both (their
+/// seam in `moments` has mass), or a triangle edge joins a vertex whose largest weight is on a
+/// to one whose largest is on b.
+fn touching_pairs(anim: &Animation, s: &Skinning, moments: &BoneMoments) -> Vec<bool> {
     let nb = s.num_bones;
     let mut out = vec![false; nb * nb];
     let mut mark = |a: usize, b: usize| {
@@ -126,19 +127,22 @@ fn touching_pairs(anim: &Animation, s: &Skinning) -> Vec<bool> {
             out[b * nb + a] = true;
         }
     };
-    let mut main = vec![usize::MAX; anim.num_vertices()];
-    for (i, m) in main.iter_mut().enumerate() {
-        let slots: Vec<(usize, f64)> = s.weights.vertex(i).filter(|x| x.1 > 0.0).collect();
-        for (x, &(a, _)) in slots.iter().enumerate() {
-            for &(b, _) in &slots[x + 1..] {
+    for a in 0..nb {
+        for b in a + 1..nb {
+            if moments.seams[a * nb + b].1 > 0.0 {
                 mark(a, b);
             }
         }
-        // slots are sorted by decreasing weight
-        if let Some(&(a, _)) = slots.first() {
-            *m = a;
-        }
     }
+    // slots are sorted by decreasing weight: the first with weight is the largest
+    let main: Vec<usize> = (0..anim.num_vertices())
+        .map(|i| {
+            s.weights
+                .vertex(i)
+                .find(|x| x.1 > 0.0)
+                .map_or(usize::MAX, |x| x.0)
+        })
+        .collect();
     for t in &anim.triangles {
         for (x, y) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
             let (a, b) = (main[x as usize], main[y as usize]);
