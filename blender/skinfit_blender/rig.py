@@ -57,9 +57,13 @@ def _edit_bones(context, armature_object, skinned, bone_length):
         rests = [_rest_matrix(ibm) for ibm in skinned.inverse_bind]
         parents = skinned.joint_parents
         lengths = [bone_length] * len(rests)
+        children = [[] for _ in rests]  # in index order
+        for c, p in enumerate(parents):
+            if p >= 0:
+                children[p].append(c)
         child_of = {}  # the first child of a joint that sits on its +Y axis: it is connected
         for j, rest in enumerate(rests):
-            for c in (c for c, p in enumerate(parents) if p == j):
+            for c in children[j]:
                 offset = rest.inverted() @ rests[c].translation
                 if offset.y > 1e-6 * bone_length and offset.xz.length <= 1e-4 * offset.y:
                     lengths[j] = offset.y
