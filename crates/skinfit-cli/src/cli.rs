@@ -158,6 +158,10 @@ pub struct CompressArgs {
     /// The reduced method's basis leaves out at most this share of the motion.
     #[arg(long, default_value_t = FitOptions::default().basis_tolerance, value_parser = real(FitOptions::BASIS_TOLERANCE_RANGE))]
     pub basis_tolerance: f64,
+    /// Bone relocations the reduced method tries once converged: each moves the most redundant
+    /// bone to where the error is largest, converges again and keeps the better (0 = none).
+    #[arg(long, default_value_t = FitOptions::default().relocations, value_parser = count(FitOptions::RELOCATIONS_RANGE))]
+    pub relocations: usize,
     /// L-BFGS stops when (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ FTOL.
     #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().ftol, value_parser = real(LbfgsOptions::FTOL_RANGE))]
     pub ftol: f64,
@@ -321,6 +325,7 @@ impl CompressArgs {
             reduced_tolerance: self.reduced_tolerance,
             basis_tolerance: self.basis_tolerance,
             swap_stage: FitOptions::default().swap_stage,
+            relocations: self.relocations,
             seed: self.seed,
             smooth: self.smooth,
             lbfgs: LbfgsOptions {

@@ -6,6 +6,7 @@
 //! get a small ridge; an empty history gives the plain step x = g_k.
 
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 use std::collections::VecDeque;
 
 /// The history of an accelerated iteration.
@@ -14,6 +15,10 @@ pub struct Anderson {
     depth: usize,
     /// (fⱼ, gⱼ), oldest first, at most depth + 1.
     history: VecDeque<(Vec<f64>, Vec<f64>)>,
+    /// ΔFⱼ = fⱼ₊₁ − fⱼ, one fewer than `history`.
+    deltas: VecDeque<Vec<f64>>,
+    /// ΔFᵢ·ΔFⱼ, row i for delta i: each product is formed once, when its newer delta arrives.
+    gram: VecDeque<VecDeque<f64>>,
 }
 
 impl Anderson {
@@ -22,40 +27,53 @@ impl Anderson {
         Self {
             depth,
             history: VecDeque::with_capacity(depth + 1),
+            deltas: VecDeque::with_capacity(depth),
+            gram: VecDeque::with_capacity(depth),
         }
     }
 
     /// Forgets the history (after a step that did not pay, or a change of the problem).
     pub fn reset(&mut self) {
         self.history.clear();
+        self.deltas.clear();
+        self.gram.clear();
     }
 
     /// Records x and g = G(x) and returns the next iterate.
     pub fn step(&mut self, x: Vec<f64>, g: Vec<f64>) -> Vec<f64> {
         if self.history.len() == self.depth + 1 {
             self.history.pop_front();
+            self.deltas.pop_front();
+            self.gram.pop_front();
+            self.gram.iter_mut().for_each(|row| {
+                row.pop_front();
+            });
         }
         // keep (f, g): x is only needed through f = g − x
         let mut f = x;
         f.iter_mut().zip(&g).for_each(|(f, g)| *f = g - *f);
+        if let Some((last, _)) = self.history.back() {
+            let delta: Vec<f64> = f.iter().zip(last).map(|(a, b)| a - b).collect();
+            let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+            let mut row: VecDeque<f64> = self.deltas.iter().map(|d| dot(&delta, d)).collect();
+            row.push_back(dot(&delta, &delta));
+            for (old, &x) in self.gram.iter_mut().zip(&row) {
+                old.push_back(x);
+            }
+            self.gram.push_back(row);
+            self.deltas.push_back(delta);
+        }
         self.history.push_back((f, g));
-        let m = self.history.len() - 1;
+        let m = self.deltas.len();
         if m == 0 {
             return self.history[0].1.clone();
         }
-        // ΔF_j = f_{j+1} − f_j, formed entry by entry inside the dot products (no copies)
         let h = &self.history;
-        let df_dot = |i: usize, j: usize| -> f64 {
-            let (a1, a0, b1, b0) = (&h[i + 1].0, &h[i].0, &h[j + 1].0, &h[j].0);
-            (0..a1.len())
-                .map(|e| (a1[e] - a0[e]) * (b1[e] - b0[e]))
-                .sum()
-        };
         let fk = &h[m].0;
-        let mut a = DMatrix::<f64>::from_fn(m, m, &df_dot);
+        // normal equations (ΔFᵀΔF + ridge) γ = ΔFᵀ f_k
+        let mut a = DMatrix::<f64>::from_fn(m, m, |i, j| self.gram[i][j]);
         let rhs = DVector::<f64>::from_fn(m, |i, _| {
-            let (a1, a0) = (&h[i + 1].0, &h[i].0);
-            (0..fk.len()).map(|e| (a1[e] - a0[e]) * fk[e]).sum()
+            self.deltas[i].iter().zip(fk).map(|(d, f)| d * f).sum()
         });
         let scale = (0..m).map(|i| a[(i, i)]).fold(0.0, f64::max);
         for i in 0..m {
@@ -63,12 +81,16 @@ impl Anderson {
         }
         let mut next = h[m].1.clone();
         if let Some(gamma) = a.cholesky().map(|c| c.solve(&rhs)) {
-            for (j, gj) in gamma.iter().enumerate() {
-                let (g1, g0) = (&h[j + 1].1, &h[j].1);
-                for ((n, a), b) in next.iter_mut().zip(g1).zip(g0) {
-                    *n -= gj * (a - b);
-                }
-            }
+            // x = g_k − ΔG γ, element by element (each in the order of j: the same for any
+            // thread count)
+            next.par_iter_mut()
+                .enumerate()
+                .with_min_len(4096)
+                .for_each(|(e, n)| {
+                    for (j, gj) in gamma.iter().enumerate() {
+                        *n -= gj * (h[j + 1].1[e] - h[j].1[e]);
+                    }
+                });
         }
         next
     }

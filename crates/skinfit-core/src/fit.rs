@@ -251,6 +251,9 @@ fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) 
     if let Err(why) = FitOptions::MAX_INFLUENCES_RANGE.check(opts.max_influences) {
         return bad("max_influences", why);
     }
+    if let Err(why) = FitOptions::RELOCATIONS_RANGE.check(opts.relocations) {
+        return bad("relocations", why);
+    }
     if opts.max_influences > bones {
         return bad(
             "max_influences",

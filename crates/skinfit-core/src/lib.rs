@@ -57,6 +57,7 @@ pub mod metrics;
 pub mod options;
 pub mod procrustes;
 pub mod reduced;
+pub mod relocation;
 pub mod search;
 pub mod skeleton;
 pub mod skinning;

@@ -100,10 +100,8 @@ pub fn solve(
 }
 
 /// If the least used bone carries less than `GHOST` of an average bone's total weight
-/// (Σᵢ w_ib < GHOST·N/B), moves it to the vertex with the largest reconstruction error:
-/// that vertex and its nearest rest-pose neighbours (N/(4B), at least 4) become one-hot on
-/// the bone, the bone is dropped (weights renormalised) everywhere else,
-/// and the bones are refitted. The next weight update then grows the bone from its seed.
+/// (Σᵢ w_ib < GHOST·N/B), moves it to the vertex with the largest reconstruction error
+/// ([`seed_bone`]) and refits the bones. The next weight update then grows the bone from its seed.
 /// Returns whether it moved a bone.
 pub fn reseed(anim: &Animation, s: &mut Skinning, opts: &FitOptions) -> Result<bool> {
     if !reseed_weights(anim, s, &|s| crate::fit::vertex_squared_errors(anim, s)) {
@@ -114,7 +112,8 @@ pub fn reseed(anim: &Animation, s: &mut Skinning, opts: &FitOptions) -> Result<b
 }
 
 /// The weight part of [`reseed`]: finds the ghost bone and, if there is one, seeds it at the
-/// vertex of largest `errors(s)` (one error per vertex). The bones are left to the caller.
+/// vertex of largest `errors(s)` (one error per vertex; [`seed_bone`]). The bones are left to
+/// the caller.
 pub fn reseed_weights(
     anim: &Animation,
     s: &mut Skinning,
@@ -134,7 +133,16 @@ pub fn reseed_weights(
     if nb < 2 || total[ghost] >= GHOST * n as f64 / nb as f64 {
         return false;
     }
-    let err = errors(s);
+    seed_bone(anim, s, ghost, &errors(s));
+    true
+}
+
+/// Seeds `bone` at the vertex of largest `err` (one error per vertex): that vertex and its
+/// nearest rest-pose neighbours (N/(4B), at least 4) become one-hot on the bone, and the bone
+/// is dropped (weights renormalised) everywhere else. The bones are left to the caller.
+pub fn seed_bone(anim: &Animation, s: &mut Skinning, bone: usize, err: &[f64]) {
+    let n = anim.num_vertices();
+    let nb = s.num_bones;
     let worst = (0..n)
         .max_by(|&i, &j| err[i].total_cmp(&err[j]).then(j.cmp(&i)))
         .unwrap_or(0);
@@ -152,9 +160,9 @@ pub fn reseed_weights(
     for (i, &is_seed) in seed.iter().enumerate() {
         pairs.clear();
         if is_seed {
-            pairs.push((ghost, 1.0));
+            pairs.push((bone, 1.0));
         } else {
-            pairs.extend(s.weights.vertex(i).filter(|&(b, w)| b != ghost && w > 0.0));
+            pairs.extend(s.weights.vertex(i).filter(|&(b, w)| b != bone && w > 0.0));
             let sum: f64 = pairs.iter().map(|p| p.1).sum();
             if sum > 0.0 {
                 pairs.iter_mut().for_each(|p| p.1 /= sum);
@@ -164,7 +172,6 @@ pub fn reseed_weights(
         }
         s.weights.set_vertex(i, &pairs);
     }
-    true
 }
 
 #[cfg(test)]

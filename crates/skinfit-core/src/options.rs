@@ -109,6 +109,10 @@ pub struct FitOptions {
     /// [`crate::reduced`]). A fit that seeds a skeleton leaves it out
     /// ([`crate::skeleton::seed_options`], which says why).
     pub swap_stage: bool,
+    /// Bone relocations the reduced method tries once it has converged (default 1; 0 = none):
+    /// each moves the most redundant bone to where the error is largest, converges again and
+    /// keeps the better fixed point (see [`crate::reduced`], [`crate::relocation`]).
+    pub relocations: usize,
     /// Seed of every random choice (default 0).
     pub seed: u64,
     /// Weight smoothness: λ of a Laplacian term over mesh neighbours, 0 = off (default).
@@ -131,6 +135,7 @@ impl Default for FitOptions {
             reduced_tolerance: 1e-2,
             basis_tolerance: 1e-4,
             swap_stage: true,
+            relocations: 1,
             seed: 0,
             smooth: 0.0,
             lbfgs: LbfgsOptions::default(),
@@ -154,6 +159,11 @@ impl FitOptions {
     pub const BASIS_TOLERANCE_RANGE: RealRange = RealRange::NonNegative;
     /// The values of `smooth`.
     pub const SMOOTH_RANGE: RealRange = RealRange::NonNegative;
+    /// The values of `relocations` (each costs about one more descent).
+    pub const RELOCATIONS_RANGE: CountRange = CountRange {
+        min: 0,
+        max: Some(16),
+    };
 
     /// The options a fit on the rig `given` runs with: with [`Init::GivenBones`] or
     /// [`Init::GivenWeights`] the rig fixes B, so K is at most the rig's joints (the caller

@@ -34,8 +34,19 @@
 //! linear method against the frames, which resolves it; the start itself may already be there,
 //! as an input's own rig is).
 //!
-//! The swap stage: when the window or the fixed-point test first says converged, the run goes
-//! on from the best state for [`SWAP_ITERATIONS`] more iterations whose weight update adds the
+//! Relocation: when the window or the fixed-point test first says converged, the run may
+//! move a bone ([`FitOptions::relocations`], default 1): the most redundant bone
+//! ([`relocation::most_redundant_bone`]) is seeded where the error is largest
+//! ([`linear::seed_bone`]) and the alternation starts a new descent from there (its own best
+//! state, window and acceleration). It is kept if it converges below the fixed point it left;
+//! it is given up, and the run goes on from that fixed point, if it converges above it or is
+//! not below it after [`RELOCATION_TRIAL`] iterations. A relocation that pays at all pays at
+//! once (horse-gallop: below after 1 iteration, −9 % at convergence); one that needs a long
+//! recovery costs a whole descent for an uncertain gain, so the trial bounds what a relocation
+//! that does not pay costs to 2 iterations (docs/methods.md).
+//!
+//! The swap stage: when the window or the fixed-point test says converged and no relocation
+//! is left to try, the run goes on from the best state for [`SWAP_ITERATIONS`] more iterations whose weight update adds the
 //! swap search of [`weights::update_reduced`] (a vertex cut to K bones may trade a kept bone for
 //! a dropped one). Cutting to the K largest weights is where most of a K-sparse fit's error
 //! comes from; the swaps lower it by a further 3–18 % on the ten sequences measured
@@ -52,6 +63,7 @@ use crate::fit::{IterationRecord, Phase, Stop};
 use crate::linear::{self, RESEEDS};
 use crate::options::{BoneModel, FitOptions};
 use crate::procrustes::rotation_near;
+use crate::relocation;
 use crate::skinning::Skinning;
 use crate::transform::{try_nearest_rotation, BoneTransform};
 use crate::weights::{self, pair_moments, project_rows, row_transforms};
@@ -69,6 +81,9 @@ pub const DEPTH: usize = 4;
 pub const MAX_ITERATIONS: usize = 2000;
 /// Iterations of the swap stage that ends a converged run (see the module).
 pub const SWAP_ITERATIONS: usize = 3;
+/// Iterations a relocated run has to get below the fixed point it left before it is given up
+/// (see the module).
+pub const RELOCATION_TRIAL: usize = 2;
 
 /// How a reduced run ended.
 #[derive(Debug, Clone)]
@@ -116,6 +131,9 @@ pub fn solve(
     let mut from_best = false;
     // iterations done in the swap stage, once it has begun
     let mut swapping: Option<usize> = None;
+    // relocations tried, and the fixed point the current one left
+    let mut relocated = 0;
+    let mut fallback: Option<(f64, Skinning, usize)> = None;
     for it in 1..=MAX_ITERATIONS {
         let x = frame.pack(&s.transforms);
         weights::update_reduced(anim, basis, &mut s, k, None, swapping.is_some());
@@ -146,6 +164,38 @@ pub fn solve(
         let exact = rms <= linear::RMS_FLOOR * diag || floor;
         if let Some(done) = swapping.as_mut() {
             *done += 1;
+        }
+        // a relocation that is not yet below the fixed point it left after its trial is
+        // given up: the run goes on as converged there
+        let abandon = fallback.as_mut().is_some_and(|(e, _, since)| {
+            *since += 1;
+            *since >= RELOCATION_TRIAL && best.0 >= *e
+        });
+        let stuck = stuck || abandon;
+        if (window || stuck) && swapping.is_none() && !exact {
+            // a relocated run has converged: on from the better of the two fixed points
+            if let Some(left) = fallback.take().map(|(e, s, _)| (e, s)) {
+                if left.0 <= best.0 {
+                    best = left;
+                }
+            }
+            if relocated < opts.relocations {
+                if let Some(bone) = relocation::most_redundant_bone(anim, &best.1) {
+                    relocated += 1;
+                    fallback = Some((best.0, best.1.clone(), 0));
+                    s = best.1.clone();
+                    let err = errors(basis, anim, &s);
+                    linear::seed_bone(anim, &mut s, bone, &err);
+                    let e = bone_update(anim, basis, &mut s, opts.bone_model, 4 * SWEEPS)?;
+                    // a new descent: its own best state, window and acceleration
+                    best = (e, s.clone());
+                    bests.clear();
+                    bests.push(e);
+                    accel.reset();
+                    from_best = false;
+                    continue;
+                }
+            }
         }
         if (window || stuck) && swapping.is_none() && !exact && opts.swap_stage {
             // converged without swaps: the swap stage goes on from the best state
@@ -180,6 +230,12 @@ pub fn solve(
             from_best = true;
         }
     }
+    // a relocated run that ended by another test still keeps the better state
+    if let Some((e, left, _)) = fallback {
+        if e <= best.0 {
+            best = (e, left);
+        }
+    }
     Ok(Outcome {
         skinning: best.1,
         stop,
@@ -206,26 +262,32 @@ impl Frame {
     }
 
     fn pack(&self, tf: &[BoneTransform]) -> Vec<f64> {
-        let mut x = Vec::with_capacity(12 * tf.len());
-        for t in tf {
-            x.extend(t.m.iter());
-            x.extend(((t.t + t.m * self.origin) / self.scale).iter());
-        }
+        let mut x = vec![0.0; 12 * tf.len()];
+        x.par_chunks_exact_mut(12)
+            .zip(tf.par_iter())
+            .with_min_len(CHUNK)
+            .for_each(|(v, t)| {
+                v[..9].copy_from_slice(t.m.as_slice());
+                v[9..].copy_from_slice(((t.t + t.m * self.origin) / self.scale).as_slice());
+            });
         x
     }
 
     /// Back from [`Self::pack`]; rigid bones get the rotation nearest to M (polar factor).
     fn unpack(&self, x: &[f64], tf: &mut [BoneTransform]) {
-        for (t, v) in tf.iter_mut().zip(x.chunks_exact(12)) {
-            let m = Matrix3::from_column_slice(&v[..9]);
-            let m = if self.rigid {
-                try_nearest_rotation(&m).unwrap_or(t.m)
-            } else {
-                m
-            };
-            let tp = Vector3::from_column_slice(&v[9..]) * self.scale;
-            *t = BoneTransform::new(m, tp - m * self.origin);
-        }
+        tf.par_iter_mut()
+            .zip(x.par_chunks_exact(12))
+            .with_min_len(CHUNK)
+            .for_each(|(t, v)| {
+                let m = Matrix3::from_column_slice(&v[..9]);
+                let m = if self.rigid {
+                    try_nearest_rotation(&m).unwrap_or(t.m)
+                } else {
+                    m
+                };
+                let tp = Vector3::from_column_slice(&v[9..]) * self.scale;
+                *t = BoneTransform::new(m, tp - m * self.origin);
+            });
     }
 }
 
@@ -300,13 +362,22 @@ pub fn update_rigid(anim: &Animation, basis: &Basis, s: &mut Skinning, sweeps: u
         .enumerate()
         .map(|(p, tf)| {
             let u = basis.frame_rows(p);
+            // R_b = Uᵖ Z_b, its twelve sums over the basis index run side by side (each in
+            // the order of a plain dot product, without one long dependency chain)
             let rb: Vec<Matrix3x4<f64>> = z
                 .iter()
                 .map(|zb| {
-                    Matrix3x4::from_fn(|d, k| {
-                        let (ud, zk) = (&u[d * r..(d + 1) * r], &zb[k * r..(k + 1) * r]);
-                        ud.iter().zip(zk).map(|(x, y)| x * y).sum()
-                    })
+                    let mut acc = [[0.0f64; 4]; 3];
+                    for e in 0..r {
+                        let ze = [zb[e], zb[r + e], zb[2 * r + e], zb[3 * r + e]];
+                        for (d, row) in acc.iter_mut().enumerate() {
+                            let ude = u[d * r + e];
+                            for (x, zk) in row.iter_mut().zip(ze) {
+                                *x += ude * zk;
+                            }
+                        }
+                    }
+                    Matrix3x4::from_fn(|d, k| acc[d][k])
                 })
                 .collect();
             // T_b = [M | t + M o]
@@ -339,12 +410,13 @@ pub fn update_rigid(anim: &Animation, basis: &Basis, s: &mut Skinning, sweeps: u
                     t[b].set_column(3, &((gt - m * s1) / s0));
                 }
             }
+            // Eᵖ, each coupled pair once: ⟨T_c S_cb, T_b⟩ = ⟨T_b S_bc, T_c⟩ (S_bc = S_cbᵀ)
             let mut e = basis.frame_norms[p];
             for b in 0..nb {
                 e -= 2.0 * t[b].dot(&rb[b]);
                 let mut tb_s = t[b] * pair[b * nb + b];
-                for &c in &coupled[b] {
-                    tb_s += t[c] * pair[c * nb + b];
+                for &c in coupled[b].iter().filter(|&&c| c > b) {
+                    tb_s += 2.0 * (t[c] * pair[c * nb + b]);
                 }
                 e += tb_s.dot(&t[b]);
             }
@@ -436,6 +508,69 @@ mod tests {
             .erms_diag;
         assert!(e <= 0.05, "erms_diag {e}");
         assert_eq!(r.stops, vec![(Phase::Reduced, Stop::Converged)]);
+    }
+
+    #[test]
+    fn a_relocation_keeps_the_better_fixed_point() {
+        // exact LBS on B bones from a poor start: the last bone on the part of the one before
+        // (its transforms copied, every other vertex of that bone on it), its own vertices on
+        // their other bones. Without the swap stage the relocated fit is never worse than the
+        // plain one (the first descent is the same, then the better fixed point is kept), and
+        // on the largest case the relocation pays
+        for (seed, n, nb, k) in [
+            (11, 600, 6, 2),
+            (12, 1000, 10, 2),
+            (13, 1000, 12, 3),
+            (14, 2000, 16, 2),
+        ] {
+            let (anim, truth) = synthetic(seed, n, nb, 10, k, false);
+            let (a, b) = (nb - 2, nb - 1);
+            let mut start = truth.clone();
+            for p in 0..start.num_frames() {
+                start.transforms[p * nb + b] = start.transforms[p * nb + a];
+            }
+            let mut flip = false;
+            for i in 0..n {
+                let mut w: Vec<(usize, f64)> = start.weights.vertex(i).collect();
+                if w.iter().any(|x| x.0 == b) {
+                    w.retain(|x| x.0 != b);
+                    if w.is_empty() {
+                        w.push((a, 1.0));
+                    }
+                } else if w.iter().any(|x| x.0 == a) {
+                    flip = !flip;
+                    if flip {
+                        w.iter_mut().filter(|x| x.0 == a).for_each(|x| x.0 = b);
+                    }
+                }
+                let sum: f64 = w.iter().map(|x| x.1).sum();
+                w.iter_mut().for_each(|x| x.1 /= sum);
+                start.weights.set_vertex(i, &w);
+            }
+            let basis = Basis::new(&anim, 1e-9, 0);
+            let fit = |relocations| {
+                let o = FitOptions {
+                    relocations,
+                    swap_stage: false,
+                    ..opts(nb, k)
+                };
+                let s = solve(&anim, &basis, start.clone(), &o, &mut |_| {})
+                    .unwrap()
+                    .skinning;
+                crate::metrics::measure_fit(&anim, &s).metrics.erms_diag
+            };
+            let (plain, relocated) = (fit(0), fit(1));
+            assert!(
+                relocated <= plain,
+                "case {seed}: relocated {relocated}, plain {plain}"
+            );
+            if seed == 14 {
+                assert!(
+                    relocated < 0.97 * plain,
+                    "relocated {relocated}, plain {plain}"
+                );
+            }
+        }
     }
 
     #[test]

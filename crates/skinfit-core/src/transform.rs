@@ -66,17 +66,19 @@ pub fn try_nearest_rotation(m: &Matrix3<f64>) -> Option<Matrix3<f64>> {
     if !norm.is_finite() || norm == 0.0 {
         return (norm == 0.0).then(Matrix3::identity);
     }
-    let mut x = m / norm;
+    let mut x = m * norm.recip();
     // a rotation divided by its norm √3 has det 1/(3√3)
     if x.determinant() * 27f64.sqrt() > NEWTON_MIN_DET {
         let mut scaled = true;
         let mut finishing = false;
         for _ in 0..NEWTON_STEPS {
             let (c0, c1, c2) = (x.column(0), x.column(1), x.column(2));
-            let det = c0.dot(&c1.cross(&c2));
-            let inv_t = Matrix3::from_columns(&[c1.cross(&c2), c2.cross(&c0), c0.cross(&c1)]) / det;
-            let zeta = if scaled { 1.0 / det.abs().cbrt() } else { 1.0 };
-            let next = 0.5 * (zeta * x + inv_t / zeta);
+            let x12 = c1.cross(&c2);
+            let det = c0.dot(&x12);
+            // ½(ζX + ζ⁻¹X⁻ᵀ) with X⁻ᵀ = [x₁×x₂, x₂×x₀, x₀×x₁]/det: one division a step
+            let cof = Matrix3::from_columns(&[x12, c2.cross(&c0), c0.cross(&c1)]);
+            let zeta = if scaled { inv_cbrt(det.abs()) } else { 1.0 };
+            let next = x * (0.5 * zeta) + cof * (0.5 / (zeta * det));
             let step = (next - x).norm();
             x = next;
             if finishing {
@@ -84,11 +86,27 @@ pub fn try_nearest_rotation(m: &Matrix3<f64>) -> Option<Matrix3<f64>> {
             }
             // near the fixed point ζ → 1: plain Newton steps from there; once a plain step is
             // below 1e-9 the error is squared once more, to the rounding level, and that is all
+            // (10⁻⁶ is too early for ill-conditioned X: the skeleton re-fit loses accuracy)
             finishing = !scaled && step < 1e-9;
             scaled = step > 1e-3;
         }
     }
     svd_nearest_rotation(m)
+}
+
+/// y^(−1/3) for a positive normal y, to about 3·10⁻⁷ relative: enough for the Newton
+/// scaling ζ, which only needs to be near |det X|^(−1/3), and several times cheaper than
+/// libm's correctly rounded cbrt. A first guess from the bits (exponent and mantissa bits
+/// taken as one linear code, negated by a third about 1.0's: within 8.2 %), then three Newton
+/// steps on z⁻³ = y, z ← z (4 − y z³)/3, each about squaring the relative error
+/// (8.2 % → 1.4 % → 4·10⁻⁴ → 3·10⁻⁷).
+fn inv_cbrt(y: f64) -> f64 {
+    const BIAS_4_3: u64 = 0x5540_0000_0000_0000; // 4/3 of 1.0's bits, 0x3FF0…0
+    let mut z = f64::from_bits(BIAS_4_3 - y.to_bits() / 3);
+    for _ in 0..3 {
+        z *= (4.0 - y * z * z * z) / 3.0;
+    }
+    z
 }
 
 /// [`try_nearest_rotation`] by nalgebra's SVD (the general case: any sign of det m).

@@ -251,10 +251,12 @@ pub(crate) fn row_transforms(s: &Skinning) -> Vec<f64> {
 /// is [`row_transforms`]' layout: (T̃_bᵖ)_dk at `rows[p·12B + d·4B + 4b + k]`.
 pub(crate) fn pair_moments(rows: &[f64], nb: usize, p_count: usize) -> Vec<[f64; 10]> {
     let at = |p: usize, b: usize, d: usize, k: usize| rows[p * 12 * nb + d * 4 * nb + 4 * b + k];
+    // M_cb = M_bcᵀ, so the fold of (c, b) is the fold of (b, c), bit for bit (the same
+    // products, commuted, summed in the same order): only c ≥ b is computed
     let per_bone: Vec<Vec<[f64; 10]>> = (0..nb)
         .into_par_iter()
         .map(|b| {
-            (0..nb)
+            (b..nb)
                 .map(|c| {
                     let mut m = [[0.0f64; 4]; 4];
                     for p in 0..p_count {
@@ -275,7 +277,16 @@ pub(crate) fn pair_moments(rows: &[f64], nb: usize, p_count: usize) -> Vec<[f64;
                 .collect()
         })
         .collect();
-    per_bone.into_iter().flatten().collect()
+    (0..nb * nb)
+        .map(|j| {
+            let (b, c) = (j / nb, j % nb);
+            if c >= b {
+                per_bone[b][c - b]
+            } else {
+                per_bone[c][b - c]
+            }
+        })
+        .collect()
 }
 
 /// Where each vertex's u_b = Σ_p T̃_bᵖᵀ vᵢᵖ and ‖vᵢ‖² come from.
