@@ -13,9 +13,11 @@ use std::collections::VecDeque;
 #[derive(Debug, Clone)]
 pub struct Anderson {
     depth: usize,
-    /// (fⱼ, gⱼ), oldest first, at most depth + 1.
-    history: VecDeque<(Vec<f64>, Vec<f64>)>,
-    /// ΔFⱼ = fⱼ₊₁ − fⱼ, one fewer than `history`.
+    /// gⱼ, oldest first, at most depth + 1.
+    images: VecDeque<Vec<f64>>,
+    /// The newest residual f_k (the older ones live on only in their differences).
+    residual: Option<Vec<f64>>,
+    /// ΔFⱼ = fⱼ₊₁ − fⱼ, one fewer than `images`.
     deltas: VecDeque<Vec<f64>>,
     /// ΔFᵢ·ΔFⱼ, row i for delta i: each product is formed once, when its newer delta arrives.
     gram: VecDeque<VecDeque<f64>>,
@@ -26,7 +28,8 @@ impl Anderson {
     pub fn new(depth: usize) -> Self {
         Self {
             depth,
-            history: VecDeque::with_capacity(depth + 1),
+            images: VecDeque::with_capacity(depth + 1),
+            residual: None,
             deltas: VecDeque::with_capacity(depth),
             gram: VecDeque::with_capacity(depth),
         }
@@ -34,25 +37,26 @@ impl Anderson {
 
     /// Forgets the history (after a step that did not pay, or a change of the problem).
     pub fn reset(&mut self) {
-        self.history.clear();
+        self.images.clear();
+        self.residual = None;
         self.deltas.clear();
         self.gram.clear();
     }
 
     /// Records x and g = G(x) and returns the next iterate.
     pub fn step(&mut self, x: Vec<f64>, g: Vec<f64>) -> Vec<f64> {
-        if self.history.len() == self.depth + 1 {
-            self.history.pop_front();
+        if self.images.len() == self.depth + 1 {
+            self.images.pop_front();
             self.deltas.pop_front();
             self.gram.pop_front();
             self.gram.iter_mut().for_each(|row| {
                 row.pop_front();
             });
         }
-        // keep (f, g): x is only needed through f = g − x
+        // x is only needed through f = g − x
         let mut f = x;
         f.iter_mut().zip(&g).for_each(|(f, g)| *f = g - *f);
-        if let Some((last, _)) = self.history.back() {
+        if let Some(last) = &self.residual {
             let delta: Vec<f64> = f.iter().zip(last).map(|(a, b)| a - b).collect();
             let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
             let mut row: VecDeque<f64> = self.deltas.iter().map(|d| dot(&delta, d)).collect();
@@ -63,13 +67,12 @@ impl Anderson {
             self.gram.push_back(row);
             self.deltas.push_back(delta);
         }
-        self.history.push_back((f, g));
+        self.images.push_back(g);
         let m = self.deltas.len();
+        let fk = &*self.residual.insert(f);
         if m == 0 {
-            return self.history[0].1.clone();
+            return self.images[0].clone();
         }
-        let h = &self.history;
-        let fk = &h[m].0;
         // normal equations (ΔFᵀΔF + ridge) γ = ΔFᵀ f_k
         let mut a = DMatrix::<f64>::from_fn(m, m, |i, j| self.gram[i][j]);
         let rhs = DVector::<f64>::from_fn(m, |i, _| {
@@ -79,7 +82,8 @@ impl Anderson {
         for i in 0..m {
             a[(i, i)] += 1e-10 * scale + 1e-300;
         }
-        let mut next = h[m].1.clone();
+        let h = &self.images;
+        let mut next = h[m].clone();
         if let Some(gamma) = a.cholesky().map(|c| c.solve(&rhs)) {
             // x = g_k − ΔG γ, element by element (each in the order of j: the same for any
             // thread count)
@@ -88,7 +92,7 @@ impl Anderson {
                 .with_min_len(4096)
                 .for_each(|(e, n)| {
                     for (j, gj) in gamma.iter().enumerate() {
-                        *n -= gj * (h[j + 1].1[e] - h[j].1[e]);
+                        *n -= gj * (h[j + 1][e] - h[j][e]);
                     }
                 });
         }
