@@ -1,6 +1,7 @@
 //! criterion benchmarks of the linear and the reduced (default) method: whole fits on the real
 //! data sets, and the inner kernels on horse-gallop (initial clustering; one weight update and
-//! one bone update of each method; the trajectory basis) and the 3×3 nearest rotation.
+//! one bone update of each method; the trajectory basis; the relocation's choice of bone) and
+//! the 3×3 nearest rotation.
 //!
 //! The data sets are read from `../shared/data` beside the checkout (or `$SKINFIT_DATA`); a
 //! missing one is skipped with a message. Sample sizes are kept small: 2 cores.
@@ -11,7 +12,7 @@ use skinfit_cli::io::meshseq::read_point_cache;
 use skinfit_cli::io::ReadOptions;
 use skinfit_core::basis::Basis;
 use skinfit_core::{
-    bones, init, linear, reduced, weights, Animation, BoneModel, FitOptions, Method,
+    bones, init, linear, reduced, relocation, weights, Animation, BoneModel, FitOptions, Method,
 };
 use std::path::PathBuf;
 use std::time::Duration;
@@ -130,6 +131,10 @@ fn kernels(c: &mut Criterion) {
             },
             BatchSize::SmallInput,
         )
+    });
+    // the relocation's choice of bone (merge costs of all pairs from the moments)
+    group.bench_function("relocation-most-redundant-bone", |bench| {
+        bench.iter(|| relocation::most_redundant_bone(&anim, &start))
     });
     group.finish();
 }

@@ -111,7 +111,8 @@ pub struct FitOptions {
     pub swap_stage: bool,
     /// Bone relocations the reduced method tries once it has converged (default 1; 0 = none):
     /// each moves the most redundant bone to where the error is largest, converges again and
-    /// keeps the better fixed point (see [`crate::reduced`], [`crate::relocation`]).
+    /// keeps the better fixed point (see [`crate::reduced`], [`crate::relocation`]). A fit that
+    /// seeds a skeleton leaves it out ([`crate::skeleton::seed_options`]).
     pub relocations: usize,
     /// Seed of every random choice (default 0).
     pub seed: u64,

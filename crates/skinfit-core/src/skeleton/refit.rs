@@ -91,13 +91,15 @@ impl Default for RefitOptions {
 }
 
 /// The options of the free fit that seeds [`super::find`] and [`solve`]: `fit` without the
-/// reduced method's swap stage ([`FitOptions::swap_stage`]). The swaps choose weight supports
-/// for free bones; the re-fit, which runs its own swap search, starts better from the
-/// alternation's plain fixed point (horse-gallop B 20: rig E_RMS_r 2.18 against 2.43 from the
-/// swapped fit). A caller that fits the seed of a skeleton fits it with these options.
+/// reduced method's swap stage ([`FitOptions::swap_stage`]) and relocation
+/// ([`FitOptions::relocations`]). Both choose for free bones; the re-fit, which runs its own
+/// swap search, starts better from the alternation's plain fixed point (horse-gallop B 20: rig
+/// E_RMS_r 2.18 against 2.43 from the swapped fit and 2.51 from the relocated one). A caller
+/// that fits the seed of a skeleton fits it with these options.
 pub fn seed_options(fit: &FitOptions) -> FitOptions {
     FitOptions {
         swap_stage: false,
+        relocations: 0,
         ..fit.clone()
     }
 }
