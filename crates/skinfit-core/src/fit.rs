@@ -303,13 +303,7 @@ pub fn squared_error(anim: &Animation, s: &Skinning) -> f64 {
     let n = anim.num_vertices();
     let partial: Vec<f64> = (0..anim.num_frames())
         .into_par_iter()
-        .map(|p| {
-            (0..n)
-                .map(|i| {
-                    (s.deform_vertex(p, i, &anim.rest[i]) - anim.position(p, i)).norm_squared()
-                })
-                .sum::<f64>()
-        })
+        .map(|p| (0..n).map(|i| point_error(anim, s, p, i)).sum::<f64>())
         .collect();
     partial.iter().sum()
 }
@@ -322,12 +316,16 @@ pub fn vertex_squared_errors(anim: &Animation, s: &Skinning) -> Vec<f64> {
         .with_min_len(crate::CHUNK)
         .map(|i| {
             (0..anim.num_frames())
-                .map(|p| {
-                    (s.deform_vertex(p, i, &anim.rest[i]) - anim.position(p, i)).norm_squared()
-                })
+                .map(|p| point_error(anim, s, p, i))
                 .sum()
         })
         .collect()
+}
+
+/// ‖v'ᵢᵖ − vᵢᵖ‖², the squared error of vertex i in frame p (the term both sums above add up,
+/// each in its own order).
+fn point_error(anim: &Animation, s: &Skinning, p: usize, i: usize) -> f64 {
+    (s.deform_vertex(p, i, &anim.rest[i]) - anim.position(p, i)).norm_squared()
 }
 
 /// A record for the state `s` reached at `iteration` of `phase`.

@@ -133,7 +133,7 @@ pub fn solve(
     let mut swapping: Option<usize> = None;
     // relocations tried, and the fixed point the current one left
     let mut relocated = 0;
-    let mut fallback: Option<(f64, Skinning, usize)> = None;
+    let mut fallback: Option<Fallback> = None;
     for it in 1..=MAX_ITERATIONS {
         let x = frame.pack(&s.transforms);
         weights::update_reduced(anim, basis, &mut s, k, None, swapping.is_some());
@@ -167,45 +167,41 @@ pub fn solve(
         }
         // a relocation that is not yet below the fixed point it left after its trial is
         // given up: the run goes on as converged there
-        let abandon = fallback.as_mut().is_some_and(|(e, _, since)| {
-            *since += 1;
-            *since >= RELOCATION_TRIAL && best.0 >= *e
+        let abandon = fallback.as_mut().is_some_and(|f| {
+            f.iterations += 1;
+            f.iterations >= RELOCATION_TRIAL && best.0 >= f.best.0
         });
         let stuck = stuck || abandon;
         if (window || stuck) && swapping.is_none() && !exact {
             // a relocated run has converged: on from the better of the two fixed points
-            if let Some(left) = fallback.take().map(|(e, s, _)| (e, s)) {
-                if left.0 <= best.0 {
-                    best = left;
-                }
+            if let Some(f) = fallback.take() {
+                f.keep_better(&mut best);
             }
-            if relocated < opts.relocations {
-                if let Some(bone) = relocation::most_redundant_bone(anim, &best.1) {
-                    relocated += 1;
-                    fallback = Some((best.0, best.1.clone(), 0));
-                    s = best.1.clone();
-                    let err = errors(basis, anim, &s);
-                    linear::seed_bone(anim, &mut s, bone, &err);
-                    let e = bone_update(anim, basis, &mut s, opts.bone_model, 4 * SWEEPS)?;
-                    // a new descent: its own best state, window and acceleration
-                    best = (e, s.clone());
-                    bests.clear();
-                    bests.push(e);
-                    accel.reset();
-                    from_best = false;
-                    continue;
-                }
+            let bone = (relocated < opts.relocations)
+                .then(|| relocation::most_redundant_bone(anim, &best.1))
+                .flatten();
+            if let Some(bone) = bone {
+                relocated += 1;
+                fallback = Some(Fallback {
+                    best: best.clone(),
+                    iterations: 0,
+                });
+                s = best.1.clone();
+                let err = errors(basis, anim, &s);
+                linear::seed_bone(anim, &mut s, bone, &err);
+                let e = bone_update(anim, basis, &mut s, opts.bone_model, 4 * SWEEPS)?;
+                // a new descent: its own best state, window and acceleration
+                best = (e, s.clone());
+                restart(&mut bests, &mut accel, &mut from_best, e);
+                continue;
             }
-        }
-        if (window || stuck) && swapping.is_none() && !exact && opts.swap_stage {
-            // converged without swaps: the swap stage goes on from the best state
-            swapping = Some(0);
-            s = best.1.clone();
-            bests.clear();
-            bests.push(best.0);
-            accel.reset();
-            from_best = false;
-            continue;
+            if opts.swap_stage {
+                // converged without swaps: the swap stage goes on from the best state
+                swapping = Some(0);
+                s = best.1.clone();
+                restart(&mut bests, &mut accel, &mut from_best, best.0);
+                continue;
+            }
         }
         if window || stuck || exact || swapping.is_some_and(|d| d >= SWAP_ITERATIONS) {
             stop = Stop::Converged;
@@ -217,9 +213,7 @@ pub fn solve(
             reseeds += 1;
             bone_update(anim, basis, &mut s, opts.bone_model, 4 * SWEEPS)?;
             // a re-seed starts a new descent: the window and the acceleration start again
-            bests.clear();
-            bests.push(best.0);
-            accel.reset();
+            restart(&mut bests, &mut accel, &mut from_best, best.0);
         } else if improved {
             let next = accel.step(x, frame.pack(&s.transforms));
             frame.unpack(&next, &mut s.transforms);
@@ -231,16 +225,39 @@ pub fn solve(
         }
     }
     // a relocated run that ended by another test still keeps the better state
-    if let Some((e, left, _)) = fallback {
-        if e <= best.0 {
-            best = (e, left);
-        }
+    if let Some(f) = fallback {
+        f.keep_better(&mut best);
     }
     Ok(Outcome {
         skinning: best.1,
         stop,
         at_basis_floor,
     })
+}
+
+/// The converged state a relocation left, kept until the relocated run settles.
+struct Fallback {
+    /// Its squared error and model.
+    best: (f64, Skinning),
+    /// Iterations of the relocated run so far.
+    iterations: usize,
+}
+
+impl Fallback {
+    /// `best` becomes the better of itself and the fixed point left (the latter on a tie).
+    fn keep_better(self, best: &mut (f64, Skinning)) {
+        if self.best.0 <= best.0 {
+            *best = self.best;
+        }
+    }
+}
+
+/// A new descent from error `e`: the stopping window and the acceleration start again.
+fn restart(bests: &mut Vec<f64>, accel: &mut Anderson, from_best: &mut bool, e: f64) {
+    bests.clear();
+    bests.push(e);
+    accel.reset();
+    *from_best = false;
 }
 
 /// The bone transforms as one vector for [`Anderson`]: per bone and frame the 9 entries of M
@@ -313,23 +330,10 @@ fn bone_update(
 pub fn update_rigid(anim: &Animation, basis: &Basis, s: &mut Skinning, sweeps: usize) -> f64 {
     let nb = s.num_bones;
     let r = basis.rank;
-    let n = anim.num_vertices();
-    let o = anim.rest.iter().sum::<Vector3<f64>>() / n as f64;
-    let a = |i: usize| -> [f64; 4] {
-        let x = anim.rest[i] - o;
-        [x.x, x.y, x.z, 1.0]
-    };
-    // S_bc, dense B × B (sequential: deterministic), and each bone's coupled bones
-    let mut pair = vec![Matrix4::<f64>::zeros(); nb * nb];
-    for i in 0..n {
-        let ai = a(i);
-        let outer = Matrix4::from_fn(|k, l| ai[k] * ai[l]);
-        for (b, wb) in s.weights.vertex(i).filter(|x| x.1 > 0.0) {
-            for (c, wc) in s.weights.vertex(i).filter(|x| x.1 > 0.0) {
-                pair[b * nb + c] += (wb * wc) * outer;
-            }
-        }
-    }
+    let moments = RestMoments::new(anim, s);
+    let (pair, o) = (&moments.pair, moments.origin);
+    let a = |i: usize| moments.rest(anim, i);
+    // each bone's coupled bones
     let coupled: Vec<Vec<usize>> = (0..nb)
         .map(|b| {
             (0..nb)
@@ -380,16 +384,7 @@ pub fn update_rigid(anim: &Animation, basis: &Basis, s: &mut Skinning, sweeps: u
                     Matrix3x4::from_fn(|d, k| acc[d][k])
                 })
                 .collect();
-            // T_b = [M | t + M o]
-            let mut t: Vec<Matrix3x4<f64>> = tf
-                .iter()
-                .map(|x| {
-                    let mut m = Matrix3x4::zeros();
-                    m.fixed_view_mut::<3, 3>(0, 0).copy_from(&x.m);
-                    m.set_column(3, &(x.t + x.m * o));
-                    m
-                })
-                .collect();
+            let mut t: Vec<Matrix3x4<f64>> = tf.iter().map(|x| moments.augmented(x)).collect();
             for _ in 0..sweeps {
                 for b in 0..nb {
                     let sbb = &pair[b * nb + b];
@@ -429,6 +424,50 @@ pub fn update_rigid(anim: &Animation, basis: &Basis, s: &mut Skinning, sweeps: u
         })
         .collect();
     errors.iter().sum::<f64>().max(0.0)
+}
+
+/// The coordinates of the moments (module doc): o the rest centroid, ãᵢ = [vᵢᴿ − o; 1] and
+/// S_bc = Σᵢ w_ib w_ic ãᵢãᵢᵀ, dense B × B, summed vertex by vertex (deterministic).
+pub(crate) struct RestMoments {
+    /// o.
+    pub origin: Vector3<f64>,
+    /// S_bc at b·B + c.
+    pub pair: Vec<Matrix4<f64>>,
+}
+
+impl RestMoments {
+    pub fn new(anim: &Animation, s: &Skinning) -> Self {
+        let nb = s.num_bones;
+        let origin = anim.rest.iter().sum::<Vector3<f64>>() / anim.num_vertices() as f64;
+        let mut moments = Self {
+            origin,
+            pair: vec![Matrix4::zeros(); nb * nb],
+        };
+        for i in 0..anim.num_vertices() {
+            let ai = moments.rest(anim, i);
+            let outer = Matrix4::from_fn(|k, l| ai[k] * ai[l]);
+            for (b, wb) in s.weights.vertex(i).filter(|x| x.1 > 0.0) {
+                for (c, wc) in s.weights.vertex(i).filter(|x| x.1 > 0.0) {
+                    moments.pair[b * nb + c] += (wb * wc) * outer;
+                }
+            }
+        }
+        moments
+    }
+
+    /// ãᵢ.
+    pub fn rest(&self, anim: &Animation, i: usize) -> [f64; 4] {
+        let x = anim.rest[i] - self.origin;
+        [x.x, x.y, x.z, 1.0]
+    }
+
+    /// A bone in these coordinates: T = [M | t + M o] (3 × 4), so that T ãᵢ = M vᵢᴿ + t.
+    pub fn augmented(&self, x: &BoneTransform) -> Matrix3x4<f64> {
+        let mut m = Matrix3x4::zeros();
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&x.m);
+        m.set_column(3, &(x.t + x.m * self.origin));
+        m
+    }
 }
 
 /// Each vertex's error against its coordinates in the basis, ‖Σ_b w_ib T_b r̃ᵢ − U cᵢ‖²

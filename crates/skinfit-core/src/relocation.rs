@@ -16,12 +16,14 @@
 //! ```
 //!
 //! to the squared error (to second order: the cross term with the residual vanishes where the
-//! weights are optimal). The most redundant bone is argmin_b min_{c≠b} cost(b, c): O(N K) for
-//! the moments and O(P B²) for the pairs, no pass over the frames.
+//! weights are optimal). The most redundant bone is argmin_b min_{c≠b} cost(b, c): O(N K²) for
+//! the moments (the reduced method's [`RestMoments`]) and O(P B²) for the pairs, no pass over
+//! the frames.
 
 use crate::animation::Animation;
+use crate::reduced::RestMoments;
 use crate::skinning::Skinning;
-use nalgebra::{Matrix3x4, Matrix4, Vector3};
+use nalgebra::Matrix3x4;
 use rayon::prelude::*;
 
 /// The bone another bone could take over at least cost (see the module); ties go to the lower
@@ -31,29 +33,9 @@ pub fn most_redundant_bone(anim: &Animation, s: &Skinning) -> Option<usize> {
     if nb < 2 {
         return None;
     }
-    let n = anim.num_vertices();
-    let o = anim.rest.iter().sum::<Vector3<f64>>() / n.max(1) as f64;
-    // S_b = Σᵢ w_ib² ãᵢãᵢᵀ
-    let mut moments = vec![Matrix4::<f64>::zeros(); nb];
-    for (i, v) in anim.rest.iter().enumerate() {
-        let x = v - o;
-        let a = [x.x, x.y, x.z, 1.0];
-        let outer = Matrix4::from_fn(|k, l| a[k] * a[l]);
-        for (b, w) in s.weights.vertex(i).filter(|x| x.1 > 0.0) {
-            moments[b] += (w * w) * outer;
-        }
-    }
-    // T = [M | t + M o] of every (frame, bone), frame-major
-    let t: Vec<Matrix3x4<f64>> = s
-        .transforms
-        .iter()
-        .map(|x| {
-            let mut m = Matrix3x4::zeros();
-            m.fixed_view_mut::<3, 3>(0, 0).copy_from(&x.m);
-            m.set_column(3, &(x.t + x.m * o));
-            m
-        })
-        .collect();
+    // S_b = S_bb of the reduced method's moments, T = [M | t + M o] of every (frame, bone)
+    let moments = RestMoments::new(anim, s);
+    let t: Vec<Matrix3x4<f64>> = s.transforms.iter().map(|x| moments.augmented(x)).collect();
     let frames = s.num_frames();
     let least: Vec<f64> = (0..nb)
         .into_par_iter()
@@ -64,7 +46,7 @@ pub fn most_redundant_bone(anim: &Animation, s: &Skinning) -> Option<usize> {
                     (0..frames)
                         .map(|p| {
                             let d = t[p * nb + c] - t[p * nb + b];
-                            (d * moments[b]).dot(&d)
+                            (d * moments.pair[b * nb + b]).dot(&d)
                         })
                         .sum::<f64>()
                 })
