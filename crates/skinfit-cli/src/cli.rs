@@ -162,6 +162,10 @@ pub struct CompressArgs {
     /// bone to where the error is largest, converges again and keeps the better (0 = none).
     #[arg(long, default_value_t = FitOptions::default().relocations, value_parser = count(FitOptions::RELOCATIONS_RANGE))]
     pub relocations: usize,
+    /// The pruning start of the reduced method: cluster ⌈(1 + SHARE)·B⌉ bones, then remove the
+    /// cheapest one at a time until B are left (0 = cluster B bones; at most 4).
+    #[arg(long, value_name = "SHARE", default_value_t = FitOptions::default().prune, value_parser = real(FitOptions::PRUNE_RANGE))]
+    pub prune: f64,
     /// L-BFGS stops when (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ FTOL.
     #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().ftol, value_parser = real(LbfgsOptions::FTOL_RANGE))]
     pub ftol: f64,
@@ -326,6 +330,7 @@ impl CompressArgs {
             basis_tolerance: self.basis_tolerance,
             swap_stage: FitOptions::default().swap_stage,
             relocations: self.relocations,
+            prune: self.prune,
             seed: self.seed,
             smooth: self.smooth,
             lbfgs: LbfgsOptions {

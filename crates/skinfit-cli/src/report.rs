@@ -124,6 +124,7 @@ pub fn phase_name(p: Phase) -> &'static str {
         Phase::Skeleton => "skeleton",
         Phase::SkeletonLbfgs => "skeleton-lbfgs",
         Phase::Reduced => "reduced",
+        Phase::Prune => "prune",
     }
 }
 

@@ -17,7 +17,7 @@ pub fn update(anim: &Animation, s: &mut Skinning, model: BoneModel, sweeps: usiz
         BoneModel::Rigid => Ok(update_rigid(anim, s, sweeps)),
         BoneModel::Affine => {
             update_affine(anim, s)?;
-            Ok(crate::fit::squared_error(anim, s))
+            Ok(crate::record::squared_error(anim, s))
         }
     }
 }
@@ -332,7 +332,7 @@ pub(crate) mod tests {
     }
 
     fn rms(anim: &Animation, s: &Skinning) -> f64 {
-        let e = crate::fit::squared_error(anim, s);
+        let e = crate::record::squared_error(anim, s);
         (e / (3 * anim.num_vertices() * anim.num_frames()) as f64).sqrt()
     }
 
@@ -359,9 +359,9 @@ pub(crate) mod tests {
         // the nearest bone only: the bones cannot fit exactly
         let mut s = truth.clone();
         s.weights = crate::init::truncate_weights(&truth.weights, 1);
-        let before = crate::fit::squared_error(&anim, &s);
+        let before = crate::record::squared_error(&anim, &s);
         let e = update_rigid(&anim, &mut s, 2);
-        let exact = crate::fit::squared_error(&anim, &s);
+        let exact = crate::record::squared_error(&anim, &s);
         assert!(e > 0.0 && e < before, "{before} → {e}");
         assert!((e - exact).abs() < 1e-9 * exact, "{e} vs {exact}");
     }

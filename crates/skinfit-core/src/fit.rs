@@ -4,54 +4,12 @@ use crate::animation::Animation;
 use crate::basis::Basis;
 use crate::error::{Error, Result};
 use crate::options::{BoneModel, FitOptions, Init, LbfgsOptions, Method};
+pub use crate::record::{
+    record, squared_error, vertex_squared_errors, IterationRecord, Phase, Stop,
+};
 use crate::skinning::Skinning;
-use crate::{init, lbfgs, linear, reduced};
+use crate::{init, lbfgs, linear, prune, reduced};
 use std::sync::OnceLock;
-
-/// Which solver produced an iteration record.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Phase {
-    Linear,
-    Lbfgs,
-    /// The constrained re-fit under a joint hierarchy ([`crate::skeleton::solve`]).
-    Skeleton,
-    /// L-BFGS on the rig after it ([`crate::skeleton::rig`]).
-    SkeletonLbfgs,
-    /// The alternation against a reduced trajectory basis ([`crate::reduced`]).
-    Reduced,
-}
-
-/// The state after one solver iteration.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct IterationRecord {
-    pub phase: Phase,
-    /// Iteration number within its phase (0 = the starting point).
-    pub iteration: usize,
-    /// Σ_p Σ_i ‖v'ᵢᵖ − vᵢᵖ‖², the squared reconstruction error.
-    pub sq_error: f64,
-    /// ERMS = 100·√(sq_error / 3NP).
-    pub erms: f64,
-    /// L-BFGS iterations: the objective f (the squared error plus the λ penalty).
-    pub objective: Option<f64>,
-    /// The relative decrease the phase's stopping test looks at: linear (Eᵏ⁻¹ − Eᵏ)/Eᵏ⁻¹,
-    /// L-BFGS (fᵏ⁻¹ − fᵏ)/max(|fᵏ⁻¹|, |fᵏ|, 1) (for a slot swap, of the squared error). None
-    /// for a phase's starting point.
-    pub decrease: Option<f64>,
-}
-
-/// Why a solver phase stopped.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Stop {
-    /// By its own test: linear, the relative decrease below `tolerance` for `patience`
-    /// iterations (or the error at [`crate::linear::RMS_FLOOR`]); L-BFGS, the ftol test of a
-    /// round followed by a swap that gains no more than ftol (or a vanishing gradient);
-    /// reduced, see [`crate::reduced`].
-    Converged,
-    /// At the iteration cap (`iterations`, `lbfgs.max_iterations`).
-    IterationCap,
-    /// L-BFGS only: the line search found no lower point, even after restarts.
-    NoProgress,
-}
 
 /// A fitted model and how the solvers got there.
 #[derive(Debug, Clone)]
@@ -63,7 +21,13 @@ pub struct FitResult {
     pub stops: Vec<(Phase, Stop)>,
 }
 
-/// Fits an LBS model to `anim`.
+/// Fits an LBS model to `anim`, in stages:
+///
+/// 1. the start: `opts.init` ([`init`]); for the reduced method from clustering, the pruning
+///    start ([`prune`]: more bones clustered, the cheapest removed one at a time down to B);
+/// 2. the method ([`fit_shared`]): the reduced alternation with its relocation and swap stage
+///    ([`reduced`]), handing over to the linear method at the basis' floor; or the linear
+///    method; then L-BFGS for `both` and `lbfgs` ([`lbfgs`]).
 ///
 /// `given` is the input's own rig (a skinned model's joints and weights), required by
 /// [`Init::GivenBones`] and [`Init::GivenWeights`]. `observe` sees every iteration as it ends.
@@ -73,13 +37,38 @@ pub fn fit(
     given: Option<&Skinning>,
     observe: &(dyn Fn(&IterationRecord) + Sync),
 ) -> Result<FitResult> {
-    let opts = &opts.clamped_to_rig(given);
-    let start = start_clamped(anim, opts, given)?;
-    fit_from(anim, opts, start, observe)
+    fit_with(anim, opts, given, &Shared::default(), observe)
 }
 
-/// The model [`fit`] starts from: the options checked against `anim` (and `given`), then
-/// `opts.init`. [`fit`] is this, then [`fit_from`] (with the options [`FitOptions::clamped_to_rig`]).
+/// [`fit`] with the shared work of `shared` (the result is the same).
+pub fn fit_with(
+    anim: &Animation,
+    opts: &FitOptions,
+    given: Option<&Skinning>,
+    shared: &Shared,
+    observe: &(dyn Fn(&IterationRecord) + Sync),
+) -> Result<FitResult> {
+    let opts = &opts.clamped_to_rig(given);
+    check_options(anim, opts, given)?;
+    let Some(bones) = prune::start_bones(anim, opts) else {
+        let start = init::initialise(anim, opts, given)?;
+        return fit_shared(anim, opts, start, shared, observe);
+    };
+    let mut history = Vec::new();
+    let basis = shared.basis(anim, opts)?;
+    let (start, stop) = prune::solve(anim, basis, bones, opts, &mut |r| {
+        observe(&r);
+        history.push(r);
+    })?;
+    let mut rest = fit_shared(anim, opts, start, shared, observe)?;
+    history.append(&mut rest.history);
+    rest.history = history;
+    rest.stops.insert(0, (Phase::Prune, stop));
+    Ok(rest)
+}
+
+/// The plain start of a fit of B bones: the options checked against `anim` (and `given`),
+/// then `opts.init`, without the pruning start ([`crate::search`]'s quick fits start here).
 pub fn start(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) -> Result<Skinning> {
     start_clamped(anim, &opts.clamped_to_rig(given), given)
 }
@@ -279,10 +268,17 @@ fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) 
             opts.lbfgs.lambda,
         ),
         ("smooth", FitOptions::SMOOTH_RANGE, opts.smooth),
+        ("prune", FitOptions::PRUNE_RANGE, opts.prune),
     ] {
         if let Err(why) = range.check(x) {
             return bad(name, format!("{x} {why}"));
         }
+    }
+    if opts.prune > prune::MAX_SHARE {
+        return bad(
+            "prune",
+            format!("{} is more than {}", opts.prune, prune::MAX_SHARE),
+        );
     }
     if let Some(g) = given {
         if g.weights.num_vertices() != n || g.num_frames() != anim.num_frames() {
@@ -295,57 +291,6 @@ fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) 
         }
     }
     Ok(())
-}
-
-/// Σ_p Σ_i ‖v'ᵢᵖ − vᵢᵖ‖² of `s` against `anim`, in parallel and independent of thread count.
-pub fn squared_error(anim: &Animation, s: &Skinning) -> f64 {
-    use rayon::prelude::*;
-    let n = anim.num_vertices();
-    let partial: Vec<f64> = (0..anim.num_frames())
-        .into_par_iter()
-        .map(|p| (0..n).map(|i| point_error(anim, s, p, i)).sum::<f64>())
-        .collect();
-    partial.iter().sum()
-}
-
-/// Per vertex, Σ_p ‖v'ᵢᵖ − vᵢᵖ‖² of `s` against `anim` (in parallel, independent of thread count).
-pub fn vertex_squared_errors(anim: &Animation, s: &Skinning) -> Vec<f64> {
-    use rayon::prelude::*;
-    (0..anim.num_vertices())
-        .into_par_iter()
-        .with_min_len(crate::CHUNK)
-        .map(|i| {
-            (0..anim.num_frames())
-                .map(|p| point_error(anim, s, p, i))
-                .sum()
-        })
-        .collect()
-}
-
-/// ‖v'ᵢᵖ − vᵢᵖ‖², the squared error of vertex i in frame p (the term both sums above add up,
-/// each in its own order).
-fn point_error(anim: &Animation, s: &Skinning, p: usize, i: usize) -> f64 {
-    (s.deform_vertex(p, i, &anim.rest[i]) - anim.position(p, i)).norm_squared()
-}
-
-/// A record for the state `s` reached at `iteration` of `phase`.
-pub fn record(anim: &Animation, s: &Skinning, phase: Phase, iteration: usize) -> IterationRecord {
-    IterationRecord::new(anim, squared_error(anim, s), phase, iteration)
-}
-
-impl IterationRecord {
-    /// The record of a state whose squared error on `anim` is `sq_error`.
-    pub fn new(anim: &Animation, sq_error: f64, phase: Phase, iteration: usize) -> Self {
-        let count = (3 * anim.num_vertices() * anim.num_frames()) as f64;
-        Self {
-            phase,
-            iteration,
-            sq_error,
-            erms: 100.0 * (sq_error / count).sqrt(),
-            objective: None,
-            decrease: None,
-        }
-    }
 }
 
 #[cfg(test)]
@@ -362,6 +307,7 @@ mod tests {
             let opts = FitOptions {
                 bones: b,
                 max_influences: 2,
+                prune: 0.0,
                 ..FitOptions::default()
             };
             let plain = fit(&anim, &opts, None, &|_| {}).unwrap();

@@ -502,7 +502,7 @@ mod tests {
         let (anim, _) = synthetic(21, 400, 6, 8, 1, false);
         let s = cluster(&anim, 6, 1, 0);
         assert_eq!(nonempty(&s), 6);
-        let e = crate::fit::squared_error(&anim, &s);
+        let e = crate::record::squared_error(&anim, &s);
         let rms = (e / (3 * 400 * 8) as f64).sqrt();
         assert!(rms < 1e-3, "rms {rms}");
     }

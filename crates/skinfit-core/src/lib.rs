@@ -54,8 +54,11 @@ pub mod init;
 pub mod lbfgs;
 pub mod linear;
 pub mod metrics;
+pub mod moments;
 pub mod options;
 pub mod procrustes;
+pub mod prune;
+pub mod record;
 pub mod reduced;
 pub mod relocation;
 pub mod search;
@@ -66,7 +69,9 @@ pub mod weights;
 
 pub use animation::{Animation, Clip};
 pub use error::Error;
-pub use fit::{fit, fit_from, fit_shared, FitResult, IterationRecord, Phase, Shared, Stop};
+pub use fit::{
+    fit, fit_from, fit_shared, fit_with, FitResult, IterationRecord, Phase, Shared, Stop,
+};
 pub use metrics::ErrorMetrics;
 pub use options::{BoneModel, FitOptions, Init, LbfgsOptions, Method};
 pub use search::{search, Bound, SearchResult, Target};

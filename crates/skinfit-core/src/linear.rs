@@ -12,8 +12,8 @@
 use crate::animation::Animation;
 use crate::bones;
 use crate::error::Result;
-use crate::fit::{record as make_record, IterationRecord, Phase, Stop};
 use crate::options::FitOptions;
+use crate::record::{record as make_record, IterationRecord, Phase, Stop};
 use crate::skinning::Skinning;
 use crate::weights::{self, Adjacency, Smoothing};
 
@@ -104,7 +104,7 @@ pub fn solve(
 /// ([`seed_bone`]) and refits the bones. The next weight update then grows the bone from its seed.
 /// Returns whether it moved a bone.
 pub fn reseed(anim: &Animation, s: &mut Skinning, opts: &FitOptions) -> Result<bool> {
-    if !reseed_weights(anim, s, &|s| crate::fit::vertex_squared_errors(anim, s)) {
+    if !reseed_weights(anim, s, &|s| crate::record::vertex_squared_errors(anim, s)) {
         return Ok(false);
     }
     bones::refit(anim, s, opts.bone_model, 4 * RIGID_SWEEPS)?;

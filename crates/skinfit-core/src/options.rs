@@ -114,6 +114,10 @@ pub struct FitOptions {
     /// keeps the better fixed point (see [`crate::reduced`], [`crate::relocation`]). A fit that
     /// seeds a skeleton leaves it out ([`crate::skeleton::seed_options`]).
     pub relocations: usize,
+    /// The pruning start ([`crate::prune`]): the reduced method from clustering first clusters
+    /// ⌈(1 + prune)·B⌉ bones, then removes the cheapest one at a time until B are left
+    /// (default 0.3; 0 = off: cluster B bones).
+    pub prune: f64,
     /// Seed of every random choice (default 0).
     pub seed: u64,
     /// Weight smoothness: λ of a Laplacian term over mesh neighbours, 0 = off (default).
@@ -137,6 +141,7 @@ impl Default for FitOptions {
             basis_tolerance: 1e-4,
             swap_stage: true,
             relocations: 1,
+            prune: 0.3,
             seed: 0,
             smooth: 0.0,
             lbfgs: LbfgsOptions::default(),
@@ -158,6 +163,8 @@ impl FitOptions {
     pub const REDUCED_TOLERANCE_RANGE: RealRange = RealRange::Positive;
     /// The values of `basis_tolerance`.
     pub const BASIS_TOLERANCE_RANGE: RealRange = RealRange::NonNegative;
+    /// The values of `prune` (besides the bound [`crate::prune::MAX_SHARE`]).
+    pub const PRUNE_RANGE: RealRange = RealRange::NonNegative;
     /// The values of `smooth`.
     pub const SMOOTH_RANGE: RealRange = RealRange::NonNegative;
     /// The values of `relocations` (each costs about one more descent).

@@ -59,16 +59,17 @@ use crate::animation::Animation;
 use crate::basis::Basis;
 use crate::bones::{self, BoneLists};
 use crate::error::Result;
-use crate::fit::{IterationRecord, Phase, Stop};
 use crate::linear::{self, RESEEDS};
+use crate::moments::RestMoments;
 use crate::options::{BoneModel, FitOptions};
 use crate::procrustes::rotation_near;
+use crate::record::{IterationRecord, Phase, Stop};
 use crate::relocation;
 use crate::skinning::Skinning;
 use crate::transform::{try_nearest_rotation, BoneTransform};
 use crate::weights::{self, pair_moments, project_rows, row_transforms};
 use crate::CHUNK;
-use nalgebra::{Matrix3, Matrix3x4, Matrix4, Vector3};
+use nalgebra::{Matrix3, Matrix3x4, Vector3};
 use rayon::prelude::*;
 
 /// Iterations the stopping test looks back over.
@@ -320,7 +321,7 @@ fn bone_update(
 ) -> Result<f64> {
     match model {
         BoneModel::Rigid => Ok(update_rigid(anim, basis, s, sweeps)),
-        BoneModel::Affine if sweeps == 0 => Ok(crate::fit::squared_error(anim, s)),
+        BoneModel::Affine if sweeps == 0 => Ok(crate::record::squared_error(anim, s)),
         BoneModel::Affine => bones::update(anim, s, model, 1),
     }
 }
@@ -426,50 +427,6 @@ pub fn update_rigid(anim: &Animation, basis: &Basis, s: &mut Skinning, sweeps: u
     errors.iter().sum::<f64>().max(0.0)
 }
 
-/// The coordinates of the moments (module doc): o the rest centroid, ãᵢ = [vᵢᴿ − o; 1] and
-/// S_bc = Σᵢ w_ib w_ic ãᵢãᵢᵀ, dense B × B, summed vertex by vertex (deterministic).
-pub(crate) struct RestMoments {
-    /// o.
-    pub origin: Vector3<f64>,
-    /// S_bc at b·B + c.
-    pub pair: Vec<Matrix4<f64>>,
-}
-
-impl RestMoments {
-    pub fn new(anim: &Animation, s: &Skinning) -> Self {
-        let nb = s.num_bones;
-        let origin = anim.rest.iter().sum::<Vector3<f64>>() / anim.num_vertices() as f64;
-        let mut moments = Self {
-            origin,
-            pair: vec![Matrix4::zeros(); nb * nb],
-        };
-        for i in 0..anim.num_vertices() {
-            let ai = moments.rest(anim, i);
-            let outer = Matrix4::from_fn(|k, l| ai[k] * ai[l]);
-            for (b, wb) in s.weights.vertex(i).filter(|x| x.1 > 0.0) {
-                for (c, wc) in s.weights.vertex(i).filter(|x| x.1 > 0.0) {
-                    moments.pair[b * nb + c] += (wb * wc) * outer;
-                }
-            }
-        }
-        moments
-    }
-
-    /// ãᵢ.
-    pub fn rest(&self, anim: &Animation, i: usize) -> [f64; 4] {
-        let x = anim.rest[i] - self.origin;
-        [x.x, x.y, x.z, 1.0]
-    }
-
-    /// A bone in these coordinates: T = [M | t + M o] (3 × 4), so that T ãᵢ = M vᵢᴿ + t.
-    pub fn augmented(&self, x: &BoneTransform) -> Matrix3x4<f64> {
-        let mut m = Matrix3x4::zeros();
-        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&x.m);
-        m.set_column(3, &(x.t + x.m * self.origin));
-        m
-    }
-}
-
 /// Each vertex's error against its coordinates in the basis, ‖Σ_b w_ib T_b r̃ᵢ − U cᵢ‖²
 /// = Σ_bc w_b w_c r̃ᵀ M_bc r̃ − 2 Σ_b w_b r̃·(P_b cᵢ) + ‖cᵢ‖² (for picking where to re-seed).
 fn errors(basis: &Basis, anim: &Animation, s: &Skinning) -> Vec<f64> {
@@ -534,7 +491,7 @@ mod tests {
             assert!((x.m - y.m).norm() + (x.t - y.t).norm() < 1e-8);
         }
         // the estimate is the true error of the result
-        let exact = crate::fit::squared_error(&anim, &a);
+        let exact = crate::record::squared_error(&anim, &a);
         assert!((e - exact).abs() < 1e-8 * exact, "{e} vs {exact}");
     }
 
@@ -546,7 +503,13 @@ mod tests {
             .metrics
             .erms_diag;
         assert!(e <= 0.05, "erms_diag {e}");
-        assert_eq!(r.stops, vec![(Phase::Reduced, Stop::Converged)]);
+        assert_eq!(
+            r.stops,
+            vec![
+                (Phase::Prune, Stop::Converged),
+                (Phase::Reduced, Stop::Converged)
+            ]
+        );
     }
 
     #[test]

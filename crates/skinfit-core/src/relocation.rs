@@ -21,7 +21,7 @@
 //! the frames.
 
 use crate::animation::Animation;
-use crate::reduced::RestMoments;
+use crate::moments::RestMoments;
 use crate::skinning::Skinning;
 use nalgebra::Matrix3x4;
 use rayon::prelude::*;

@@ -38,7 +38,9 @@
 
 use crate::animation::Animation;
 use crate::error::{Error, Result};
-use crate::fit::{fit_shared, start, vertex_squared_errors, FitResult, IterationRecord, Shared};
+use crate::fit::{
+    fit_shared, fit_with, start, vertex_squared_errors, FitResult, IterationRecord, Shared,
+};
 use crate::metrics::{measure_fit, ErrorMetrics};
 use crate::options::{FitOptions, Init, Method};
 use crate::skinning::{Skinning, Weights};
@@ -373,21 +375,25 @@ impl Search<'_> {
         }
     }
 
-    /// The fit of `b` bones that `opts` makes from `start`, measured and recorded: on the
-    /// sample for [`Stage::Locate`], else on the full animation (each with its shared basis).
+    /// The fit of `b` bones that `opts` makes from `start` (`None`: a plain run's, with its
+    /// pruning start), measured and recorded: on the sample for [`Stage::Locate`], else on the
+    /// full animation (each with its shared basis).
     fn run(
         &mut self,
         b: usize,
         stage: Stage,
         opts: &FitOptions,
-        start: Skinning,
+        start: Option<Skinning>,
     ) -> Result<Fitted> {
         let (anim, shared) = if stage == Stage::Locate {
             (self.sample, &self.sample_shared)
         } else {
             (self.anim, &self.shared)
         };
-        let fit = fit_shared(anim, opts, start, shared, self.observe)?;
+        let fit = match start {
+            Some(start) => fit_shared(anim, opts, start, shared, self.observe)?,
+            None => fit_with(anim, opts, None, shared, self.observe)?,
+        };
         let error = measure_fit(anim, &fit.skinning).metrics;
         let meets = self.limits.met_by(&error);
         let misses = self.proof.exceeded_by(&error);
@@ -447,7 +453,7 @@ impl Search<'_> {
             Some(f) => grow(anim, &f.skinning, b_sample, &opts),
             None => start(anim, &opts, None)?,
         };
-        self.run(b, Stage::Locate, &opts, start)
+        self.run(b, Stage::Locate, &opts, Some(start))
     }
 
     /// The smallest B whose quick fit meets the target: bracketing up from what is known, then
@@ -503,12 +509,11 @@ impl Search<'_> {
         }
     }
 
-    /// The exact fit at `b` (made if needed): a plain run's start and fit, on the shared basis.
+    /// The exact fit at `b` (made if needed): a plain run, on the shared basis.
     fn exact_at(&mut self, b: usize) -> Result<()> {
         if !self.exact.contains_key(&b) {
             let opts = self.options(b);
-            let start = start(self.anim, &opts, None)?;
-            let f = self.run(b, Stage::Exact, &opts, start)?;
+            let f = self.run(b, Stage::Exact, &opts, None)?;
             self.exact.insert(b, f);
         }
         Ok(())
@@ -520,7 +525,7 @@ impl Search<'_> {
         let opts = self.options(b);
         let from = &self.exact[&(b - 1)].fit.skinning;
         let grown = split(self.anim, from, b, opts.max_influences);
-        let f = self.run(b, Stage::Grown, &opts, grown)?;
+        let f = self.run(b, Stage::Grown, &opts, Some(grown))?;
         self.grown.insert(b, f);
         Ok(())
     }
@@ -791,10 +796,10 @@ mod tests {
             assert!((total - 1.0).abs() < 1e-12);
         }
         // run on from there, it fits better than the three bones did
-        let before = crate::fit::squared_error(&anim, &s);
+        let before = crate::record::squared_error(&anim, &s);
         let o5 = FitOptions { bones: 5, ..o };
         let after = fit_from(&anim, &o5, grown, &|_| {}).unwrap().skinning;
-        assert!(crate::fit::squared_error(&anim, &after) < 0.8 * before);
+        assert!(crate::record::squared_error(&anim, &after) < 0.8 * before);
     }
 
     #[test]
@@ -869,7 +874,7 @@ mod tests {
         .unwrap()
         .skinning;
         for b in [3, 4, 6] {
-            let before = crate::fit::squared_error(&anim, &s);
+            let before = crate::record::squared_error(&anim, &s);
             let o = FitOptions {
                 bones: b,
                 ..o.clone()
@@ -877,11 +882,11 @@ mod tests {
             let grown = grow(&anim, &s, b, &o);
             assert_eq!(grown.num_bones, b);
             s = fit_from(&anim, &o, grown, &|_| {}).unwrap().skinning;
-            let after = crate::fit::squared_error(&anim, &s);
+            let after = crate::record::squared_error(&anim, &s);
             assert!(after < 0.9 * before, "B {b}: {before} -> {after}");
         }
         // all 6 true bones found again
-        let rms = (crate::fit::squared_error(&anim, &s) / (3 * 600 * 10) as f64).sqrt();
+        let rms = (crate::record::squared_error(&anim, &s) / (3 * 600 * 10) as f64).sqrt();
         assert!(rms < 1e-3 * anim.rest_diagonal(), "{rms}");
     }
 

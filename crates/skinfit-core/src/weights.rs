@@ -184,7 +184,7 @@ fn solve_all(
                 Source::Frames(rows) => {
                     for (j, (ob, ow)) in slots {
                         let vv = ctx.linear_term(rows, first + j, &mut sc.u);
-                        ctx.solve_vertex(first + j, vv, &mut sc, ob, ow);
+                        _ = ctx.solve_vertex(first + j, vv, &mut sc, None, ob, ow);
                     }
                 }
                 Source::Basis { basis, proj } => {
@@ -196,12 +196,82 @@ fn solve_all(
                     for (j, (ob, ow)) in slots {
                         sc.u.copy_from_slice(u.column(j).as_slice());
                         let vv = c.column(j).norm_squared();
-                        ctx.solve_vertex(first + j, vv, &mut sc, ob, ow);
+                        _ = ctx.solve_vertex(first + j, vv, &mut sc, None, ob, ow);
                     }
                 }
             }
         });
     s.weights = out;
+}
+
+/// What removing each bone would cost: for bone b, the rise of the squared error (against
+/// `basis`) when every vertex b influences is solved again on the other bones, all bones
+/// fixed,
+///
+/// ```text
+/// cost(b) = Σ_{i : w_ib > 0} ( min_{w ∈ Δᴷ, w_b = 0} eᵢ(w) − min_{w ∈ Δᴷ} eᵢ(w) ),
+/// ```
+///
+/// eᵢ the vertex's error and Δᴷ the K-sparse simplex (each minimum by the reduced update's
+/// solve: K + 1 per vertex). What [`crate::prune`] ranks bones by.
+pub fn removal_costs(anim: &Animation, basis: &Basis, s: &Skinning, k: usize) -> Vec<f64> {
+    let nb = s.num_bones;
+    let rows = row_transforms(s);
+    let r = basis.rank;
+    let proj = DMatrix::from_row_slice(4 * nb, r, &project_rows(&rows, nb, basis));
+    let ctx = Context {
+        anim,
+        nb,
+        k,
+        source: Source::Frames(&[]),
+        candidates: Some(CANDIDATES * k),
+        coef: pair_moments(&rows, nb, s.num_frames()),
+        old: &s.weights,
+        smooth: None,
+        swap: false,
+    };
+    let n = anim.num_vertices();
+    // per chunk of vertices, the bones' costs; summed in chunk order (deterministic)
+    let partial: Vec<Vec<f64>> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|chunk| {
+            let mut sc = Scratch::new(nb);
+            let (mut ob, mut ow) = (vec![0u32; k], vec![0.0; k]);
+            let mut cost = vec![0.0; nb];
+            let first = chunk * CHUNK;
+            let len = CHUNK.min(n - first);
+            let c = DMatrix::from_column_slice(r, len, &basis.coef[first * r..(first + len) * r]);
+            let u = &proj * &c;
+            for j in 0..len {
+                let i = first + j;
+                let vv = c.column(j).norm_squared();
+                let bones: Vec<usize> = s
+                    .weights
+                    .vertex(i)
+                    .filter(|x| x.1 > 0.0)
+                    .map(|x| x.0)
+                    .collect();
+                sc.u.copy_from_slice(u.column(j).as_slice());
+                let Some(free) = ctx.solve_vertex(i, vv, &mut sc, None, &mut ob, &mut ow) else {
+                    continue;
+                };
+                for b in bones {
+                    sc.u.copy_from_slice(u.column(j).as_slice());
+                    if let Some(without) =
+                        ctx.solve_vertex(i, vv, &mut sc, Some(b), &mut ob, &mut ow)
+                    {
+                        cost[b] += (without - free).max(0.0);
+                    }
+                }
+            }
+            cost
+        })
+        .collect();
+    let mut cost = vec![0.0; nb];
+    for part in &partial {
+        cost.iter_mut().zip(part).for_each(|(a, b)| *a += b);
+    }
+    cost
 }
 
 /// P_b = T_bᵀ U (4 × r) for every bone, from [`row_transforms`]' layout: row 4b + k of the
@@ -383,15 +453,18 @@ impl Context<'_> {
         vv
     }
 
-    /// Vertex i's weights into its K slots, from `sc.u` (u_b at 4b..4b+4) and vv = ‖vᵢ‖².
+    /// Vertex i's weights into its K slots, from `sc.u` (u_b at 4b..4b+4) and vv = ‖vᵢ‖², on
+    /// every bone but `banned`; returns their value wᵀQw − 2cᵀw (without smoothing: the
+    /// vertex's squared error against its coordinates), unless the swap search ran.
     fn solve_vertex(
         &self,
         i: usize,
         vv: f64,
         sc: &mut Scratch,
+        banned: Option<usize>,
         out_b: &mut [u32],
         out_w: &mut [f64],
-    ) {
+    ) -> Option<f64> {
         let nb = self.nb;
         let r = self.anim.rest[i];
         let rt = [r.x, r.y, r.z, 1.0];
@@ -428,8 +501,11 @@ impl Context<'_> {
         // the Gram subtraction loses ~1e-16·G; the ridge stays above that noise
         let floor = 1e-13 * gscale + 1e-250;
         sc.pairs.clear();
-        sc.pairs
-            .extend(self.old.vertex(i).filter(|&(_, w)| w > 0.0));
+        sc.pairs.extend(
+            self.old
+                .vertex(i)
+                .filter(|&(b, w)| w > 0.0 && Some(b) != banned),
+        );
         // candidates: all bones, or the current ones and the `m` of least error alone
         sc.cand.clear();
         match self.candidates {
@@ -446,6 +522,9 @@ impl Context<'_> {
                 sc.cand.dedup();
             }
             _ => sc.cand.extend(0..nb),
+        }
+        if let Some(b) = banned {
+            sc.cand.retain(|&c| c != b);
         }
         let (coef, h, cand) = (&self.coef, &sc.h, &sc.cand);
         let mut column = |c: usize, out: &mut [f64]| {
@@ -477,7 +556,10 @@ impl Context<'_> {
                     .swap_search(&sc.diag, &sc.c, &mut column, floor, sets, &mut sc.pairs);
             }
         }
+        // the swap search leaves the solver on its last trial, whose value is not the result's
+        let value = (!self.swap).then(|| sc.qp.value(&sc.c));
         write_slots(&mut sc.pairs, out_b, out_w);
+        value
     }
 }
 

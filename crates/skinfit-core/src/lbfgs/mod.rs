@@ -22,8 +22,8 @@ pub use objective::{Evaluation, Objective};
 
 use crate::animation::Animation;
 use crate::error::{Error, Result};
-use crate::fit::{self, IterationRecord, Phase, Stop};
 use crate::options::FitOptions;
+use crate::record::{self, IterationRecord, Phase, Stop};
 use crate::skinning::Skinning;
 use argmin::core::{CostFunction, Gradient, IterState, Problem, Solver, State};
 use argmin::solver::linesearch::MoreThuenteLineSearch;
@@ -113,7 +113,7 @@ pub fn refine<M: Refinable>(
     phase: Phase,
     record: &mut dyn FnMut(IterationRecord),
 ) -> Result<(M, Stop)> {
-    let first = fit::record(anim, start.skinning(), phase, 0);
+    let first = record::record(anim, start.skinning(), phase, 0);
     record(first);
     let mut best = (first.sq_error, start);
     let lb = &opts.lbfgs;
@@ -127,7 +127,7 @@ pub fn refine<M: Refinable>(
         let mut settled = true;
         if iteration < lb.max_iterations && pattern::swap_slots(anim, best.1.skinning_mut()) > 0 {
             iteration += 1;
-            let r = fit::record(anim, best.1.skinning(), phase, iteration as usize);
+            let r = record::record(anim, best.1.skinning(), phase, iteration as usize);
             let decrease = relative_decrease(best.0, r.sq_error);
             record(IterationRecord {
                 decrease: Some(decrease),

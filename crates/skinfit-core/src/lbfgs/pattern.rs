@@ -194,9 +194,9 @@ mod tests {
             transforms,
             weights,
         };
-        let before = crate::fit::record(&anim, &s, crate::fit::Phase::Lbfgs, 0).sq_error;
+        let before = crate::record::record(&anim, &s, crate::record::Phase::Lbfgs, 0).sq_error;
         assert!(swap_slots(&anim, &mut s) >= 1);
-        let after = crate::fit::record(&anim, &s, crate::fit::Phase::Lbfgs, 0).sq_error;
+        let after = crate::record::record(&anim, &s, crate::record::Phase::Lbfgs, 0).sq_error;
         // vertex 0 ends on bone 2 alone (exact), vertex 1 was already exact
         assert!(after < before * 1e-6, "error {before} → {after}");
         assert!(s.weights.vertex(0).any(|(b, w)| b == 2 && w > 0.999));

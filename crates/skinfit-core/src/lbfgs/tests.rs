@@ -167,7 +167,7 @@ fn check_descent(model: BoneModel) {
         history.len()
     );
     let first = history[0];
-    let end = fit::record(&anim, &s, Phase::Lbfgs, 0);
+    let end = crate::record::record(&anim, &s, Phase::Lbfgs, 0);
     assert!(
         history.len() > 2,
         "{model:?}: only {} records",
