@@ -124,6 +124,39 @@ impl Animation {
     pub fn rest_diagonal(&self) -> f64 {
         bounding_diagonal(self.rest.iter().copied())
     }
+
+    /// Every (N/`vertices`)-th vertex and every (P/`frames`)-th frame (strides at least 1, so
+    /// at least about that many of each, or all), as one clip without triangles; with the
+    /// indices taken.
+    pub fn sample(&self, vertices: usize, frames: usize) -> Sample {
+        let (n, pc) = (self.num_vertices(), self.num_frames());
+        let kept: Vec<usize> = (0..n).step_by((n / vertices.max(1)).max(1)).collect();
+        let times: Vec<usize> = (0..pc).step_by((pc / frames.max(1)).max(1)).collect();
+        let anim = Animation {
+            rest: kept.iter().map(|&i| self.rest[i]).collect(),
+            frames: times
+                .iter()
+                .flat_map(|&p| kept.iter().map(move |&i| self.frame(p)[i]))
+                .collect(),
+            clips: Animation::single_clip("sample", times.len(), 1.0),
+            triangles: Vec::new(),
+        };
+        Sample {
+            anim,
+            vertices: kept,
+            frames: times,
+        }
+    }
+}
+
+/// A strided sample of an animation ([`Animation::sample`]).
+#[derive(Debug, Clone)]
+pub struct Sample {
+    pub anim: Animation,
+    /// The vertex each sample vertex is, in order.
+    pub vertices: Vec<usize>,
+    /// The frame each sample frame is, in order.
+    pub frames: Vec<usize>,
 }
 
 /// Length of the diagonal of the axis-aligned bounding box of `points` (0 for none).

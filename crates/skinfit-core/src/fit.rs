@@ -60,7 +60,12 @@ pub fn fit_with(
         observe(&r);
         history.push(r);
     })?;
-    let mut rest = fit_shared(anim, opts, start, shared, observe)?;
+    // the pruning start's trades take the place of the final descent's relocation
+    let last = FitOptions {
+        relocations: 0,
+        ..opts.clone()
+    };
+    let mut rest = fit_shared(anim, &last, start, shared, observe)?;
     history.append(&mut rest.history);
     rest.history = history;
     rest.stops.insert(0, (Phase::Prune, stop));

@@ -1,5 +1,5 @@
-//! The pruning start (the default's first stage): cluster more bones than asked for, then
-//! remove the one that costs least, one at a time, until B are left.
+//! The pruning start (the default's first stage): cluster more bones than asked for, remove
+//! the ones that cost least until B are left, then trade bones while a trade pays.
 //!
 //! Clustering B rigid parts is a guess at where the bones go, and the alternation that
 //! follows only moves a bone as far as its own basin allows: a part left without a bone of
@@ -10,27 +10,49 @@
 //! ```text
 //! repeat while B′ > B:
 //!     converge the reduced alternation on B′ bones (no relocation, no swap stage)
-//!     b* = argmin_b cost(b)        (cost: weights::removal_costs, every bone fixed)
-//!     remove b*; solve the weights of the vertices it influenced on the other bones
+//!     remove the ⌈(B′ − B)/2⌉ bones of least cost(b)   (weights::removal_costs, bones fixed)
+//!     solve the weights again on the bones left
 //! ```
 //!
 //! cost(b) is the rise of the squared error when every vertex on b is solved again without
-//! it; a bone whose motion its neighbours' blend reproduces costs nearly nothing, a bone of
-//! its own part costs its part's error. Each removal is followed by a short descent (the
-//! others are warm), so the stage costs about 2 × a plain descent on horse-gallop B20; the
-//! final descent on B bones is the reduced method's, with its relocation and swap stage
-//! (docs/methods.md, "Pruning start", measures it).
+//! it: a bone whose motion its neighbours' blend reproduces costs nearly nothing, a bone of a
+//! part of its own costs that part's error. Halving the excess each round takes
+//! ⌈log₂(B′ − B)⌉ + 1 descents instead of B′ − B + 1, at the same error on the inputs measured.
+//!
+//! Then trades: [`TRADE_BONES`] bones are added where the error is largest
+//! ([`crate::linear::seed_bone`]), the alternation converges on B + [`TRADE_BONES`], the
+//! [`TRADE_BONES`] cheapest are removed and it converges on B again; the trade is kept if the
+//! error fell by more than [`TRADE_GAIN`], and the next is tried, up to [`TRADES`]. A trade is
+//! a relocation of several bones at once that lets the others settle before it is judged.
+//!
+//! All of this runs on a strided sample of the animation ([`SAMPLE_VERTICES`],
+//! [`SAMPLE_FRAMES`]: where bones go is decided on far fewer points than the fit needs), with
+//! its own basis; the result is carried over to the whole animation (each vertex takes the
+//! weights of the sample vertex nearest it at rest, each frame's bones are solved for those
+//! weights starting from the nearest sampled frame's, then the weights once more) for the
+//! final descent, the reduced method's (docs/methods.md, "Pruning start", measures it).
 
-use crate::animation::Animation;
+use crate::animation::{Animation, Sample};
 use crate::basis::Basis;
 use crate::error::Result;
 use crate::options::{FitOptions, Init, Method};
 use crate::record::{IterationRecord, Phase, Stop};
 use crate::skinning::{Skinning, Weights};
 use crate::{init, reduced, weights};
+use rayon::prelude::*;
 
 /// The most `prune` may be: the start clusters at most (1 + this)·B bones.
 pub const MAX_SHARE: f64 = 4.0;
+/// The stage runs on a sample of at least about this many vertices …
+pub const SAMPLE_VERTICES: usize = 2048;
+/// … and this many frames (all of them when there are fewer).
+pub const SAMPLE_FRAMES: usize = 40;
+/// Bones one trade adds and removes.
+pub const TRADE_BONES: usize = 2;
+/// Most trades tried.
+pub const TRADES: usize = 3;
+/// A trade is kept if it lowers the squared error by more than this share.
+pub const TRADE_GAIN: f64 = 1e-3;
 
 /// The bones the start clusters for `opts` on `anim` (at most one a vertex), when the pruning
 /// start applies: the reduced method from clustering, `prune` > 0, and more than B to start
@@ -46,9 +68,10 @@ pub fn start_bones(anim: &Animation, opts: &FitOptions) -> Option<usize> {
     (applies && start > b).then_some(start)
 }
 
-/// The stage: clusters `start` bones, then descends and removes bones until `opts.bones` are
-/// left (see the module). Records its iterations as [`Phase::Prune`], numbered on across the
-/// descents. Returns the model on B bones, its weights solved, ready for the final descent.
+/// The stage: clusters `start` bones, prunes to `opts.bones` and trades (see the module), on
+/// a sample of `anim`, then carries the model over to `anim` (`basis` its basis). Records its
+/// iterations as [`Phase::Prune`], numbered on across its descents. Returns the model on B
+/// bones, ready for the final descent.
 pub fn solve(
     anim: &Animation,
     basis: &Basis,
@@ -56,35 +79,184 @@ pub fn solve(
     opts: &FitOptions,
     record: &mut dyn FnMut(IterationRecord),
 ) -> Result<(Skinning, Stop)> {
-    let k = opts.max_influences;
-    let descent = FitOptions {
+    let mut count = 0;
+    let mut relabel = |r: IterationRecord| {
+        // each descent's records go on from the last one's
+        if r.iteration > 0 || count == 0 {
+            record(IterationRecord {
+                phase: Phase::Prune,
+                iteration: count,
+                ..r
+            });
+            count += 1;
+        }
+    };
+    let sample = anim.sample(SAMPLE_VERTICES, SAMPLE_FRAMES);
+    let whole = sample.vertices.len() == anim.num_vertices()
+        && sample.frames.len() == anim.num_frames();
+    if whole {
+        let s = on(anim, basis, start, opts, &mut relabel)?;
+        return Ok((s, Stop::Converged));
+    }
+    let sample_basis = Basis::new(&sample.anim, opts.basis_tolerance, opts.seed);
+    let b = start.min(sample.anim.num_vertices());
+    let s = on(&sample.anim, &sample_basis, b, opts, &mut relabel)?;
+    let s = carry_over(anim, basis, &sample, &s, opts)?;
+    Ok((s, Stop::Converged))
+}
+
+/// Cluster, prune and trade on `anim` (see the module).
+fn on(
+    anim: &Animation,
+    basis: &Basis,
+    start: usize,
+    opts: &FitOptions,
+    record: &mut dyn FnMut(IterationRecord),
+) -> Result<Skinning> {
+    let descent = descent_options(opts);
+    let s = init::cluster(anim, start, opts.max_influences, opts.seed);
+    let s = prune_to(anim, basis, s, opts, record)?;
+    let mut best = reduced::solve(anim, basis, s, &descent, record)?.skinning;
+    let mut error = reduced::bone_update(anim, basis, &mut best.clone(), opts.bone_model, 0)?;
+    for _ in 0..TRADES {
+        let grown = grow(anim, basis, &best, TRADE_BONES, opts)?;
+        let traded = prune_to(anim, basis, grown, opts, record)?;
+        let mut traded = reduced::solve(anim, basis, traded, &descent, record)?.skinning;
+        let e = reduced::bone_update(anim, basis, &mut traded.clone(), opts.bone_model, 0)?;
+        if e >= error * (1.0 - TRADE_GAIN) {
+            break;
+        }
+        std::mem::swap(&mut best, &mut traded);
+        error = e;
+    }
+    Ok(best)
+}
+
+/// The options of the stage's descents: the reduced method without relocation or swap stage.
+fn descent_options(opts: &FitOptions) -> FitOptions {
+    FitOptions {
         relocations: 0,
         swap_stage: false,
         ..opts.clone()
-    };
-    let mut s = init::cluster(anim, start, k, opts.seed);
-    let mut count = 0;
+    }
+}
+
+/// Descends and removes bones from `s`, half the excess a round, until `opts.bones` are left
+/// (see the module); the weights are solved for the bones left, the bones are not.
+fn prune_to(
+    anim: &Animation,
+    basis: &Basis,
+    mut s: Skinning,
+    opts: &FitOptions,
+    record: &mut dyn FnMut(IterationRecord),
+) -> Result<Skinning> {
+    let k = opts.max_influences;
+    let descent = descent_options(opts);
     while s.num_bones > opts.bones {
-        let mut relabel = |r: IterationRecord| {
-            // each descent's records go on from the last one's
-            if r.iteration > 0 || count == 0 {
-                record(IterationRecord {
-                    phase: Phase::Prune,
-                    iteration: count,
-                    ..r
-                });
-                count += 1;
-            }
-        };
-        s = reduced::solve(anim, basis, s, &descent, &mut relabel)?.skinning;
+        s = reduced::solve(anim, basis, s, &descent, record)?.skinning;
         let cost = weights::removal_costs(anim, basis, &s, k);
-        let cheapest = (0..s.num_bones)
-            .min_by(|&a, &b| cost[a].total_cmp(&cost[b]).then(a.cmp(&b)))
-            .unwrap_or(0);
-        s = without_bone(&s, cheapest);
+        let mut order: Vec<usize> = (0..s.num_bones).collect();
+        order.sort_by(|&a, &b| cost[a].total_cmp(&cost[b]).then(a.cmp(&b)));
+        let mut gone = order[..(s.num_bones - opts.bones).div_ceil(2)].to_vec();
+        // from the highest index down, so that each removal leaves the others' numbers valid
+        gone.sort_unstable_by(|a, b| b.cmp(a));
+        for b in gone {
+            s = without_bone(&s, b);
+        }
         weights::update_reduced(anim, basis, &mut s, k, None, false);
     }
-    Ok((s, Stop::Converged))
+    Ok(s)
+}
+
+/// `s` with `add` more bones, seeded at the vertices of largest error
+/// ([`crate::linear::seed_bone`]; each seed's vertices then count as fitted, so the next bone
+/// goes elsewhere), then the bones and weights solved once.
+fn grow(
+    anim: &Animation,
+    basis: &Basis,
+    s: &Skinning,
+    add: usize,
+    opts: &FitOptions,
+) -> Result<Skinning> {
+    let nb = s.num_bones;
+    // the new bones start as copies of bone 0, to be fitted to their seeds
+    let transforms = s
+        .transforms
+        .chunks_exact(nb)
+        .flat_map(|frame| frame.iter().chain(std::iter::repeat_n(&frame[0], add)))
+        .copied()
+        .collect();
+    let mut s = Skinning {
+        num_bones: nb + add,
+        transforms,
+        weights: s.weights.clone(),
+    };
+    let mut err = crate::record::vertex_squared_errors(anim, &s);
+    for b in nb..nb + add {
+        crate::linear::seed_bone(anim, &mut s, b, &err);
+        for (i, e) in err.iter_mut().enumerate() {
+            if s.weights.vertex(i).any(|(c, w)| c == b && w > 0.0) {
+                *e = 0.0;
+            }
+        }
+    }
+    reduced::bone_update(anim, basis, &mut s, opts.bone_model, 4 * reduced::SWEEPS)?;
+    weights::update_reduced(anim, basis, &mut s, opts.max_influences, None, false);
+    Ok(s)
+}
+
+/// The model `s` fitted on `sample` carried over to the whole of `anim` (`basis` its basis):
+/// each vertex takes the weights of the sample vertex nearest it at rest, each frame starts
+/// from the bones of the nearest sampled frame, then the bones are solved for those weights
+/// and the weights for those bones.
+fn carry_over(
+    anim: &Animation,
+    basis: &Basis,
+    sample: &Sample,
+    s: &Skinning,
+    opts: &FitOptions,
+) -> Result<Skinning> {
+    let rest = &sample.anim.rest;
+    let nearest: Vec<usize> = anim
+        .rest
+        .par_iter()
+        .with_min_len(crate::CHUNK)
+        .map(|v| {
+            (0..rest.len())
+                .min_by(|&a, &b| {
+                    let (da, db) = ((rest[a] - v).norm_squared(), (rest[b] - v).norm_squared());
+                    da.total_cmp(&db).then(a.cmp(&b))
+                })
+                .unwrap_or(0)
+        })
+        .collect();
+    let mut w = Weights::zeros(anim.num_vertices(), s.weights.max_influences);
+    let mut pairs = Vec::new();
+    for (i, &j) in nearest.iter().enumerate() {
+        pairs.clear();
+        pairs.extend(s.weights.vertex(j).filter(|x| x.1 > 0.0));
+        w.set_vertex(i, &pairs);
+    }
+    // sample frame q is frame `sample.frames[q]`: each frame takes the nearest one's bones
+    let frames = &sample.frames;
+    let transforms = (0..anim.num_frames())
+        .flat_map(|p| {
+            let q = frames.partition_point(|&f| f <= p).max(1) - 1;
+            let q = match frames.get(q + 1) {
+                Some(&next) if next - p < p - frames[q] => q + 1,
+                _ => q,
+            };
+            s.frame_transforms(q).iter().copied()
+        })
+        .collect();
+    let mut full = Skinning {
+        num_bones: s.num_bones,
+        transforms,
+        weights: w,
+    };
+    reduced::bone_update(anim, basis, &mut full, opts.bone_model, 4 * reduced::SWEEPS)?;
+    weights::update_reduced(anim, basis, &mut full, opts.max_influences, None, false);
+    Ok(full)
 }
 
 /// `s` without bone `b`: its transforms dropped, the bones after it renumbered, and each
@@ -147,6 +319,66 @@ mod tests {
             assert!((sum - 1.0).abs() < 1e-12);
             assert!(s.weights.vertex(i).all(|(c, x)| c < 4 || x == 0.0));
         }
+    }
+
+    /// E_RMS_r-style error (1000·rms/diag) of the default fit with and without the pruning start.
+    fn with_and_without(anim: &Animation, bones: usize, k: usize, seed: u64) -> (f64, f64) {
+        let opts = FitOptions {
+            bones,
+            max_influences: k,
+            seed,
+            ..FitOptions::default()
+        };
+        let err = |o: &FitOptions| {
+            let r = crate::fit(anim, o, None, &|_| {}).unwrap();
+            crate::metrics::measure_fit(anim, &r.skinning).metrics.erms_diag
+        };
+        let pruned = err(&opts);
+        let plain = err(&FitOptions { prune: 0.0, ..opts });
+        (pruned, plain)
+    }
+
+    #[test]
+    fn the_pruning_start_beats_the_plain_start_on_generated_rigs() {
+        // exact LBS, 100 frames (the stage runs on every other one and carries over), and 700
+        // vertices (all of them): the pruned fit is below the plain one on each and well below
+        // on most
+        let mut well_below = 0;
+        for seed in [21, 22, 23, 24] {
+            let (anim, _) = synthetic(seed, 700, 12, 100, 3, false);
+            let (pruned, plain) = with_and_without(&anim, 12, 3, 0);
+            println!("seed {seed}: pruned {pruned}, plain {plain}");
+            assert!(pruned <= plain * 1.001, "seed {seed}: pruned {pruned}, plain {plain}");
+            well_below += (pruned < 0.8 * plain) as usize;
+        }
+        assert!(well_below >= 2, "{well_below} of 4 well below");
+    }
+
+    #[test]
+    fn carrying_over_from_every_other_frame_keeps_an_exact_model_exact() {
+        // the true model fitted on the sample is carried over to all frames: the bones solved
+        // for its weights are the true ones again
+        let (anim, truth) = synthetic(9, 400, 5, 100, 2, false);
+        let sample = anim.sample(SAMPLE_VERTICES, SAMPLE_FRAMES);
+        assert_eq!(sample.frames.len(), 50);
+        let on_sample = Skinning {
+            num_bones: 5,
+            transforms: sample
+                .frames
+                .iter()
+                .flat_map(|&p| truth.frame_transforms(p).iter().copied())
+                .collect(),
+            weights: truth.weights.clone(),
+        };
+        let basis = Basis::new(&anim, 1e-9, 0);
+        let opts = FitOptions {
+            bones: 5,
+            max_influences: 2,
+            ..FitOptions::default()
+        };
+        let full = carry_over(&anim, &basis, &sample, &on_sample, &opts).unwrap();
+        let e = crate::metrics::measure_fit(&anim, &full).metrics.erms_diag;
+        assert!(e < 1e-4, "erms_diag {e}");
     }
 
     #[test]

@@ -312,7 +312,7 @@ impl Frame {
 /// The bone update of the reduced method: rigid bones from moments ([`update_rigid`], `sweeps`
 /// sweeps; 0 only measures), affine bones by the exact solve over the frames. Returns the
 /// squared error estimate of the result.
-fn bone_update(
+pub(crate) fn bone_update(
     anim: &Animation,
     basis: &Basis,
     s: &mut Skinning,

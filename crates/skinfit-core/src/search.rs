@@ -318,22 +318,11 @@ pub fn search(
 }
 
 /// The animation the quick fits run on: every (N/[`SAMPLE_VERTICES`])-th vertex and every
-/// (P/[`SAMPLE_FRAMES`])-th frame (strides at least 1). A uniform sample of the vertices has
+/// (P/[`SAMPLE_FRAMES`])-th frame ([`Animation::sample`]). A uniform sample of the vertices has
 /// about the error of the whole at a fraction of the cost, and so has one of the frames when
 /// they are many (neighbouring frames are nearly alike); the quick fits only locate B.
 fn sample(anim: &Animation) -> Animation {
-    let (n, pc) = (anim.num_vertices(), anim.num_frames());
-    let vertices: Vec<usize> = (0..n).step_by((n / SAMPLE_VERTICES).max(1)).collect();
-    let frames: Vec<usize> = (0..pc).step_by((pc / SAMPLE_FRAMES).max(1)).collect();
-    Animation {
-        rest: vertices.iter().map(|&i| anim.rest[i]).collect(),
-        frames: frames
-            .iter()
-            .flat_map(|&p| vertices.iter().map(move |&i| anim.frame(p)[i]))
-            .collect(),
-        clips: Animation::single_clip("sample", frames.len(), 1.0),
-        triangles: Vec::new(),
-    }
+    anim.sample(SAMPLE_VERTICES, SAMPLE_FRAMES).anim
 }
 
 struct Search<'a> {
