@@ -15,15 +15,20 @@ use std::path::PathBuf;
 const EXAMPLES: &str = "\
 Examples:
   skinfit compress horse.glb horse-skinned.glb --bones 20
-  skinfit compress gallop.pc2 gallop.glb --mesh gallop.obj --bones 20 --report gallop.json
-  skinfit compress a.glb b.glb --out-dir skinned/
   skinfit compress horse.glb horse-skinned.glb --max-error 0.1%
   skinfit compress horse.glb horse-skinned.glb --max-distance 2mm --max-bones 64
+  skinfit compress horse.glb horse-rig.glb --bones 20 --skeleton
+  skinfit compress CesiumMan.glb cesium-refit.glb --init given-bones
+  skinfit compress gallop.pc2 gallop.glb --mesh gallop.obj --bones 20 --report gallop.json
+  skinfit compress cloth.pc2 cloth.glb --mesh cloth.obj --bones 30 --smooth 0.01
+  skinfit compress assets/*.glb --out-dir skinned/ -q --report batch.json
   skinfit bake CesiumMan.glb cesium.pc2
   skinfit inspect Fox.glb
 
 Exit codes: 0 success, 2 bad input or usage, 1 internal error, 3 an error target was not met
-within --max-bones (the best file found is written).";
+within --max-bones (the best file found is written).
+
+More: docs/options.md (this reference), docs/error-targets.md, docs/methods.md.";
 
 /// Turn mesh animations into linear blend skinning (bones + weights) and write skinned glTF.
 #[derive(Debug, Parser)]
@@ -48,19 +53,20 @@ pub enum Command {
 #[derive(Debug, Args, Clone, Default)]
 pub struct ReadArgs {
     /// Fit only the glTF animation of this name (default: all clips together).
-    #[arg(long, value_name = "NAME")]
+    #[arg(long, value_name = "NAME", help_heading = INPUT)]
     pub clip: Option<String>,
-    /// Sample at k/F seconds instead of at the clip's keyframe times.
-    #[arg(long, allow_negative_numbers = true, value_name = "F", value_parser = real(ReadOptions::FPS_RANGE))]
+    /// Sample at k/F seconds instead of at the clip's keyframe times [range: x > 0].
+    #[arg(long, allow_negative_numbers = true, value_name = "F", value_parser = real(ReadOptions::FPS_RANGE), help_heading = INPUT)]
     pub fps: Option<f64>,
     /// Put all animated meshes on one skeleton (default: one skeleton each).
-    #[arg(long)]
+    #[arg(long, help_heading = INPUT)]
     pub merge: bool,
     /// Rest mesh (.obj) with the faces, UVs and normals of a .pc2 point cache.
-    #[arg(long, value_name = "REST.obj")]
+    #[arg(long, value_name = "REST.obj", help_heading = INPUT)]
     pub mesh: Option<PathBuf>,
-    /// Refuse jobs estimated to need more memory than this many MiB (default: half of RAM).
-    #[arg(long, value_name = "MIB")]
+    /// Refuse jobs estimated to need more memory than this many MiB (default: half of RAM)
+    /// [range: n ≥ 1].
+    #[arg(long, value_name = "MIB", value_parser = count_u64(MAX_MEMORY_RANGE), help_heading = INPUT)]
     pub max_memory: Option<u64>,
 }
 
@@ -111,97 +117,105 @@ pub struct CompressArgs {
     #[arg(required = true, value_name = "FILES")]
     pub files: Vec<PathBuf>,
     /// Write each input's result here as NAME.glb (then every FILE is an input).
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", help_heading = OUTPUT)]
     pub out_dir: Option<PathBuf>,
-    /// B, the number of bones [default: 16, or searched with --max-error/--max-distance].
-    #[arg(short = 'b', long, value_parser = count(FitOptions::BONES_RANGE), conflicts_with_all = ["max_error", "max_distance"])]
+    /// B, the number of bones [default: 16, or searched with --max-error/--max-distance]
+    /// [range: n ≥ 1, at most one a vertex].
+    #[arg(short = 'b', long, value_parser = count(FitOptions::BONES_RANGE), conflicts_with_all = ["max_error", "max_distance"], help_heading = BONES)]
     pub bones: Option<usize>,
     /// Fit the fewest bones whose written file has at most this coordinate RMS error (the
     /// report's `rms`): 0.5mm, 2cm, 0.001m, a plain number (model units; glTF: metres), or
-    /// 0.1% / 1‰ of the rest pose's bounding-box diagonal.
-    #[arg(long, value_name = "ERROR", allow_hyphen_values = true, value_parser = crate::units::parse_bound)]
+    /// 0.1% / 1‰ of the rest pose's bounding-box diagonal [range: x > 0].
+    #[arg(long, value_name = "ERROR", allow_hyphen_values = true, value_parser = crate::units::parse_bound, help_heading = BONES)]
     pub max_error: Option<ErrorBound>,
     /// Fit the fewest bones whose written file moves no vertex in any frame farther than this
-    /// from the input (units as --max-error); with --max-error, both must hold.
-    #[arg(long, value_name = "DISTANCE", allow_hyphen_values = true, value_parser = crate::units::parse_bound)]
+    /// from the input (units as --max-error); with --max-error, both must hold [range: x > 0].
+    #[arg(long, value_name = "DISTANCE", allow_hyphen_values = true, value_parser = crate::units::parse_bound, help_heading = BONES)]
     pub max_distance: Option<ErrorBound>,
-    /// The most bones a search may give one skeleton.
-    #[arg(long, default_value_t = DEFAULT_MAX_BONES, value_parser = count(FitOptions::BONES_RANGE))]
+    /// The most bones a search may give one skeleton [range: n ≥ 1].
+    #[arg(long, default_value_t = DEFAULT_MAX_BONES, value_parser = count(FitOptions::BONES_RANGE), help_heading = BONES)]
     pub max_bones: usize,
-    /// K, the most bones per vertex (1..=8; three.js and most engines read only 4)
-    /// [default: 4, or B when B < 4].
-    #[arg(short = 'k', long, value_parser = count(FitOptions::MAX_INFLUENCES_RANGE))]
+    /// K, the most bones per vertex (three.js and most engines read only 4)
+    /// [default: 4, or B when B < 4] [range: 1 ≤ n ≤ 8, at most B].
+    #[arg(short = 'k', long, value_parser = count(FitOptions::MAX_INFLUENCES_RANGE), help_heading = BONES)]
     pub max_influences: Option<usize>,
-    /// Initialisation.
-    #[arg(long, value_enum, default_value_t = InitArg::Auto)]
+    /// Initialisation: auto clusters the vertex trajectories into B rigid parts; random-weights
+    /// starts from random K-sparse weights; given-bones / given-weights start from a skinned
+    /// input's own joints / weights (B is then the input's).
+    #[arg(long, value_enum, default_value_t = InitArg::Auto, help_heading = SOLVER)]
     pub init: InitArg,
     /// Rigid bones (exact in glTF) or affine 3×4 bones (written as the closest TRS).
-    #[arg(long, value_enum, default_value_t = BoneModelArg::Rigid)]
+    #[arg(long, value_enum, default_value_t = BoneModelArg::Rigid, help_heading = SOLVER)]
     pub bone_model: BoneModelArg,
     /// Solver: reduced (alternating least squares in a reduced trajectory basis), linear
     /// (alternating least squares), lbfgs, or both (linear, then L-BFGS).
-    #[arg(long, value_enum, default_value_t = MethodArg::Reduced)]
+    #[arg(long, value_enum, default_value_t = MethodArg::Reduced, help_heading = SOLVER)]
     pub method: MethodArg,
-    /// Most iterations of the linear method.
-    #[arg(long, default_value_t = FitOptions::default().iterations)]
+    /// Most iterations of the linear method (0: the initialisation alone) [range: n ≥ 0].
+    #[arg(long, default_value_t = FitOptions::default().iterations, value_parser = count(FitOptions::ITERATIONS_RANGE), help_heading = LINEAR)]
     pub iterations: usize,
-    /// Stop the linear method when the error's relative decrease stays below this.
-    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().tolerance, value_parser = real(FitOptions::TOLERANCE_RANGE))]
+    /// Stop the linear method when the error's relative decrease stays below this
+    /// [range: 0 < x < 1].
+    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().tolerance, value_parser = real(FitOptions::TOLERANCE_RANGE), help_heading = LINEAR)]
     pub tolerance: f64,
-    /// Iterations in a row below --tolerance before stopping.
-    #[arg(long, default_value_t = FitOptions::default().patience)]
+    /// Iterations in a row below --tolerance before stopping [range: n ≥ 1].
+    #[arg(long, default_value_t = FitOptions::default().patience, value_parser = count(FitOptions::PATIENCE_RANGE), help_heading = LINEAR)]
     pub patience: usize,
     /// Stop the reduced method when the error's relative decrease per iteration (mean over 5)
-    /// is below this.
-    #[arg(long, default_value_t = FitOptions::default().reduced_tolerance, value_parser = real(FitOptions::REDUCED_TOLERANCE_RANGE))]
+    /// is below this [range: 0 < x < 1].
+    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().reduced_tolerance, value_parser = real(FitOptions::REDUCED_TOLERANCE_RANGE), help_heading = REDUCED)]
     pub reduced_tolerance: f64,
-    /// The reduced method's basis leaves out at most this share of the motion.
-    #[arg(long, default_value_t = FitOptions::default().basis_tolerance, value_parser = real(FitOptions::BASIS_TOLERANCE_RANGE))]
+    /// The reduced method's basis leaves out at most this share of the motion
+    /// [range: 0 < x < 1].
+    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().basis_tolerance, value_parser = real(FitOptions::BASIS_TOLERANCE_RANGE), help_heading = REDUCED)]
     pub basis_tolerance: f64,
     /// Bone relocations the reduced method tries once converged: each moves the most redundant
-    /// bone to where the error is largest, converges again and keeps the better (0 = none).
-    #[arg(long, default_value_t = FitOptions::default().relocations, value_parser = count(FitOptions::RELOCATIONS_RANGE))]
+    /// bone to where the error is largest, converges again and keeps the better (0 = none)
+    /// [range: 0 ≤ n ≤ 16].
+    #[arg(long, default_value_t = FitOptions::default().relocations, value_parser = count(FitOptions::RELOCATIONS_RANGE), help_heading = REDUCED)]
     pub relocations: usize,
-    /// L-BFGS stops when (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ FTOL.
-    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().ftol, value_parser = real(LbfgsOptions::FTOL_RANGE))]
+    /// L-BFGS stops when (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ FTOL [range: 0 < x < 1].
+    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().ftol, value_parser = real(LbfgsOptions::FTOL_RANGE), help_heading = LBFGS)]
     pub ftol: f64,
-    /// λ of the L-BFGS affinity penalty λ Σᵢ (Σ_b w_ib − 1)².
-    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().lambda, value_parser = real(LbfgsOptions::LAMBDA_RANGE))]
+    /// λ of the L-BFGS affinity penalty λ Σᵢ (Σ_b w_ib − 1)² [range: x ≥ 0].
+    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().lambda, value_parser = real(LbfgsOptions::LAMBDA_RANGE), help_heading = LBFGS)]
     pub lambda: f64,
     /// Most L-BFGS iterations (of the method, and of --skeleton's L-BFGS stage on the rig; 0
-    /// skips that stage).
-    #[arg(long, default_value_t = LbfgsOptions::default().max_iterations)]
+    /// skips that stage) [range: n ≥ 0].
+    #[arg(long, default_value_t = LbfgsOptions::default().max_iterations, value_parser = count_u64(LbfgsOptions::MAX_ITERATIONS_RANGE), help_heading = LBFGS)]
     pub lbfgs_iterations: u64,
-    /// Weight smoothness over mesh neighbours (0 = off).
-    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().smooth, value_parser = real(FitOptions::SMOOTH_RANGE))]
+    /// Weight smoothness over mesh neighbours (0 = off; the linear method runs, since the
+    /// others have no smoothness term) [range: x ≥ 0].
+    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().smooth, value_parser = real(FitOptions::SMOOTH_RANGE), help_heading = SOLVER)]
     pub smooth: f64,
-    /// Seed of every random choice.
-    #[arg(long, default_value_t = FitOptions::default().seed)]
+    /// Seed of every random choice: the same input and seed give the same file for any
+    /// number of threads [range: n ≥ 0].
+    #[arg(long, default_value_t = FitOptions::default().seed, value_parser = count_u64(FitOptions::SEED_RANGE), help_heading = SOLVER)]
     pub seed: u64,
     /// Find a joint hierarchy over the bones and re-fit under it: the file gets a rig (joints
     /// in a tree, fixed bone lengths, rotation tracks below the root). Rigid bones only.
-    #[arg(long)]
+    #[arg(long, help_heading = BONES)]
     pub skeleton: bool,
-    /// Most iterations of the --skeleton re-fit.
-    #[arg(long, default_value_t = RefitOptions::default().iterations)]
+    /// Most iterations of the --skeleton re-fit [range: n ≥ 0].
+    #[arg(long, default_value_t = RefitOptions::default().iterations, value_parser = count(SKELETON_ITERATIONS_RANGE), help_heading = BONES)]
     pub skeleton_iterations: usize,
-    /// Worker threads (default: all cores).
-    #[arg(short = 'j', long, value_parser = count(THREADS_RANGE))]
+    /// Worker threads (default: all cores) [range: n ≥ 1].
+    #[arg(short = 'j', long, value_parser = count(THREADS_RANGE), help_heading = SOLVER)]
     pub threads: Option<usize>,
-    /// Write the report as JSON.
-    #[arg(long, value_name = "FILE.json")]
+    /// Write the report as JSON (also, as an error record, when the run fails).
+    #[arg(long, value_name = "FILE.json", help_heading = OUTPUT)]
     pub report: Option<PathBuf>,
     /// Write a self-contained HTML page with the summary and plots of the error.
-    #[arg(long, value_name = "FILE.html")]
+    #[arg(long, value_name = "FILE.html", help_heading = OUTPUT)]
     pub report_html: Option<PathBuf>,
     /// Overwrite an existing output.
-    #[arg(short = 'f', long)]
+    #[arg(short = 'f', long, help_heading = OUTPUT)]
     pub force: bool,
     /// No progress and no summary.
-    #[arg(short, long)]
+    #[arg(short, long, help_heading = OUTPUT)]
     pub quiet: bool,
     /// More detail (the error after every iteration).
-    #[arg(short, long)]
+    #[arg(short, long, help_heading = OUTPUT)]
     pub verbose: bool,
     #[command(flatten)]
     pub read: ReadArgs,
@@ -355,7 +369,7 @@ pub struct BakeArgs {
 pub struct InspectArgs {
     /// Input animation.
     pub input: PathBuf,
-    /// Bones to assume for the bandwidth estimate.
+    /// Bones to assume for the bandwidth estimate [range: n ≥ 1].
     #[arg(short = 'b', long, default_value_t = FitOptions::default().bones, value_parser = count(FitOptions::BONES_RANGE))]
     pub bones: usize,
     #[command(flatten)]
@@ -390,6 +404,19 @@ pub fn describe(e: &Error) -> String {
 
 /// The values of `--threads`.
 const THREADS_RANGE: CountRange = CountRange { min: 1, max: None };
+/// The values of `--max-memory`.
+const MAX_MEMORY_RANGE: CountRange = CountRange { min: 1, max: None };
+/// The values of `--skeleton-iterations`.
+const SKELETON_ITERATIONS_RANGE: CountRange = CountRange { min: 0, max: None };
+
+// The headings of `skinfit compress --help`.
+const BONES: &str = "Bones and error targets";
+const SOLVER: &str = "Solver";
+const REDUCED: &str = "The reduced method (--method reduced, the default)";
+const LINEAR: &str = "The linear method (--method linear, both)";
+const LBFGS: &str = "L-BFGS (--method lbfgs, both; --skeleton)";
+const INPUT: &str = "Input";
+const OUTPUT: &str = "Output";
 
 /// A value parser of whole numbers in `range` (the ranges are the library's, so that a rule
 /// is written once).
@@ -399,6 +426,19 @@ fn count(
     move |s| {
         let n = s.parse::<usize>().map_err(|e| e.to_string())?;
         range.check(n).map(|()| n)
+    }
+}
+
+/// A value parser of 64-bit whole numbers in `range`.
+fn count_u64(
+    range: CountRange,
+) -> impl Fn(&str) -> std::result::Result<u64, String> + Clone + Send + Sync {
+    move |s| {
+        let n = s.parse::<u64>().map_err(|e| e.to_string())?;
+        // a count past usize (only on 32-bit targets) is past any bound here
+        range
+            .check(usize::try_from(n).unwrap_or(usize::MAX))
+            .map(|()| n)
     }
 }
 
@@ -426,6 +466,146 @@ mod tests {
         };
         assert_eq!(args.fit_options(), FitOptions::default());
         assert_eq!(FitOptions::default().method, Method::Reduced);
+    }
+
+    /// Every option that takes a number states its range in `--help`, and the range it states
+    /// is the one its parser checks (the library's, where the library has the option).
+    #[test]
+    fn every_numeric_option_states_the_range_it_checks() {
+        use clap::CommandFactory;
+        let ranges: &[(&str, String)] = &[
+            (
+                "bones",
+                format!("{}, at most one a vertex", FitOptions::BONES_RANGE),
+            ),
+            ("max-error", ReadOptions::FPS_RANGE.to_string()),
+            ("max-distance", ReadOptions::FPS_RANGE.to_string()),
+            ("max-bones", FitOptions::BONES_RANGE.to_string()),
+            (
+                "max-influences",
+                format!("{}, at most B", FitOptions::MAX_INFLUENCES_RANGE),
+            ),
+            ("iterations", FitOptions::ITERATIONS_RANGE.to_string()),
+            ("tolerance", FitOptions::TOLERANCE_RANGE.to_string()),
+            ("patience", FitOptions::PATIENCE_RANGE.to_string()),
+            (
+                "reduced-tolerance",
+                FitOptions::REDUCED_TOLERANCE_RANGE.to_string(),
+            ),
+            (
+                "basis-tolerance",
+                FitOptions::BASIS_TOLERANCE_RANGE.to_string(),
+            ),
+            ("relocations", FitOptions::RELOCATIONS_RANGE.to_string()),
+            ("ftol", LbfgsOptions::FTOL_RANGE.to_string()),
+            ("lambda", LbfgsOptions::LAMBDA_RANGE.to_string()),
+            (
+                "lbfgs-iterations",
+                LbfgsOptions::MAX_ITERATIONS_RANGE.to_string(),
+            ),
+            ("smooth", FitOptions::SMOOTH_RANGE.to_string()),
+            ("seed", FitOptions::SEED_RANGE.to_string()),
+            ("skeleton-iterations", SKELETON_ITERATIONS_RANGE.to_string()),
+            ("threads", THREADS_RANGE.to_string()),
+            ("fps", ReadOptions::FPS_RANGE.to_string()),
+            ("max-memory", MAX_MEMORY_RANGE.to_string()),
+        ];
+        // the options that take a value which is not a number
+        let not_numbers = [
+            "out-dir",
+            "init",
+            "bone-model",
+            "method",
+            "report",
+            "report-html",
+            "clip",
+            "mesh",
+        ];
+        let mut cli = Cli::command();
+        cli.build();
+        let mut seen = 0;
+        for sub in cli.get_subcommands() {
+            for arg in sub.get_arguments() {
+                let (Some(long), true) = (arg.get_long(), arg.get_action().takes_values()) else {
+                    continue;
+                };
+                if not_numbers.contains(&long) || long == "help" {
+                    continue;
+                }
+                let help = arg.get_help().map(|h| h.to_string()).unwrap_or_default();
+                let help = help.split_whitespace().collect::<Vec<_>>().join(" ");
+                let stated = match (sub.get_name(), long) {
+                    ("inspect", "bones") => FitOptions::BONES_RANGE.to_string(),
+                    (_, long) => match ranges.iter().find(|(l, _)| *l == long) {
+                        Some((_, r)) => r.clone(),
+                        None => panic!(
+                            "--{long} of {} takes a value: state its range",
+                            sub.get_name()
+                        ),
+                    },
+                };
+                assert!(
+                    help.contains(&format!("[range: {stated}]")),
+                    "{} --{long}: {help}",
+                    sub.get_name()
+                );
+                seen += 1;
+            }
+        }
+        assert!(seen >= ranges.len(), "{seen} numeric options");
+        // the stated range is the checked one: just outside it is refused by the parser
+        for (args, flag) in [
+            (&["--basis-tolerance", "2"][..], "--basis-tolerance"),
+            (&["--basis-tolerance", "0"], "--basis-tolerance"),
+            (&["--reduced-tolerance", "1"], "--reduced-tolerance"),
+            (&["--tolerance", "1"], "--tolerance"),
+            (&["--ftol", "1"], "--ftol"),
+            (&["--lambda", "-1"], "--lambda"),
+            (&["--smooth", "-0.5"], "--smooth"),
+            (&["--patience", "0"], "--patience"),
+            (&["--relocations", "17"], "--relocations"),
+            (&["--max-influences", "9"], "--max-influences"),
+            (&["--bones", "0"], "--bones"),
+            (&["--max-bones", "0"], "--max-bones"),
+            (&["--threads", "0"], "--threads"),
+            (&["--max-memory", "0"], "--max-memory"),
+            (&["--fps", "0"], "--fps"),
+            (&["--max-error", "0"], "--max-error"),
+            (&["--max-distance", "-1mm"], "--max-distance"),
+            (&["--iterations=-1"], "--iterations"),
+            (&["--seed=-1"], "--seed"),
+        ] {
+            let all = ["skinfit", "compress", "in.glb", "out.glb"]
+                .iter()
+                .chain(args);
+            let e = Cli::try_parse_from(all).unwrap_err();
+            assert_eq!(
+                e.kind(),
+                clap::error::ErrorKind::ValueValidation,
+                "{args:?}"
+            );
+            assert!(e.to_string().contains(flag), "{args:?}: {e}");
+        }
+        let share =
+            Cli::try_parse_from(["skinfit", "compress", "a", "b", "--basis-tolerance", "2"]);
+        assert!(share
+            .unwrap_err()
+            .to_string()
+            .contains("must be a number between 0 and 1 (0 < x < 1)"));
+        // and just inside it is accepted
+        for args in [
+            &["--basis-tolerance", "0.5"][..],
+            &["--tolerance", "1e-12"],
+            &["--lambda", "0"],
+            &["--relocations", "16"],
+            &["--max-influences", "8"],
+            &["--iterations", "0"],
+        ] {
+            let all = ["skinfit", "compress", "in.glb", "out.glb"]
+                .iter()
+                .chain(args);
+            assert!(Cli::try_parse_from(all).is_ok(), "{args:?}");
+        }
     }
 
     /// The library names the memory limit by its option, the command line by its flag.

@@ -445,19 +445,21 @@ fn fit_errors(src: &Source, world_diag: f64, fits: &[Skinning]) -> (Vec<ErrorRep
 }
 
 fn init_name(opts: &FitOptions) -> String {
-    match opts.init {
-        skinfit_core::Init::Auto => "auto",
-        skinfit_core::Init::RandomWeights => "random-weights",
-        skinfit_core::Init::GivenBones => "given-bones",
-        skinfit_core::Init::GivenWeights => "given-weights",
-    }
-    .into()
+    opts.init.name().into()
 }
 
-/// Core errors about options keep their form; others name the input.
+/// Core errors about options keep their form; others name the input (and, for a missing
+/// rig, the flag that asked for it).
 fn contextualise(file: &Path, e: skinfit_core::Error) -> Error {
     match e {
         skinfit_core::Error::InvalidOption { .. } => Error::Fit(e),
+        skinfit_core::Error::NoRig { init } => Error::input(
+            file,
+            format!(
+                "--init {} needs a skinned input; this animation has no skin",
+                init.name()
+            ),
+        ),
         other => Error::input(file, other.to_string()),
     }
 }

@@ -107,6 +107,43 @@ fn bad_options_exit_2_with_one_line() {
     }
 }
 
+/// A value outside an option's stated range is refused before anything is read, in one line
+/// that names the flag as typed and the range; a rig the input lacks is named by `--init`.
+#[test]
+fn out_of_range_values_are_refused_naming_the_flag() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = samples().join("dembones-bone.glb");
+    let out = dir.path().join("o.glb");
+    for (args, says) in [
+        (
+            vec!["--basis-tolerance", "2"],
+            "invalid value '2' for '--basis-tolerance <BASIS_TOLERANCE>': must be a number between 0 and 1 (0 < x < 1)",
+        ),
+        (vec!["--reduced-tolerance", "1"], "'--reduced-tolerance <REDUCED_TOLERANCE>': must be a number between 0 and 1"),
+        (vec!["--ftol", "1"], "'--ftol <FTOL>': must be a number between 0 and 1"),
+        (vec!["--patience", "0"], "'--patience <PATIENCE>': must be at least 1"),
+        (vec!["--relocations", "17"], "'--relocations <RELOCATIONS>': 17 is not in 0..=16"),
+        (vec!["--max-memory", "0"], "'--max-memory <MIB>': must be at least 1"),
+        (
+            vec!["--bones", "800"],
+            "invalid option --bones: 800 bones for 754 vertices: at most one bone per vertex",
+        ),
+        (
+            vec!["--init", "given-bones"],
+            "dembones-bone.glb: --init given-bones needs a skinned input; this animation has no skin",
+        ),
+    ] {
+        let mut all = vec!["compress", s(&input), s(&out)];
+        all.extend(args.iter().copied());
+        let r = skinfit(&all);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?} wrote an output");
+    }
+}
+
 #[test]
 fn existing_output_is_kept_without_force_and_input_is_never_written() {
     let dir = tempfile::tempdir().unwrap();

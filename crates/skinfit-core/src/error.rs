@@ -12,6 +12,10 @@ pub enum Error {
     /// An initialisation needs data the animation does not carry (e.g. given bones without a rig).
     #[error("{0}")]
     MissingRig(String),
+    /// `init` is [`Init::GivenBones`](crate::Init::GivenBones) or
+    /// [`Init::GivenWeights`](crate::Init::GivenWeights) but the animation has no skin.
+    #[error("init {} needs a skinned input; this animation has no skin", .init.name())]
+    NoRig { init: crate::Init },
     /// The solver met a numerical failure it could not recover from.
     #[error("solver failed: {0}")]
     Solver(String),

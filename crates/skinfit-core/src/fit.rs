@@ -230,15 +230,13 @@ pub fn estimated_bytes(vertices: usize, frames: usize, opts: &FitOptions) -> u64
 fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) -> Result<()> {
     let n = anim.num_vertices();
     let bad = |name, reason: String| Err(Error::InvalidOption { name, reason });
-    let bones =
-        match (opts.init, given) {
-            (Init::GivenBones | Init::GivenWeights, None) => return Err(Error::MissingRig(
-                "init GivenBones/GivenWeights needs a skinned input; this animation has no skin"
-                    .into(),
-            )),
-            (Init::GivenBones | Init::GivenWeights, Some(g)) => g.num_bones,
-            _ => opts.bones,
-        };
+    let bones = match (opts.init, given) {
+        (Init::GivenBones | Init::GivenWeights, None) => {
+            return Err(Error::NoRig { init: opts.init })
+        }
+        (Init::GivenBones | Init::GivenWeights, Some(g)) => g.num_bones,
+        _ => opts.bones,
+    };
     if let Err(why) = FitOptions::BONES_RANGE.check(bones) {
         return bad("bones", why);
     }
@@ -253,6 +251,9 @@ fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) 
     }
     if let Err(why) = FitOptions::RELOCATIONS_RANGE.check(opts.relocations) {
         return bad("relocations", why);
+    }
+    if let Err(why) = FitOptions::PATIENCE_RANGE.check(opts.patience) {
+        return bad("patience", why);
     }
     if opts.max_influences > bones {
         return bad(

@@ -62,10 +62,25 @@ pub struct LbfgsOptions {
 }
 
 impl LbfgsOptions {
-    /// The values of `ftol`.
-    pub const FTOL_RANGE: RealRange = RealRange::Positive;
+    /// The values of `ftol` (a relative decrease: 1 or more would stop at the first step).
+    pub const FTOL_RANGE: RealRange = RealRange::OpenUnit;
+    /// The values of `max_iterations` (0 = no L-BFGS step).
+    pub const MAX_ITERATIONS_RANGE: CountRange = CountRange { min: 0, max: None };
     /// The values of `lambda`.
     pub const LAMBDA_RANGE: RealRange = RealRange::NonNegative;
+}
+
+impl Init {
+    /// The name of this initialisation as the command line spells it (`given-bones`): what
+    /// messages and reports call it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Init::Auto => "auto",
+            Init::RandomWeights => "random-weights",
+            Init::GivenBones => "given-bones",
+            Init::GivenWeights => "given-weights",
+        }
+    }
 }
 
 impl Default for LbfgsOptions {
@@ -152,12 +167,20 @@ impl FitOptions {
         min: 1,
         max: Some(MAX_INFLUENCES),
     };
-    /// The values of `tolerance`.
-    pub const TOLERANCE_RANGE: RealRange = RealRange::Positive;
-    /// The values of `reduced_tolerance`.
-    pub const REDUCED_TOLERANCE_RANGE: RealRange = RealRange::Positive;
-    /// The values of `basis_tolerance`.
-    pub const BASIS_TOLERANCE_RANGE: RealRange = RealRange::NonNegative;
+    /// The values of `iterations` (0 = the initialisation alone).
+    pub const ITERATIONS_RANGE: CountRange = CountRange { min: 0, max: None };
+    /// The values of `patience`.
+    pub const PATIENCE_RANGE: CountRange = CountRange { min: 1, max: None };
+    /// The values of `tolerance` (a relative decrease, so a share: 1 or more would stop
+    /// after the first iteration).
+    pub const TOLERANCE_RANGE: RealRange = RealRange::OpenUnit;
+    /// The values of `reduced_tolerance` (a share, as `tolerance`).
+    pub const REDUCED_TOLERANCE_RANGE: RealRange = RealRange::OpenUnit;
+    /// The values of `basis_tolerance`: a share of the motion; at 1 or more the basis would
+    /// be empty and the fit would hand over to the linear method at once.
+    pub const BASIS_TOLERANCE_RANGE: RealRange = RealRange::OpenUnit;
+    /// The values of `seed` (any).
+    pub const SEED_RANGE: CountRange = CountRange { min: 0, max: None };
     /// The values of `smooth`.
     pub const SMOOTH_RANGE: RealRange = RealRange::NonNegative;
     /// The values of `relocations` (each costs about one more descent).
@@ -179,6 +202,7 @@ impl FitOptions {
 }
 
 /// The whole numbers an option may take: `min..=max`, or `min..` when `max` is `None`.
+/// Displayed as the command line's help states it (`1 ≤ n ≤ 8`, `n ≥ 1`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct CountRange {
     pub min: usize,
@@ -198,26 +222,49 @@ impl CountRange {
     }
 }
 
-/// The real numbers an option may take; never NaN or infinite.
+impl std::fmt::Display for CountRange {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.max {
+            Some(max) => write!(f, "{} ≤ n ≤ {max}", self.min),
+            None => write!(f, "n ≥ {}", self.min),
+        }
+    }
+}
+
+/// The real numbers an option may take; never NaN or infinite. Displayed as the command
+/// line's help states it (`x > 0`, `0 < x < 1`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RealRange {
     /// x > 0.
     Positive,
     /// x ≥ 0.
     NonNegative,
+    /// 0 < x < 1: a share or a relative decrease.
+    OpenUnit,
+}
+
+impl std::fmt::Display for RealRange {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            RealRange::Positive => "x > 0",
+            RealRange::NonNegative => "x ≥ 0",
+            RealRange::OpenUnit => "0 < x < 1",
+        })
+    }
 }
 
 impl RealRange {
     /// Why `x` is outside the range ("must be a positive number"), if it is.
     pub fn check(self, x: f64) -> std::result::Result<(), String> {
         let (inside, what) = match self {
-            RealRange::Positive => (x > 0.0, "positive"),
-            RealRange::NonNegative => (x >= 0.0, "non-negative"),
+            RealRange::Positive => (x > 0.0, "a positive number"),
+            RealRange::NonNegative => (x >= 0.0, "a non-negative number"),
+            RealRange::OpenUnit => (x > 0.0 && x < 1.0, "a number between 0 and 1 (0 < x < 1)"),
         };
         if x.is_finite() && inside {
             Ok(())
         } else {
-            Err(format!("must be a {what} number"))
+            Err(format!("must be {what}"))
         }
     }
 }
@@ -247,5 +294,168 @@ mod tests {
         for bad in [f64::NAN, f64::INFINITY] {
             assert!(pos.check(bad).is_err() && nonneg.check(bad).is_err());
         }
+        let share = RealRange::OpenUnit;
+        assert!(share.check(1e-300).is_ok() && share.check(0.999).is_ok());
+        for bad in [0.0, 1.0, 2.0, -0.5, f64::NAN, f64::INFINITY] {
+            assert_eq!(
+                share.check(bad).unwrap_err(),
+                "must be a number between 0 and 1 (0 < x < 1)",
+                "{bad}"
+            );
+        }
+    }
+
+    /// The shares are shares: a basis tolerance of 2 (which would leave the basis empty and
+    /// hand the fit to the linear method) and a stopping tolerance of 1 are refused.
+    #[test]
+    fn shares_lie_between_0_and_1() {
+        assert!(FitOptions::BASIS_TOLERANCE_RANGE.check(2.0).is_err());
+        assert!(FitOptions::BASIS_TOLERANCE_RANGE.check(0.0).is_err());
+        assert!(FitOptions::TOLERANCE_RANGE.check(1.0).is_err());
+        assert!(FitOptions::REDUCED_TOLERANCE_RANGE.check(1.5).is_err());
+        assert!(LbfgsOptions::FTOL_RANGE.check(1.0).is_err());
+        let d = FitOptions::default();
+        for (range, x) in [
+            (FitOptions::TOLERANCE_RANGE, d.tolerance),
+            (FitOptions::REDUCED_TOLERANCE_RANGE, d.reduced_tolerance),
+            (FitOptions::BASIS_TOLERANCE_RANGE, d.basis_tolerance),
+            (LbfgsOptions::FTOL_RANGE, d.lbfgs.ftol),
+            (LbfgsOptions::LAMBDA_RANGE, d.lbfgs.lambda),
+            (FitOptions::SMOOTH_RANGE, d.smooth),
+        ] {
+            assert!(range.check(x).is_ok(), "default {x} outside {range}");
+        }
+        assert!(FitOptions::PATIENCE_RANGE.check(d.patience).is_ok());
+        assert!(FitOptions::PATIENCE_RANGE.check(0).is_err());
+    }
+
+    /// `fit` checks library callers against the same ranges, naming the field, and a given
+    /// rig the animation lacks by the initialisation's name.
+    #[test]
+    fn fit_refuses_options_out_of_range_by_name() {
+        use crate::{animation::Animation, Error};
+        let rest: Vec<_> = (0..8)
+            .map(|i| nalgebra::Vector3::new(i as f64, (i % 2) as f64, 0.0))
+            .collect();
+        let frames: Vec<[f32; 3]> = (0..3)
+            .flat_map(|p| {
+                rest.iter()
+                    .map(move |v| [v.x as f32 + p as f32, v.y as f32, 0.0])
+            })
+            .collect();
+        let anim =
+            Animation::new(rest, frames, Animation::single_clip("c", 3, 30.0), vec![]).unwrap();
+        let base = FitOptions {
+            bones: 2,
+            max_influences: 2,
+            ..FitOptions::default()
+        };
+        let cases: [(&str, FitOptions); 6] = [
+            (
+                "basis_tolerance",
+                FitOptions {
+                    basis_tolerance: 2.0,
+                    ..base.clone()
+                },
+            ),
+            (
+                "tolerance",
+                FitOptions {
+                    tolerance: 1.0,
+                    ..base.clone()
+                },
+            ),
+            (
+                "reduced_tolerance",
+                FitOptions {
+                    reduced_tolerance: 0.0,
+                    ..base.clone()
+                },
+            ),
+            (
+                "patience",
+                FitOptions {
+                    patience: 0,
+                    ..base.clone()
+                },
+            ),
+            (
+                "relocations",
+                FitOptions {
+                    relocations: 17,
+                    ..base.clone()
+                },
+            ),
+            (
+                "lbfgs.ftol",
+                FitOptions {
+                    lbfgs: LbfgsOptions {
+                        ftol: 1.5,
+                        ..LbfgsOptions::default()
+                    },
+                    ..base.clone()
+                },
+            ),
+        ];
+        for (field, opts) in cases {
+            match crate::fit(&anim, &opts, None, &|_| {}) {
+                Err(Error::InvalidOption { name, .. }) => assert_eq!(name, field),
+                other => panic!("{field}: {other:?}"),
+            }
+        }
+        let e = crate::fit(
+            &anim,
+            &FitOptions {
+                basis_tolerance: 2.0,
+                ..base.clone()
+            },
+            None,
+            &|_| {},
+        )
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "invalid option basis_tolerance: 2 must be a number between 0 and 1 (0 < x < 1)"
+        );
+        let given = FitOptions {
+            init: Init::GivenBones,
+            ..base.clone()
+        };
+        let e = crate::fit(&anim, &given, None, &|_| {}).unwrap_err();
+        assert_eq!(
+            e,
+            Error::NoRig {
+                init: Init::GivenBones
+            }
+        );
+        assert_eq!(
+            e.to_string(),
+            "init given-bones needs a skinned input; this animation has no skin"
+        );
+        assert!(crate::fit(&anim, &base, None, &|_| {}).is_ok());
+    }
+
+    #[test]
+    fn ranges_display_as_the_help_states_them() {
+        assert_eq!(FitOptions::MAX_INFLUENCES_RANGE.to_string(), "1 ≤ n ≤ 8");
+        assert_eq!(FitOptions::BONES_RANGE.to_string(), "n ≥ 1");
+        assert_eq!(RealRange::OpenUnit.to_string(), "0 < x < 1");
+        assert_eq!(RealRange::Positive.to_string(), "x > 0");
+        assert_eq!(RealRange::NonNegative.to_string(), "x ≥ 0");
+    }
+
+    #[test]
+    fn inits_are_named_as_the_command_line_spells_them() {
+        let names = [
+            Init::Auto,
+            Init::RandomWeights,
+            Init::GivenBones,
+            Init::GivenWeights,
+        ]
+        .map(Init::name);
+        assert_eq!(
+            names,
+            ["auto", "random-weights", "given-bones", "given-weights"]
+        );
     }
 }

@@ -229,12 +229,16 @@ pub fn search(
     if !target.is_set() {
         return bad("max-error", "a search needs a target".into());
     }
-    for b in target.rms.iter().chain(&target.max_distance) {
+    let bounds = [
+        ("max-error", &target.rms),
+        ("max-distance", &target.max_distance),
+    ];
+    for (name, b) in bounds
+        .iter()
+        .filter_map(|(n, b)| b.as_ref().map(|b| (*n, b)))
+    {
         if !(b.value.is_finite() && b.value > 0.0) {
-            return bad(
-                "max-error",
-                format!("{} must be a positive number", b.value),
-            );
+            return bad(name, format!("{} must be a positive number", b.value));
         }
     }
     if matches!(opts.init, Init::GivenBones | Init::GivenWeights) {
