@@ -104,7 +104,7 @@ def main():
         *timing,
         "",
         "Error: E_RMS_r = 1000·rms/(½·diag), diag = frame 0's bounding-box diagonal; DisPer and "
-        "MaxAvgDist as in the README. Dem Bones' figures are computed from its weights and "
+        "MaxAvgDist as in docs/error-targets.md. Dem Bones' figures are computed from its weights and "
         "transforms; skinfit's from the written .glb as its report states it and as three.js plays it "
         "(`tests/e2e/play.mjs`, compared with the input .pc2: the acceptance figure; every ratio "
         "uses it).",

@@ -32,7 +32,7 @@ More: docs/options.md (this reference), docs/error-targets.md, docs/methods.md."
 
 /// Turn mesh animations into linear blend skinning (bones + weights) and write skinned glTF.
 #[derive(Debug, Parser)]
-#[command(name = "skinfit", version, about, after_help = EXAMPLES)]
+#[command(name = "skinfit", version, after_help = EXAMPLES)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -41,7 +41,7 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Fit bones and weights to an animation and write a skinned glTF.
-    #[command(after_help = EXAMPLES)]
+    #[command(after_help = EXAMPLES, next_line_help = true)]
     Compress(Box<CompressArgs>),
     /// Write the world-space vertex positions skinfit reads from an input as a PC2 cache.
     Bake(BakeArgs),
@@ -53,20 +53,20 @@ pub enum Command {
 #[derive(Debug, Args, Clone, Default)]
 pub struct ReadArgs {
     /// Fit only the glTF animation of this name (default: all clips together).
-    #[arg(long, value_name = "NAME", help_heading = INPUT)]
+    #[arg(verbatim_doc_comment, long, value_name = "NAME", help_heading = INPUT)]
     pub clip: Option<String>,
-    /// Sample at k/F seconds instead of at the clip's keyframe times [range: x > 0].
-    #[arg(long, allow_negative_numbers = true, value_name = "F", value_parser = real(ReadOptions::FPS_RANGE), help_heading = INPUT)]
+    /// Sample at k/F seconds instead of at the clip's keyframe times. [range: x > 0]
+    #[arg(verbatim_doc_comment, long, allow_negative_numbers = true, value_name = "F", value_parser = real(ReadOptions::FPS_RANGE), help_heading = INPUT)]
     pub fps: Option<f64>,
     /// Put all animated meshes on one skeleton (default: one skeleton each).
-    #[arg(long, help_heading = INPUT)]
+    #[arg(verbatim_doc_comment, long, help_heading = INPUT)]
     pub merge: bool,
     /// Rest mesh (.obj) with the faces, UVs and normals of a .pc2 point cache.
-    #[arg(long, value_name = "REST.obj", help_heading = INPUT)]
+    #[arg(verbatim_doc_comment, long, value_name = "REST.obj", help_heading = INPUT)]
     pub mesh: Option<PathBuf>,
-    /// Refuse jobs estimated to need more memory than this many MiB (default: half of RAM)
-    /// [range: n ≥ 1].
-    #[arg(long, value_name = "MIB", value_parser = count_u64(MAX_MEMORY_RANGE), help_heading = INPUT)]
+    /// Refuse jobs estimated to need more memory than this many MiB (default: half of RAM).
+    /// [range: n ≥ 1]
+    #[arg(verbatim_doc_comment, long, value_name = "MIB", value_parser = count_u64(MAX_MEMORY_RANGE), help_heading = INPUT)]
     pub max_memory: Option<u64>,
 }
 
@@ -90,132 +90,139 @@ impl ReadArgs {
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum InitArg {
+    /// Cluster the vertex trajectories into B rigid parts.
     Auto,
+    /// Random K-sparse weights (seeded), then the bones.
     RandomWeights,
+    /// A skinned input's own joints (B is the input's), then the weights.
     GivenBones,
+    /// A skinned input's own weights (B is the input's), then the bones.
     GivenWeights,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum BoneModelArg {
+    /// Rotation and translation: exact in glTF.
     Rigid,
+    /// Any 3×4 affine map: fits better, written as the closest TRS.
     Affine,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum MethodArg {
-    Linear,
-    Lbfgs,
-    Both,
+    /// Alternating least squares in a reduced basis of the trajectories, to convergence.
     Reduced,
+    /// Alternating least squares over all the frames.
+    Linear,
+    /// L-BFGS on the weights and bones together.
+    Lbfgs,
+    /// Linear, then L-BFGS from its result: the least error, at 5–10× the time.
+    Both,
 }
 
 #[derive(Debug, Args)]
 pub struct CompressArgs {
     /// INPUT OUTPUT, or several inputs with --out-dir. Inputs: .glb, .gltf, .pc2 (with
     /// --mesh), a directory of .obj frames, or several .obj files.
-    #[arg(required = true, value_name = "FILES")]
+    #[arg(verbatim_doc_comment, required = true, value_name = "FILES")]
     pub files: Vec<PathBuf>,
     /// Write each input's result here as NAME.glb (then every FILE is an input).
-    #[arg(long, value_name = "DIR", help_heading = OUTPUT)]
+    #[arg(verbatim_doc_comment, long, value_name = "DIR", help_heading = OUTPUT)]
     pub out_dir: Option<PathBuf>,
-    /// B, the number of bones [default: 16, or searched with --max-error/--max-distance]
-    /// [range: n ≥ 1, at most one a vertex].
-    #[arg(short = 'b', long, value_parser = count(FitOptions::BONES_RANGE), conflicts_with_all = ["max_error", "max_distance"], help_heading = BONES)]
+    /// B, the number of bones [default: 16, or searched with --max-error/--max-distance].
+    /// [range: n ≥ 1, at most one a vertex]
+    #[arg(verbatim_doc_comment, short = 'b', long, value_parser = count(FitOptions::BONES_RANGE), conflicts_with_all = ["max_error", "max_distance"], help_heading = BONES)]
     pub bones: Option<usize>,
     /// Fit the fewest bones whose written file has at most this coordinate RMS error (the
     /// report's `rms`): 0.5mm, 2cm, 0.001m, a plain number (model units; glTF: metres), or
-    /// 0.1% / 1‰ of the rest pose's bounding-box diagonal [range: x > 0].
-    #[arg(long, value_name = "ERROR", allow_hyphen_values = true, value_parser = crate::units::parse_bound, help_heading = BONES)]
+    /// 0.1% / 1‰ of the rest pose's bounding-box diagonal. [range: x > 0]
+    #[arg(verbatim_doc_comment, long, value_name = "ERROR", allow_hyphen_values = true, value_parser = crate::units::parse_bound, help_heading = BONES)]
     pub max_error: Option<ErrorBound>,
     /// Fit the fewest bones whose written file moves no vertex in any frame farther than this
-    /// from the input (units as --max-error); with --max-error, both must hold [range: x > 0].
-    #[arg(long, value_name = "DISTANCE", allow_hyphen_values = true, value_parser = crate::units::parse_bound, help_heading = BONES)]
+    /// from the input (units as --max-error); with --max-error, both must hold. [range: x > 0]
+    #[arg(verbatim_doc_comment, long, value_name = "DISTANCE", allow_hyphen_values = true, value_parser = crate::units::parse_bound, help_heading = BONES)]
     pub max_distance: Option<ErrorBound>,
-    /// The most bones a search may give one skeleton [range: n ≥ 1].
-    #[arg(long, default_value_t = DEFAULT_MAX_BONES, value_parser = count(FitOptions::BONES_RANGE), help_heading = BONES)]
+    /// The most bones a search may give one skeleton. [range: n ≥ 1]
+    #[arg(verbatim_doc_comment, long, default_value_t = DEFAULT_MAX_BONES, value_parser = count(FitOptions::BONES_RANGE), help_heading = BONES)]
     pub max_bones: usize,
     /// K, the most bones per vertex (three.js and most engines read only 4)
-    /// [default: 4, or B when B < 4] [range: 1 ≤ n ≤ 8, at most B].
-    #[arg(short = 'k', long, value_parser = count(FitOptions::MAX_INFLUENCES_RANGE), help_heading = BONES)]
+    /// [default: 4, or B when B < 4]. [range: 1 ≤ n ≤ 8, at most B]
+    #[arg(verbatim_doc_comment, short = 'k', long, value_parser = count(FitOptions::MAX_INFLUENCES_RANGE), help_heading = BONES)]
     pub max_influences: Option<usize>,
-    /// Initialisation: auto clusters the vertex trajectories into B rigid parts; random-weights
-    /// starts from random K-sparse weights; given-bones / given-weights start from a skinned
-    /// input's own joints / weights (B is then the input's).
-    #[arg(long, value_enum, default_value_t = InitArg::Auto, help_heading = SOLVER)]
+    /// How the first bones and weights are chosen.
+    #[arg(verbatim_doc_comment, long, value_enum, default_value_t = InitArg::Auto, help_heading = SOLVER)]
     pub init: InitArg,
-    /// Rigid bones (exact in glTF) or affine 3×4 bones (written as the closest TRS).
-    #[arg(long, value_enum, default_value_t = BoneModelArg::Rigid, help_heading = SOLVER)]
+    /// What a bone transform may be (the report gives the error of the model and of the file).
+    #[arg(verbatim_doc_comment, long, value_enum, default_value_t = BoneModelArg::Rigid, help_heading = SOLVER)]
     pub bone_model: BoneModelArg,
-    /// Solver: reduced (alternating least squares in a reduced trajectory basis), linear
-    /// (alternating least squares), lbfgs, or both (linear, then L-BFGS).
-    #[arg(long, value_enum, default_value_t = MethodArg::Reduced, help_heading = SOLVER)]
+    /// The solver (docs/methods.md compares them).
+    #[arg(verbatim_doc_comment, long, value_enum, default_value_t = MethodArg::Reduced, help_heading = SOLVER)]
     pub method: MethodArg,
-    /// Most iterations of the linear method (0: the initialisation alone) [range: n ≥ 0].
-    #[arg(long, default_value_t = FitOptions::default().iterations, value_parser = count(FitOptions::ITERATIONS_RANGE), help_heading = LINEAR)]
+    /// Most iterations of the linear method (0: the initialisation alone). [range: n ≥ 0]
+    #[arg(verbatim_doc_comment, long, default_value_t = FitOptions::default().iterations, value_parser = count(FitOptions::ITERATIONS_RANGE), help_heading = LINEAR)]
     pub iterations: usize,
-    /// Stop the linear method when the error's relative decrease stays below this
-    /// [range: 0 < x < 1].
-    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().tolerance, value_parser = real(FitOptions::TOLERANCE_RANGE), help_heading = LINEAR)]
+    /// Stop the linear method when the error's relative decrease stays below this.
+    /// [range: 0 < x < 1]
+    #[arg(verbatim_doc_comment, long, allow_negative_numbers = true, default_value_t = FitOptions::default().tolerance, value_parser = real(FitOptions::TOLERANCE_RANGE), help_heading = LINEAR)]
     pub tolerance: f64,
-    /// Iterations in a row below --tolerance before stopping [range: n ≥ 1].
-    #[arg(long, default_value_t = FitOptions::default().patience, value_parser = count(FitOptions::PATIENCE_RANGE), help_heading = LINEAR)]
+    /// Iterations in a row below --tolerance before stopping. [range: n ≥ 1]
+    #[arg(verbatim_doc_comment, long, default_value_t = FitOptions::default().patience, value_parser = count(FitOptions::PATIENCE_RANGE), help_heading = LINEAR)]
     pub patience: usize,
     /// Stop the reduced method when the error's relative decrease per iteration (mean over 5)
-    /// is below this [range: 0 < x < 1].
-    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().reduced_tolerance, value_parser = real(FitOptions::REDUCED_TOLERANCE_RANGE), help_heading = REDUCED)]
+    /// is below this. [range: 0 < x < 1]
+    #[arg(verbatim_doc_comment, long, allow_negative_numbers = true, default_value_t = FitOptions::default().reduced_tolerance, value_parser = real(FitOptions::REDUCED_TOLERANCE_RANGE), help_heading = REDUCED)]
     pub reduced_tolerance: f64,
-    /// The reduced method's basis leaves out at most this share of the motion
-    /// [range: 0 < x < 1].
-    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().basis_tolerance, value_parser = real(FitOptions::BASIS_TOLERANCE_RANGE), help_heading = REDUCED)]
+    /// The reduced method's basis leaves out at most this share of the motion.
+    /// [range: 0 < x < 1]
+    #[arg(verbatim_doc_comment, long, allow_negative_numbers = true, default_value_t = FitOptions::default().basis_tolerance, value_parser = real(FitOptions::BASIS_TOLERANCE_RANGE), help_heading = REDUCED)]
     pub basis_tolerance: f64,
     /// Bone relocations the reduced method tries once converged: each moves the most redundant
-    /// bone to where the error is largest, converges again and keeps the better (0 = none)
-    /// [range: 0 ≤ n ≤ 16].
-    #[arg(long, default_value_t = FitOptions::default().relocations, value_parser = count(FitOptions::RELOCATIONS_RANGE), help_heading = REDUCED)]
+    /// bone to where the error is largest, converges again and keeps the better (0 = none).
+    /// [range: 0 ≤ n ≤ 16]
+    #[arg(verbatim_doc_comment, long, default_value_t = FitOptions::default().relocations, value_parser = count(FitOptions::RELOCATIONS_RANGE), help_heading = REDUCED)]
     pub relocations: usize,
-    /// L-BFGS stops when (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ FTOL [range: 0 < x < 1].
-    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().ftol, value_parser = real(LbfgsOptions::FTOL_RANGE), help_heading = LBFGS)]
+    /// L-BFGS stops when (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ FTOL. [range: 0 < x < 1]
+    #[arg(verbatim_doc_comment, long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().ftol, value_parser = real(LbfgsOptions::FTOL_RANGE), help_heading = LBFGS)]
     pub ftol: f64,
-    /// λ of the L-BFGS affinity penalty λ Σᵢ (Σ_b w_ib − 1)² [range: x ≥ 0].
-    #[arg(long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().lambda, value_parser = real(LbfgsOptions::LAMBDA_RANGE), help_heading = LBFGS)]
+    /// λ of the L-BFGS affinity penalty λ Σᵢ (Σ_b w_ib − 1)². [range: x ≥ 0]
+    #[arg(verbatim_doc_comment, long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().lambda, value_parser = real(LbfgsOptions::LAMBDA_RANGE), help_heading = LBFGS)]
     pub lambda: f64,
     /// Most L-BFGS iterations (of the method, and of --skeleton's L-BFGS stage on the rig; 0
-    /// skips that stage) [range: n ≥ 0].
-    #[arg(long, default_value_t = LbfgsOptions::default().max_iterations, value_parser = count_u64(LbfgsOptions::MAX_ITERATIONS_RANGE), help_heading = LBFGS)]
+    /// skips that stage). [range: n ≥ 0]
+    #[arg(verbatim_doc_comment, long, default_value_t = LbfgsOptions::default().max_iterations, value_parser = count_u64(LbfgsOptions::MAX_ITERATIONS_RANGE), help_heading = LBFGS)]
     pub lbfgs_iterations: u64,
-    /// Weight smoothness over mesh neighbours (0 = off; the linear method runs, since the
-    /// others have no smoothness term) [range: x ≥ 0].
-    #[arg(long, allow_negative_numbers = true, default_value_t = FitOptions::default().smooth, value_parser = real(FitOptions::SMOOTH_RANGE), help_heading = SOLVER)]
+    /// Weight smoothness over mesh neighbours (0 = off; with it, reduced runs the linear
+    /// method and both skips L-BFGS: they have no smoothness term). [range: x ≥ 0]
+    #[arg(verbatim_doc_comment, long, allow_negative_numbers = true, default_value_t = FitOptions::default().smooth, value_parser = real(FitOptions::SMOOTH_RANGE), help_heading = SOLVER)]
     pub smooth: f64,
     /// Seed of every random choice: the same input and seed give the same file for any
-    /// number of threads [range: n ≥ 0].
-    #[arg(long, default_value_t = FitOptions::default().seed, value_parser = count_u64(FitOptions::SEED_RANGE), help_heading = SOLVER)]
+    /// number of threads. [range: n ≥ 0]
+    #[arg(verbatim_doc_comment, long, default_value_t = FitOptions::default().seed, value_parser = count_u64(FitOptions::SEED_RANGE), help_heading = SOLVER)]
     pub seed: u64,
     /// Find a joint hierarchy over the bones and re-fit under it: the file gets a rig (joints
     /// in a tree, fixed bone lengths, rotation tracks below the root). Rigid bones only.
-    #[arg(long, help_heading = BONES)]
+    #[arg(verbatim_doc_comment, long, help_heading = BONES)]
     pub skeleton: bool,
-    /// Most iterations of the --skeleton re-fit [range: n ≥ 0].
-    #[arg(long, default_value_t = RefitOptions::default().iterations, value_parser = count(SKELETON_ITERATIONS_RANGE), help_heading = BONES)]
+    /// Most iterations of the --skeleton re-fit. [range: n ≥ 0]
+    #[arg(verbatim_doc_comment, long, default_value_t = RefitOptions::default().iterations, value_parser = count(SKELETON_ITERATIONS_RANGE), help_heading = BONES)]
     pub skeleton_iterations: usize,
-    /// Worker threads (default: all cores) [range: n ≥ 1].
-    #[arg(short = 'j', long, value_parser = count(THREADS_RANGE), help_heading = SOLVER)]
+    /// Worker threads (default: all cores). [range: n ≥ 1]
+    #[arg(verbatim_doc_comment, short = 'j', long, value_parser = count(THREADS_RANGE), help_heading = SOLVER)]
     pub threads: Option<usize>,
     /// Write the report as JSON (also, as an error record, when the run fails).
-    #[arg(long, value_name = "FILE.json", help_heading = OUTPUT)]
+    #[arg(verbatim_doc_comment, long, value_name = "FILE.json", help_heading = OUTPUT)]
     pub report: Option<PathBuf>,
     /// Write a self-contained HTML page with the summary and plots of the error.
-    #[arg(long, value_name = "FILE.html", help_heading = OUTPUT)]
+    #[arg(verbatim_doc_comment, long, value_name = "FILE.html", help_heading = OUTPUT)]
     pub report_html: Option<PathBuf>,
     /// Overwrite an existing output.
-    #[arg(short = 'f', long, help_heading = OUTPUT)]
+    #[arg(verbatim_doc_comment, short = 'f', long, help_heading = OUTPUT)]
     pub force: bool,
     /// No progress and no summary.
-    #[arg(short, long, help_heading = OUTPUT)]
+    #[arg(verbatim_doc_comment, short, long, help_heading = OUTPUT)]
     pub quiet: bool,
     /// More detail (the error after every iteration).
-    #[arg(short, long, help_heading = OUTPUT)]
+    #[arg(verbatim_doc_comment, short, long, help_heading = OUTPUT)]
     pub verbose: bool,
     #[command(flatten)]
     pub read: ReadArgs,
@@ -359,7 +366,7 @@ pub struct BakeArgs {
     /// Output point cache (.pc2).
     pub output: PathBuf,
     /// Overwrite an existing output.
-    #[arg(short = 'f', long)]
+    #[arg(verbatim_doc_comment, short = 'f', long)]
     pub force: bool,
     #[command(flatten)]
     pub read: ReadArgs,
@@ -369,8 +376,8 @@ pub struct BakeArgs {
 pub struct InspectArgs {
     /// Input animation.
     pub input: PathBuf,
-    /// Bones to assume for the bandwidth estimate [range: n ≥ 1].
-    #[arg(short = 'b', long, default_value_t = FitOptions::default().bones, value_parser = count(FitOptions::BONES_RANGE))]
+    /// Bones to assume for the bandwidth estimate. [range: n ≥ 1]
+    #[arg(verbatim_doc_comment, short = 'b', long, default_value_t = FitOptions::default().bones, value_parser = count(FitOptions::BONES_RANGE))]
     pub bones: usize,
     #[command(flatten)]
     pub read: ReadArgs,
