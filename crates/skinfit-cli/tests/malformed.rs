@@ -540,19 +540,31 @@ fn bad_options_are_refused_before_writing() {
         "tolerance < 0",
         &["-b", "4", "--tolerance=-1"],
         "tolerance",
-        "positive",
+        "between 0 and 1",
     );
     run(
         "tolerance = 0",
         &["-b", "4", "--tolerance", "0"],
         "tolerance",
-        "positive",
+        "between 0 and 1",
     );
     run(
         "ftol < 0",
         &["-b", "4", "--method", "lbfgs", "--ftol=-1"],
         "ftol",
-        "positive",
+        "between 0 and 1",
+    );
+    run(
+        "tolerance = 1",
+        &["-b", "4", "--tolerance", "1"],
+        "tolerance",
+        "between 0 and 1",
+    );
+    run(
+        "basis tolerance = 2",
+        &["-b", "4", "--basis-tolerance", "2"],
+        "basis-tolerance",
+        "between 0 and 1",
     );
     run(
         "lambda < 0",
