@@ -1,4 +1,4 @@
-"""The README's screenshots: Blender's UI under Xvfb, the add-on's sidebar panel on horse-gallop
+"""docs/blender.md's screenshots: Blender's UI under Xvfb, the add-on's sidebar panel on horse-gallop
 (rest OBJ + Mesh Cache modifier), then the converted armature. Run by blender/screenshots.sh in
 two steps: in the background, build the two scenes (before and after the conversion) as .blend
 files; then, for each, open it in Blender's UI under Xvfb and take a screenshot of the 3D view.

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The README's screenshots (docs/blender-panel.png, -running.png, -converted.png): Blender's UI
+# docs/blender.md's screenshots (docs/blender-panel.png, -running.png, -converted.png): Blender's UI
 # under Xvfb on horse-gallop from ../shared/data/meshseq. Usage: blender/screenshots.sh [SKINFIT]
 set -euo pipefail
 cd "$(dirname "$0")/.."

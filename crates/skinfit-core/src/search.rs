@@ -28,7 +28,7 @@
 //! clustering, so it costs about half a plain run, and it is usually at least as good. Every
 //! fit of the full animation shares one trajectory basis ([`Shared`]), and the quick fits one
 //! of the sample. A search is a handful of quick fits (together a fraction of one plain run),
-//! the proving fit at B − 1 and the grown fit at B (measured in the README).
+//! the proving fit at B − 1 and the grown fit at B (measured in docs/benchmarks.md).
 //! When nothing within `max_bones` meets the target, the result is the fit of least r
 //! found, marked as not met.
 //!
