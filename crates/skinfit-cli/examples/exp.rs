@@ -14,7 +14,15 @@ fn main() {
     let src = read_source(&[path.clone()], &ro).unwrap();
     let anim = &src.groups[0].animation;
     if std::env::var("RANK").is_ok() {
-        for tol in [1e-4, 1e-3, 3e-3, 1e-2] { let b = basis::Basis::new(anim, tol, 0); println!("N {} P {} tol {tol}: rank {}", anim.num_vertices(), anim.num_frames(), b.rank); }
+        for tol in [1e-4, 1e-3, 3e-3, 1e-2] {
+            let b = basis::Basis::new(anim, tol, 0);
+            println!(
+                "N {} P {} tol {tol}: rank {}",
+                anim.num_vertices(),
+                anim.num_frames(),
+                b.rank
+            );
+        }
         return;
     }
     if std::env::var("TRUTH").is_ok() {

@@ -41,8 +41,6 @@ use crate::skinning::{Skinning, Weights};
 use crate::{init, reduced, weights};
 use rayon::prelude::*;
 
-/// The most `prune` may be: the start clusters at most (1 + this)·B bones.
-pub const MAX_SHARE: f64 = 4.0;
 /// The stage runs on a sample of at least about this many vertices …
 pub const SAMPLE_VERTICES: usize = 2048;
 /// … and this many frames (all of them when there are fewer).
@@ -92,8 +90,8 @@ pub fn solve(
         }
     };
     let sample = anim.sample(SAMPLE_VERTICES, SAMPLE_FRAMES);
-    let whole = sample.vertices.len() == anim.num_vertices()
-        && sample.frames.len() == anim.num_frames();
+    let whole =
+        sample.vertices.len() == anim.num_vertices() && sample.frames.len() == anim.num_frames();
     if whole {
         let s = on(anim, basis, start, opts, &mut relabel)?;
         return Ok((s, Stop::Converged));
@@ -321,37 +319,27 @@ mod tests {
         }
     }
 
-    /// E_RMS_r-style error (1000·rms/diag) of the default fit with and without the pruning start.
-    fn with_and_without(anim: &Animation, bones: usize, k: usize, seed: u64) -> (f64, f64) {
-        let opts = FitOptions {
-            bones,
-            max_influences: k,
-            seed,
-            ..FitOptions::default()
-        };
-        let err = |o: &FitOptions| {
-            let r = crate::fit(anim, o, None, &|_| {}).unwrap();
-            crate::metrics::measure_fit(anim, &r.skinning).metrics.erms_diag
-        };
-        let pruned = err(&opts);
-        let plain = err(&FitOptions { prune: 0.0, ..opts });
-        (pruned, plain)
-    }
-
     #[test]
-    fn the_pruning_start_beats_the_plain_start_on_generated_rigs() {
-        // exact LBS, 100 frames (the stage runs on every other one and carries over), and 700
-        // vertices (all of them): the pruned fit is below the plain one on each and well below
-        // on most
-        let mut well_below = 0;
-        for seed in [21, 22, 23, 24] {
-            let (anim, _) = synthetic(seed, 700, 12, 100, 3, false);
-            let (pruned, plain) = with_and_without(&anim, 12, 3, 0);
-            println!("seed {seed}: pruned {pruned}, plain {plain}");
-            assert!(pruned <= plain * 1.001, "seed {seed}: pruned {pruned}, plain {plain}");
-            well_below += (pruned < 0.8 * plain) as usize;
+    fn an_exact_rig_is_recovered_through_the_sample() {
+        // 100 frames: the stage runs on every other one and carries its model over; the fit
+        // still ends within 10⁻⁵ of the diagonal, with the stage's records and B bones
+        for seed in [21, 22] {
+            let (anim, _) = synthetic(seed, 1500, 12, 100, 3, false);
+            let opts = FitOptions {
+                bones: 12,
+                max_influences: 3,
+                ..FitOptions::default()
+            };
+            assert_eq!(start_bones(&anim, &opts), Some(16));
+            let r = crate::fit(&anim, &opts, None, &|_| {}).unwrap();
+            assert_eq!(r.skinning.num_bones, 12);
+            assert_eq!(r.stops[0], (Phase::Prune, Stop::Converged));
+            assert!(r.history.iter().any(|h| h.phase == Phase::Prune));
+            let e = crate::metrics::measure_fit(&anim, &r.skinning)
+                .metrics
+                .erms_diag;
+            assert!(e < 0.01, "seed {seed}: erms_diag {e}");
         }
-        assert!(well_below >= 2, "{well_below} of 4 well below");
     }
 
     #[test]

@@ -28,7 +28,7 @@
 //! clustering, so it costs about half a plain run, and it is usually at least as good. Every
 //! fit of the full animation shares one trajectory basis ([`Shared`]), and the quick fits one
 //! of the sample. A search is a handful of quick fits (together a fraction of one plain run),
-//! the proving fit at B − 1 and the grown fit at B (measured in the README).
+//! the proving fit at B − 1 and the grown fit at B (measured in docs/benchmarks.md).
 //! When nothing within `max_bones` meets the target, the result is the fit of least r
 //! found, marked as not met.
 //!
@@ -231,12 +231,16 @@ pub fn search(
     if !target.is_set() {
         return bad("max-error", "a search needs a target".into());
     }
-    for b in target.rms.iter().chain(&target.max_distance) {
+    let bounds = [
+        ("max-error", &target.rms),
+        ("max-distance", &target.max_distance),
+    ];
+    for (name, b) in bounds
+        .iter()
+        .filter_map(|(n, b)| b.as_ref().map(|b| (*n, b)))
+    {
         if !(b.value.is_finite() && b.value > 0.0) {
-            return bad(
-                "max-error",
-                format!("{} must be a positive number", b.value),
-            );
+            return bad(name, format!("{} must be a positive number", b.value));
         }
     }
     if matches!(opts.init, Init::GivenBones | Init::GivenWeights) {
