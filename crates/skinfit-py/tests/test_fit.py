@@ -1,0 +1,214 @@
+"""skinfit.fit / search / reconstruct on numpy arrays, against the CLI and exact LBS data."""
+
+import inspect
+import json
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import skinfit
+from conftest import SHARED, read_pc2, strip_lbs, write_obj, write_pc2
+
+
+def test_defaults_are_the_cores():
+    d = skinfit._skinfit.defaults()
+    for fn in (skinfit.fit, skinfit.search):
+        for name, p in inspect.signature(fn).parameters.items():
+            if name in d and name != "max_influences" and p.default is not inspect.Parameter.empty:
+                assert p.default == d[name], (fn.__name__, name)
+    sig = inspect.signature(skinfit.fit).parameters
+    missing = [k for k in d if k not in sig and k != "max_bones"]
+    assert not missing, f"fit lacks options {missing}"
+    assert d["max_influences"] == 4 and sig["max_influences"].default is None
+
+
+def test_exact_lbs_is_recovered():
+    rest, frames, w, T, faces = strip_lbs()
+    f = skinfit.fit(rest, frames, bones=4, max_influences=2, seed=0, triangles=faces)
+    n, p = len(rest), len(frames)
+    assert f.weights.shape == (n, 2) and f.indices.shape == (n, 2)
+    assert f.transforms.shape == (p, 4, 3, 4)
+    # within 1e-5 of the diagonal (the frames are stored as float32)
+    assert f.rms < 1e-5 * f.diag, f
+    # the weights are the generator's, up to the order of the bones
+    dense = np.zeros((n, 4))
+    np.add.at(dense, (np.arange(n)[:, None], f.indices), f.weights)
+    match = [int(np.argmax(dense[w[:, b] == 1.0].sum(axis=0))) for b in range(4)]
+    assert sorted(match) == [0, 1, 2, 3]
+    assert np.abs(dense[:, match] - w).max() < 1e-2
+    assert np.abs(f.transforms[:, match] - T).max() < 1e-2
+    # reconstruct is the model's positions and the error is theirs
+    r = f.reconstruct(rest)
+    assert r.shape == (p, n, 3) and r.dtype == np.float64
+    rms = np.sqrt(np.mean((r - frames.astype(np.float32)) ** 2))
+    assert rms == pytest.approx(f.rms, rel=1e-6)
+    np.testing.assert_allclose(
+        skinfit.reconstruct(rest, f.weights, f.indices, f.transforms_4x4()), r, atol=1e-12
+    )
+    h = f.transforms_4x4()
+    assert h.shape == (p, 4, 4, 4) and np.all(h[..., 3, :] == [0, 0, 0, 1])
+    np.testing.assert_allclose(f.weights.sum(axis=1), 1.0, atol=1e-12)
+
+
+def horse_gallop(tmp_path):
+    """horse-gallop's .pc2/.obj from ../shared when present, else a generated animation."""
+    pc2 = SHARED / "meshseq" / "horse-gallop.pc2"
+    if pc2.exists():
+        return pc2, SHARED / "meshseq" / "horse-gallop.obj", 20
+    rest, frames, _, _, faces = strip_lbs(n_per_bone=300, bones=6, frames=30, seed=4)
+    frames = frames + np.random.default_rng(0).normal(scale=1e-3, size=frames.shape)
+    frames[0] = rest
+    write_pc2(tmp_path / "anim.pc2", frames)
+    write_obj(tmp_path / "anim.obj", rest, faces)
+    return tmp_path / "anim.pc2", tmp_path / "anim.obj", 8
+
+
+def test_fit_gives_the_error_of_skinfit_compress(tmp_path, cli):
+    pc2, obj, bones = horse_gallop(tmp_path)
+    frames = read_pc2(pc2)
+    seed = 3
+    subprocess.run(
+        [cli, "compress", str(pc2), "--mesh", str(obj), str(tmp_path / "out.glb"),
+         "-b", str(bones), "--seed", str(seed), "-j", "2", "-q",
+         "--report", str(tmp_path / "r.json")],
+        check=True,
+    )
+    report = json.loads((tmp_path / "r.json").read_text())
+    report = report[0] if isinstance(report, list) else report
+    want = report["groups"][0]["fit_error"]
+    f = skinfit.fit(frames[0], frames, bones=bones, seed=seed, threads=2)
+    for key in ("erms", "disper", "max_avg_dist", "rms", "max", "erms_diag", "diag"):
+        assert getattr(f, key) == pytest.approx(want[key], rel=1e-9), key
+    assert f.bones == report["bones"]
+    assert len(f.history) == len(report["groups"][0]["history"])
+    # the same pipeline from Python writes the same file
+    got = skinfit.compress(pc2, tmp_path / "py.glb", mesh=obj, bones=bones, seed=seed, threads=2)
+    assert got["status"] == "ok" and got["error"] == report["error"]
+    assert (tmp_path / "py.glb").read_bytes() == (tmp_path / "out.glb").read_bytes()
+
+
+def test_progress_sees_every_iteration():
+    rest, frames, *_ = strip_lbs()
+    seen = []
+    f = skinfit.fit(rest, frames, bones=4, progress=seen.append)
+    assert seen == f.history and len(seen) > 2
+    assert {"phase", "iteration", "sq_error", "erms", "objective", "decrease"} <= set(seen[0])
+    assert f.stop in ("converged", "iteration cap", "no progress")
+
+
+def test_an_exception_in_progress_stops_the_fit():
+    rest, frames, *_ = strip_lbs()
+
+    class Enough(Exception):
+        pass
+
+    def stop(record):
+        if record["iteration"] >= 2:
+            raise Enough
+
+    with pytest.raises(Enough):
+        skinfit.fit(rest, frames, bones=4, method="linear", progress=stop)
+
+
+def long_fit_data():
+    rng = np.random.default_rng(7)
+    rest = rng.normal(size=(3000, 3))
+    frames = rest[None] + rng.normal(scale=0.05, size=(40, 3000, 3))
+    # a linear fit that never stops by itself
+    options = dict(bones=16, method="linear", iterations=10**9, tolerance=1e-300,
+                   patience=10**9)
+    return rest, frames, options
+
+
+def test_ctrl_c_stops_a_fit_within_a_second():
+    import os
+    import signal
+
+    rest, frames, options = long_fit_data()
+    sent = []
+
+    def interrupt():
+        time.sleep(1.5)
+        sent.append(time.monotonic())
+        os.kill(os.getpid(), signal.SIGINT)
+
+    threading.Thread(target=interrupt, daemon=True).start()
+    seen = []
+    with pytest.raises(KeyboardInterrupt):
+        skinfit.fit(rest, frames, progress=seen.append, **options)
+    late = time.monotonic() - sent[0]
+    assert late < 1.0, f"stopped {late:.2f} s after the interrupt"
+    assert len(seen) > 1  # it was iterating
+
+
+def test_two_threads_fit_at_once():
+    rest, frames, *_ = strip_lbs()
+    alone = [skinfit.fit(rest, frames, bones=4, seed=s).rms for s in (0, 1)]
+    results = {}
+
+    def run(s):
+        results[s] = skinfit.fit(rest, frames, bones=4, seed=s, threads=1).rms
+
+    threads = [threading.Thread(target=run, args=(s,)) for s in (0, 1)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    assert results == {0: alone[0], 1: alone[1]}
+
+
+def test_the_gil_is_released_during_a_fit():
+    rest, frames, options = long_fit_data()
+    ticks = []
+    stop = threading.Event()
+
+    def count():
+        while not stop.is_set():
+            ticks.append(1)
+            time.sleep(0.001)
+
+    def enough(record):
+        if record["iteration"] >= 30:
+            raise StopIteration
+
+    t = threading.Thread(target=count)
+    t.start()
+    try:
+        with pytest.raises(StopIteration):
+            skinfit.fit(rest, frames, progress=enough, **options)
+    finally:
+        stop.set()
+        t.join()
+    assert len(ticks) > 20
+
+
+def test_search_meets_a_budget():
+    rest, frames, *_ = strip_lbs()
+    f = skinfit.search(rest, frames, max_error="0.1%", max_influences=2)
+    assert f.met is True and f.rms <= 1e-3 * f.diag
+    assert 1 <= f.bones <= 6 and f.curve and "bones" in f.curve[0]
+    g = skinfit.search(rest, frames, max_error=1e-12, max_bones=2, max_influences=2)
+    assert g.met is False and g.bones <= 2
+
+
+def test_skeleton_gives_parents_and_joints():
+    rest, frames, _, _, faces = strip_lbs()
+    f = skinfit.fit(rest, frames, bones=4, max_influences=2, skeleton=True,
+                    skeleton_iterations=20, triangles=faces)
+    assert f.parents.shape == (4,) and f.joints.shape == (4, 3)
+    assert list(f.parents).count(-1) == 1
+    assert any(p == "skeleton" for p, _ in f.stops)
+    plain = skinfit.fit(rest, frames, bones=4)
+    assert plain.parents is None and plain.joints is None
+
+
+def test_float32_noncontiguous_and_lists_are_taken():
+    rest, frames, *_ = strip_lbs(n_per_bone=30, bones=2, frames=6)
+    a = skinfit.fit(rest, frames, bones=2)
+    b = skinfit.fit(rest.astype(np.float32).astype(np.float64).tolist(),
+                    np.asfortranarray(frames.astype(np.float32)), bones=2)
+    assert b.weights.shape == a.weights.shape
+    np.testing.assert_allclose(b.rms, a.rms, rtol=1e-3)
