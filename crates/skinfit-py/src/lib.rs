@@ -27,8 +27,8 @@ use skinfit_cli::report::{phase_name, stop_name, CurveEntry};
 use skinfit_cli::{BoneSearch, CompressOptions, Observer};
 use skinfit_core::skeleton::{self, RefitOptions};
 use skinfit_core::{
-    Animation, BoneModel, BoneTransform, Bound as Budget, FitOptions, FitResult, Init, IterationRecord,
-    Method, Skeleton, Skinning, Target, Weights,
+    Animation, BoneModel, BoneTransform, Bound as Budget, FitOptions, FitResult, Init,
+    IterationRecord, Method, Skeleton, Skinning, Target, Weights,
 };
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
@@ -141,8 +141,10 @@ fn run_watched<T: Send>(
         match (outcome, failure) {
             (Ok(_), Some(e)) => Err(e),
             (Ok(v), None) => Ok(v),
-            (Err(payload), failure) if payload.is::<Cancelled>() => Err(failure
-                .unwrap_or_else(|| PyKeyboardInterrupt::new_err("the fit was cancelled"))),
+            (Err(payload), failure) if payload.is::<Cancelled>() => {
+                Err(failure
+                    .unwrap_or_else(|| PyKeyboardInterrupt::new_err("the fit was cancelled")))
+            }
             (Err(payload), _) => resume_unwind(payload),
         }
     })
@@ -273,7 +275,10 @@ fn animation(
                 let mut tri = [0u32; 3];
                 for (slot, &i) in tri.iter_mut().zip(c) {
                     *slot = u32::try_from(i).map_err(|_| {
-                        value_error(format!("triangle [{}, {}, {}] has a negative or too large index", c[0], c[1], c[2]))
+                        value_error(format!(
+                            "triangle [{}, {}, {}] has a negative or too large index",
+                            c[0], c[1], c[2]
+                        ))
                     })?;
                 }
                 out.push(tri);
@@ -498,11 +503,14 @@ impl CallOptions {
         if self.max_error.is_none() && self.max_distance.is_none() {
             return None;
         }
-        let described = [("max_error", &self.max_error), ("max_distance", &self.max_distance)]
-            .iter()
-            .filter_map(|(n, b)| b.as_ref().map(|(_, t)| format!("{n}={t}")))
-            .collect::<Vec<_>>()
-            .join(" ");
+        let described = [
+            ("max_error", &self.max_error),
+            ("max_distance", &self.max_distance),
+        ]
+        .iter()
+        .filter_map(|(n, b)| b.as_ref().map(|(_, t)| format!("{n}={t}")))
+        .collect::<Vec<_>>()
+        .join(" ");
         Some(BoneSearch {
             target: Target {
                 rms: self.max_error.as_ref().map(|b| b.0),
@@ -551,10 +559,7 @@ impl PyFit {
         let out = np.call_method1("zeros", ((shape.0, shape.1, 4, 4),))?;
         let slice = pyo3::types::PySlice::new(py, 0, 3, 1);
         let ellipsis = py.Ellipsis();
-        out.set_item(
-            (ellipsis, slice, pyo3::types::PySlice::full(py)),
-            t,
-        )?;
+        out.set_item((ellipsis, slice, pyo3::types::PySlice::full(py)), t)?;
         out.set_item((py.Ellipsis(), 3, 3), 1.0)?;
         Ok(out)
     }
@@ -708,8 +713,9 @@ fn solve(
     if o.skeleton.is_some() && fit_opts.bone_model == BoneModel::Affine {
         return Err(skinfit_core::Error::InvalidOption {
             name: "skeleton",
-            reason: "a skeleton needs rigid bones (a rig turns its joints): drop bone_model='affine'"
-                .into(),
+            reason:
+                "a skeleton needs rigid bones (a rig turns its joints): drop bone_model='affine'"
+                    .into(),
         });
     }
     let observe = |r: &IterationRecord| watch.iteration(r);
@@ -726,17 +732,11 @@ fn solve(
         Some(refit) => {
             let found = skeleton::find(anim, &fitted.skinning);
             let mut records = Vec::new();
-            let (s, sk, stops) = skeleton::solve(
-                anim,
-                fitted.skinning,
-                &found,
-                &fit_opts,
-                refit,
-                &mut |r| {
+            let (s, sk, stops) =
+                skeleton::solve(anim, fitted.skinning, &found, &fit_opts, refit, &mut |r| {
                     watch.iteration(&r);
                     records.push(r);
-                },
-            )?;
+                })?;
             fitted.skinning = s;
             fitted.history.extend(records);
             fitted.stops.extend(stops);
@@ -784,9 +784,10 @@ fn search(
         .target()
         .ok_or_else(|| value_error("a search needs max_error or max_distance"))?;
     let anim = animation(py, rest, frames, triangles)?;
-    let (fitted, rig, searched) =
-        run_watched(py, progress, o.threads, |w| solve(&anim, &o, Some(&target), w))?
-            .map_err(core_error)?;
+    let (fitted, rig, searched) = run_watched(py, progress, o.threads, |w| {
+        solve(&anim, &o, Some(&target), w)
+    })?
+    .map_err(core_error)?;
     let (met, curve) = searched.unwrap_or_default();
     let curve = json_to_py(py, &curve)?.unbind();
     py_fit(py, &anim, &fitted, rig.as_ref(), Some((met, curve)))

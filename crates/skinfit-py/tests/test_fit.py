@@ -2,6 +2,8 @@
 
 import inspect
 import json
+import os
+import shutil
 import subprocess
 import threading
 import time
@@ -10,7 +12,7 @@ import numpy as np
 import pytest
 
 import skinfit
-from conftest import SHARED, read_pc2, strip_lbs, write_obj, write_pc2
+from conftest import ROOT, SHARED, read_pc2, strip_lbs, write_obj, write_pc2
 
 
 def test_defaults_are_the_cores():
@@ -66,28 +68,64 @@ def horse_gallop(tmp_path):
     return tmp_path / "anim.pc2", tmp_path / "anim.obj", 8
 
 
-def test_fit_gives_the_error_of_skinfit_compress(tmp_path, cli):
-    pc2, obj, bones = horse_gallop(tmp_path)
+@pytest.fixture(scope="module")
+def horse(tmp_path_factory):
+    """horse-gallop compressed by the CLI, and fitted from Python on its numpy arrays with the
+    same seed."""
+    from conftest import skinfit_bin
+
+    cli = skinfit_bin()
+    if cli is None:
+        pytest.skip("no skinfit binary (set SKINFIT_BIN or cargo build --release)")
+    tmp = tmp_path_factory.mktemp("horse")
+    pc2, obj, bones = horse_gallop(tmp)
     frames = read_pc2(pc2)
     seed = 3
     subprocess.run(
-        [cli, "compress", str(pc2), "--mesh", str(obj), str(tmp_path / "out.glb"),
+        [cli, "compress", str(pc2), "--mesh", str(obj), str(tmp / "out.glb"),
          "-b", str(bones), "--seed", str(seed), "-j", "2", "-q",
-         "--report", str(tmp_path / "r.json")],
+         "--report", str(tmp / "r.json")],
         check=True,
     )
-    report = json.loads((tmp_path / "r.json").read_text())
+    report = json.loads((tmp / "r.json").read_text())
     report = report[0] if isinstance(report, list) else report
-    want = report["groups"][0]["fit_error"]
     f = skinfit.fit(frames[0], frames, bones=bones, seed=seed, threads=2)
+    return dict(tmp=tmp, pc2=pc2, obj=obj, bones=bones, seed=seed, frames=frames,
+                report=report, fit=f)
+
+
+def test_fit_gives_the_error_of_skinfit_compress(horse):
+    f, report = horse["fit"], horse["report"]
+    want = report["groups"][0]["fit_error"]
     for key in ("erms", "disper", "max_avg_dist", "rms", "max", "erms_diag", "diag"):
         assert getattr(f, key) == pytest.approx(want[key], rel=1e-9), key
     assert f.bones == report["bones"]
     assert len(f.history) == len(report["groups"][0]["history"])
-    # the same pipeline from Python writes the same file
-    got = skinfit.compress(pc2, tmp_path / "py.glb", mesh=obj, bones=bones, seed=seed, threads=2)
-    assert got["status"] == "ok" and got["error"] == report["error"]
-    assert (tmp_path / "py.glb").read_bytes() == (tmp_path / "out.glb").read_bytes()
+
+
+def test_compress_from_python_writes_the_clis_file(horse):
+    tmp = horse["tmp"]
+    got = skinfit.compress(horse["pc2"], tmp / "py.glb", mesh=horse["obj"],
+                           bones=horse["bones"], seed=horse["seed"], threads=2)
+    assert got["status"] == "ok" and got["error"] == horse["report"]["error"]
+    assert (tmp / "py.glb").read_bytes() == (tmp / "out.glb").read_bytes()
+
+
+def test_reconstruct_agrees_with_three_js_playing_the_clis_file(horse):
+    play = ROOT / "tests" / "e2e" / "play.mjs"
+    three = ROOT / "tests" / "e2e" / "node_modules" / "three"
+    if shutil.which("node") is None or not three.exists():
+        if os.environ.get("CI"):
+            pytest.fail("three.js is not installed (cd tests/e2e && npm ci)")
+        pytest.skip("three.js is not installed (cd tests/e2e && npm ci)")
+    tmp, f, frames = horse["tmp"], horse["fit"], horse["frames"]
+    subprocess.run(["node", str(play), str(tmp / "out.glb"), str(tmp / "three.pc2")],
+                   check=True, capture_output=True)
+    played = read_pc2(tmp / "three.pc2")
+    ours = f.reconstruct(frames[0])
+    assert played.shape == ours.shape
+    worst = np.linalg.norm(ours - played, axis=2).max()
+    assert worst <= 1e-5 * f.diag, f"{worst / f.diag:.2e} of the diagonal"
 
 
 def test_progress_sees_every_iteration():
