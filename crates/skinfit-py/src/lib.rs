@@ -44,8 +44,15 @@ struct Cancelled;
 
 /// The solver thread's side of a call: records go to the caller; `cancel` stops the solver.
 struct Watch {
-    records: Sender<IterationRecord>,
+    events: Sender<Event>,
     cancel: AtomicBool,
+}
+
+/// What the solver thread tells the waiting caller.
+enum Event {
+    Iteration(IterationRecord),
+    /// The solver returned (or unwound): the caller need not wait out its tick.
+    Done,
 }
 
 impl Watch {
@@ -54,7 +61,7 @@ impl Watch {
         if self.cancel.load(Ordering::Relaxed) {
             resume_unwind(Box::new(Cancelled));
         }
-        let _ = self.records.send(*r);
+        let _ = self.events.send(Event::Iteration(*r));
     }
 }
 
@@ -84,33 +91,40 @@ fn run_watched<T: Send>(
     };
     let (tx, rx) = mpsc::channel();
     let watch = Watch {
-        records: tx,
+        events: tx,
         cancel: AtomicBool::new(false),
     };
     std::thread::scope(|scope| {
         let handle = scope.spawn(|| {
             let run = || job(&watch);
-            catch_unwind(AssertUnwindSafe(|| match &pool {
+            let outcome = catch_unwind(AssertUnwindSafe(|| match &pool {
                 Some(p) => p.install(run),
                 None => run(),
-            }))
+            }));
+            let _ = watch.events.send(Event::Done);
+            outcome
         });
         let mut failure: Option<PyErr> = None;
-        let mut rx: Receiver<IterationRecord> = rx;
+        let mut rx: Receiver<Event> = rx;
+        let mut finished = false;
         loop {
-            let finished = handle.is_finished();
-            let (back, batch) = py.detach(move || {
-                let mut batch = Vec::new();
-                if !finished {
-                    match rx.recv_timeout(TICK) {
-                        Ok(r) => batch.push(r),
-                        Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => {}
-                    }
+            let (back, events) = py.detach(move || {
+                let mut events = Vec::new();
+                match rx.recv_timeout(TICK) {
+                    Ok(e) => events.push(e),
+                    Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => {}
                 }
-                batch.extend(rx.try_iter());
-                (rx, batch)
+                events.extend(rx.try_iter());
+                (rx, events)
             });
             rx = back;
+            let mut batch = Vec::with_capacity(events.len());
+            for e in events {
+                match e {
+                    Event::Iteration(r) => batch.push(r),
+                    Event::Done => finished = true,
+                }
+            }
             if failure.is_none() {
                 if let Some(cb) = progress {
                     for r in &batch {
