@@ -948,7 +948,7 @@ fn compress<'py>(
 #[pyfunction]
 #[pyo3(signature = (path, options=None))]
 fn inspect(py: Python<'_>, path: PathBuf, options: Option<&Bound<'_, PyDict>>) -> PyResult<String> {
-    let options = options_of(py, options);
+    let options = options_of(py, options).copy()?;
     let bones = match options.get_item("bones")? {
         Some(b) if !b.is_none() => whole("bones", &b)?,
         _ => FitOptions::default().bones,
