@@ -16,8 +16,8 @@ from each tool's own weights and transforms with skinfit's metric (peerlib.metri
 The CLI's fit time is read from `skinfit compress -v`'s stderr as it arrives: from the line
 that starts fitting the mesh to the line of its last iteration (reading, writing and measuring
 the file are outside it). The Python figure is the whole `skinfit.fit(...)` call (array
-conversion, the fit, the error measurement). Each is the median of `--runs` runs, CLI and
-Python alternating.
+conversion, the fit, the error measurement). Each is the median of `--runs` runs (the ratio of
+the fastest runs is printed too), CLI and Python alternating, each first in every other pair.
 """
 
 import argparse
@@ -112,11 +112,15 @@ def main():
         rest = frames[0].astype(np.float64)
         diag = bbox_diag(rest)
         cli_s, py_s = [], []
-        for _ in range(a.runs):
-            s, report = cli_fit_seconds(a.cli, pc2, obj, bones, a.threads, a.seed)
-            cli_s.append(s)
-            s, f = skinfit_fit(skinfit, rest, frames, bones, a.threads, a.seed)
-            py_s.append(s)
+        for run in range(a.runs):
+            # alternate which goes first, so that a change of the machine's load hits both
+            for which in ("cli", "py") if run % 2 == 0 else ("py", "cli"):
+                if which == "cli":
+                    s, report = cli_fit_seconds(a.cli, pc2, obj, bones, a.threads, a.seed)
+                    cli_s.append(s)
+                else:
+                    s, f = skinfit_fit(skinfit, rest, frames, bones, a.threads, a.seed)
+                    py_s.append(s)
         ours = f.reconstruct(rest)
         ours_err = metrics(frames, ours, diag)
         assert abs(f.rms - report["groups"][0]["fit_error"]["rms"]) <= 1e-9 * f.rms
@@ -128,6 +132,7 @@ def main():
             "cli_fit_s": statistics.median(cli_s), "python_fit_s": statistics.median(py_s),
             "cli_runs_s": cli_s, "python_runs_s": py_s,
             "ratio": statistics.median(py_s) / statistics.median(cli_s),
+            "ratio_of_fastest": min(py_s) / min(cli_s),
             "skinfit_erms_r": 2000 * ours_err["rms"] / diag,
             "dembones_s": db_s, "dembones_bones": db_bones,
             "dembones_erms_r": 2000 * db_err["rms"] / diag,
@@ -136,12 +141,12 @@ def main():
         rows.append(row)
         print(json.dumps(row), flush=True)
     print()
-    print("| input | B | skinfit.fit (s) | skinfit compress, fit (s) | Python / CLI "
+    print("| input | B | skinfit.fit (s) | skinfit compress, fit (s) | Python / CLI (fastest) "
           "| skinfit E_RMS_r | py-dem-bones (s) | py-dem-bones E_RMS_r |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['case']} | {r['bones']} | {r['python_fit_s']:.2f} | {r['cli_fit_s']:.2f} "
-              f"| {r['ratio']:.3f} | {r['skinfit_erms_r']:.3f} | {r['dembones_s']:.2f} "
+              f"| {r['ratio']:.3f} ({r['ratio_of_fastest']:.3f}) | {r['skinfit_erms_r']:.3f} | {r['dembones_s']:.2f} "
               f"| {r['dembones_erms_r']:.3f} |")
     if a.json:
         with open(a.json, "w") as f:
