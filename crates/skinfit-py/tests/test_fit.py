@@ -250,3 +250,21 @@ def test_float32_noncontiguous_and_lists_are_taken():
                     np.asfortranarray(frames.astype(np.float32)), bones=2)
     assert b.weights.shape == a.weights.shape
     np.testing.assert_allclose(b.rms, a.rms, rtol=1e-3)
+
+
+def test_a_stopped_compress_leaves_no_file(tmp_path):
+    rest, frames, options = long_fit_data()
+    frames[0] = rest
+    write_pc2(tmp_path / "noise.pc2", frames)
+    write_obj(tmp_path / "noise.obj", rest, [[0, 1, 2]])
+    seen = []
+
+    def stop(record):
+        seen.append(record)
+        if len(seen) >= 5:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        skinfit.compress(tmp_path / "noise.pc2", tmp_path / "out.glb",
+                         mesh=tmp_path / "noise.obj", progress=stop, **options)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["noise.obj", "noise.pc2"]
