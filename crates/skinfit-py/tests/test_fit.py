@@ -268,3 +268,33 @@ def test_a_stopped_compress_leaves_no_file(tmp_path):
         skinfit.compress(tmp_path / "noise.pc2", tmp_path / "out.glb",
                          mesh=tmp_path / "noise.obj", progress=stop, **options)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["noise.obj", "noise.pc2"]
+
+
+@pytest.mark.parametrize(
+    "call, options, phase",
+    [
+        (skinfit.fit, dict(method="lbfgs"), "lbfgs"),
+        (skinfit.fit, dict(method="both"), "lbfgs"),
+        (skinfit.fit, dict(method="linear"), "linear"),
+        (skinfit.fit, dict(skeleton=True), "skeleton"),
+        (skinfit.search, dict(max_error=1e-9, max_bones=8), "reduced"),
+    ],
+)
+def test_every_solver_phase_can_be_stopped(call, options, phase):
+    rest, frames, *_ = strip_lbs()
+    frames = frames + np.random.default_rng(3).normal(scale=1e-3, size=frames.shape)
+
+    class Stop(Exception):
+        pass
+
+    seen = []
+
+    def progress(record):
+        seen.append(record["phase"])
+        if record["phase"] == phase and record["iteration"] >= 2:
+            raise Stop
+
+    with pytest.raises(Stop):
+        call(rest, frames, bones=4, progress=progress, **options)
+    # and the next call runs as usual
+    assert skinfit.fit(rest, frames, bones=4).bones == 4

@@ -1,13 +1,15 @@
 # Type stubs of the extension module skinfit._skinfit (crates/skinfit-py/src/lib.rs).
 # The public functions are skinfit.fit & co. (skinfit/__init__.py), which pass their keyword
 # options here as one dict.
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, final
 
 import numpy as np
 import numpy.typing as npt
 
+__all__ = ["Fit", "fit", "search", "reconstruct", "compress", "inspect", "defaults", "__version__"]
 __version__: str
 
+@final
 class Fit:
     """A fitted LBS model and how the solver got there."""
 
