@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[3]
-SHARED = ROOT.parent / "shared" / "data"
+# the data sets: ../shared/data beside the checkout (or $SKINFIT_DATA, as for the benchmarks)
+SHARED = pathlib.Path(os.environ.get("SKINFIT_DATA", ROOT.parent / "shared" / "data"))
 
 
 def read_pc2(path):

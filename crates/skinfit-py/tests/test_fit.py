@@ -55,17 +55,18 @@ def test_exact_lbs_is_recovered():
     np.testing.assert_allclose(f.weights.sum(axis=1), 1.0, atol=1e-12)
 
 
-def horse_gallop(tmp_path):
-    """horse-gallop's .pc2/.obj from ../shared when present, else a generated animation."""
+def horse_gallop(tmp_path, cli):
+    """horse-gallop's .pc2/.obj from ../shared when present; otherwise the shipped sample
+    samples/dembones-bone.glb baked by the CLI into a .pc2 (world-space frames), with an .obj
+    of its frame 0 (one triangle: the faces do not enter a fit)."""
     pc2 = SHARED / "meshseq" / "horse-gallop.pc2"
     if pc2.exists():
         return pc2, SHARED / "meshseq" / "horse-gallop.obj", 20
-    rest, frames, _, _, faces = strip_lbs(n_per_bone=300, bones=6, frames=30, seed=4)
-    frames = frames + np.random.default_rng(0).normal(scale=1e-3, size=frames.shape)
-    frames[0] = rest
-    write_pc2(tmp_path / "anim.pc2", frames)
-    write_obj(tmp_path / "anim.obj", rest, faces)
-    return tmp_path / "anim.pc2", tmp_path / "anim.obj", 8
+    baked = tmp_path / "dembones-bone.pc2"
+    subprocess.run([cli, "bake", str(ROOT / "samples" / "dembones-bone.glb"), str(baked)],
+                   check=True, capture_output=True)
+    write_obj(tmp_path / "dembones-bone.obj", read_pc2(baked)[0], [[0, 1, 2]])
+    return baked, tmp_path / "dembones-bone.obj", 10
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +79,7 @@ def horse(tmp_path_factory):
     if cli is None:
         pytest.skip("no skinfit binary (set SKINFIT_BIN or cargo build --release)")
     tmp = tmp_path_factory.mktemp("horse")
-    pc2, obj, bones = horse_gallop(tmp)
+    pc2, obj, bones = horse_gallop(tmp, cli)
     frames = read_pc2(pc2)
     seed = 3
     subprocess.run(
