@@ -6,8 +6,31 @@ import fs from 'node:fs';
 import path from 'node:path';
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
+import { DRACOLoader } from 'three/examples/jsm/loaders/DRACOLoader.js';
+import { MeshoptDecoder } from 'three/examples/jsm/libs/meshopt_decoder.module.js';
+import { Worker as NodeWorker } from 'node:worker_threads';
+import { resolveObjectURL } from 'node:buffer';
 
 globalThis.self ??= globalThis;
+
+// DRACOLoader decodes in Web Workers: here a node worker thread runs the same worker source
+// (three's Draco decoder and DRACOLoader's worker function, from the Blob URL it makes).
+globalThis.Worker ??= class {
+  constructor(url) {
+    this.onmessage = null;
+    this.ready = resolveObjectURL(url).text().then((body) => {
+      const w = new NodeWorker(
+        "const { parentPort } = require('node:worker_threads');\n" +
+          'globalThis.self = globalThis; self.postMessage = (m, t) => parentPort.postMessage(m, t);\n' +
+          "parentPort.on('message', (m) => onmessage({ data: m }));\n" + body,
+        { eval: true });
+      w.on('message', (m) => this.onmessage?.({ data: m }));
+      return w;
+    });
+  }
+  postMessage(m, transfer) { this.ready.then((w) => w.postMessage(m, transfer)); }
+  terminate() { this.ready.then((w) => w.terminate()); }
+};
 
 // One GLB in memory: .gltf buffers (files or data URIs) become a single BIN chunk. Images are
 // dropped (there is no DOM here; they do not move vertices).
@@ -53,7 +76,18 @@ function toGlb(file) {
 }
 
 const [input, output] = process.argv.slice(2);
-const gltf = await new Promise((ok, fail) => new GLTFLoader().parse(toGlb(input), '', ok, fail));
+const loader = new GLTFLoader();
+await MeshoptDecoder.ready;
+loader.setMeshoptDecoder(MeshoptDecoder);
+// three's own decoder files (its default file: URLs, which FileLoader cannot fetch in node)
+const draco = new DRACOLoader();
+draco._loadLibrary = async (url, type) => {
+  const b = fs.readFileSync(new URL(url));
+  return type === 'text' ? b.toString('utf8') : b.buffer.slice(b.byteOffset, b.byteOffset + b.length);
+};
+loader.setDRACOLoader(draco);
+const gltf = await new Promise((ok, fail) => loader.parse(toGlb(input), '', ok, fail));
+draco.dispose();
 const scene = gltf.scene;
 const clip = gltf.animations[0];
 const times = clip ? [...new Set(clip.tracks.flatMap((t) => Array.from(t.times)))].sort((a, b) => a - b) : [0];

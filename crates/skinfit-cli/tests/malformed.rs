@@ -351,9 +351,11 @@ fn gltf_cases() -> Vec<Case> {
         glb_case("cycle.glb", "cycle", |d| {
             d.json["nodes"][0]["children"] = json!([0])
         }),
-        glb_case("draco.glb", "KHR_draco_mesh_compression", |d| {
-            d.json["extensionsRequired"] = json!(["KHR_draco_mesh_compression"])
-        }),
+        glb_case(
+            "khr_meshopt.glb",
+            "required extension KHR_meshopt_compression",
+            |d| d.json["extensionsRequired"] = json!(["KHR_meshopt_compression"]),
+        ),
         glb_case("points.glb", "only TRIANGLES", |d| {
             d.json["meshes"][0]["primitives"][0]["mode"] = json!(0)
         }),

@@ -289,6 +289,66 @@ impl<'a> Accessors<'a> {
         })
     }
 
+    /// The elements of accessor `index` as stored (their bytes, each padded to `align`), as one
+    /// tightly strided block, and that stride; sparse substitution is left to the accessor's
+    /// `sparse` (for copying an accessor out of compressed storage).
+    pub fn element_bytes(
+        &self,
+        index: usize,
+        what: &str,
+        align: usize,
+    ) -> Result<(Vec<u8>, usize)> {
+        let acc: &Accessor = self
+            .root
+            .accessors
+            .get(index)
+            .ok_or_else(|| self.err(index, what, "does not exist"))?;
+        let csize = component_size(acc.component_type).ok_or_else(|| {
+            self.err(
+                index,
+                what,
+                format!("unknown componentType {}", acc.component_type),
+            )
+        })?;
+        let (ncomp, cols) = type_shape(&acc.kind)
+            .ok_or_else(|| self.err(index, what, format!("unknown type {:?}", acc.kind)))?;
+        let rows = ncomp / cols;
+        let elem_size = if cols == 1 {
+            rows * csize
+        } else {
+            cols * (rows * csize).div_ceil(4) * 4
+        };
+        let stride = elem_size.div_ceil(align.max(1)) * align.max(1);
+        if acc.count.saturating_mul(stride as u64) > self.max_values.saturating_mul(8) {
+            return Err(self.err(index, what, format!("count {} is too large", acc.count)));
+        }
+        let count = acc.count as usize;
+        let mut out = vec![0u8; count * stride];
+        if let Some(view) = acc.buffer_view {
+            let (bytes, view_stride) = self.view_bytes(index, what, view)?;
+            let from = match view_stride {
+                Some(s) if (s as usize) < elem_size => {
+                    return Err(self.err(index, what, format!("byteStride {s} is too small")))
+                }
+                Some(s) => s as usize,
+                None => elem_size,
+            };
+            let base = acc.byte_offset as usize;
+            for e in 0..count {
+                let at = base + e * from;
+                let src = bytes.get(at..at + elem_size).ok_or_else(|| {
+                    self.err(
+                        index,
+                        what,
+                        format!("element {e} exceeds bufferView {view}"),
+                    )
+                })?;
+                out[e * stride..e * stride + elem_size].copy_from_slice(src);
+            }
+        }
+        Ok((out, stride))
+    }
+
     /// Reads an accessor that must be of type `kind`.
     pub fn read_kind(&self, index: usize, what: &str, kind: &str) -> Result<AccessorData> {
         let d = self.read(index, what)?;

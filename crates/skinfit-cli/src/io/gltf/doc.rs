@@ -2,6 +2,7 @@
 //! files) and decoding accessors, with errors that name the accessor.
 
 use crate::error::{Error, Result};
+use crate::io::gltf::compressed::{self, Decoded};
 use crate::io::gltf::json::Root;
 use base64::Engine;
 use serde::Deserialize;
@@ -14,8 +15,12 @@ pub struct GltfFile {
     /// The document's JSON, as read (private: the `root` parsed from it must stay its view).
     json: serde_json::Value,
     root: Root,
-    /// The bytes of each buffer, in order (GLB chunk, data URI or external file).
+    /// The bytes of each buffer, in order (GLB chunk, data URI or external file; empty for an
+    /// EXT_meshopt_compression fallback buffer without data), then the decoded data of the
+    /// compressed views and primitives that `root` points at.
     pub buffers: Vec<Vec<u8>>,
+    /// What was decoded from EXT_meshopt_compression and KHR_draco_mesh_compression.
+    pub decoded: Decoded,
     /// The file it was read from (for messages and for resolving relative URIs).
     pub path: PathBuf,
 }
@@ -23,8 +28,9 @@ pub struct GltfFile {
 const GLB_MAGIC: &[u8; 4] = b"glTF";
 const CHUNK_JSON: u32 = 0x4E4F_534A;
 const CHUNK_BIN: u32 = 0x004E_4942;
-/// Extensions that change how geometry is stored, which this reader cannot decode.
-const UNSUPPORTED_REQUIRED: &[&str] = &["KHR_draco_mesh_compression", "EXT_meshopt_compression"];
+/// Extensions that change how geometry is stored, which this reader cannot decode
+/// (EXT_meshopt_compression and KHR_draco_mesh_compression are decoded, see [`compressed`]).
+const UNSUPPORTED_REQUIRED: &[&str] = &["KHR_meshopt_compression"];
 
 impl GltfFile {
     /// Reads a .glb or .gltf file and every buffer it references. A file starting with the
@@ -68,10 +74,23 @@ impl GltfFile {
                 format!("required extension {ext} is not supported"),
             ));
         }
+        let json_buffers = json
+            .get("buffers")
+            .and_then(|b| b.as_array())
+            .map(Vec::as_slice)
+            .unwrap_or(&[]);
         let mut buffers = Vec::with_capacity(root.buffers.len());
         for (i, b) in root.buffers.iter().enumerate() {
+            let fallback = json_buffers
+                .get(i)
+                .is_some_and(compressed::is_fallback_buffer);
             let data = match &b.uri {
                 None if i == 0 && bin.is_some() => bin.unwrap_or_default().to_vec(),
+                // meshopt's fallback: the compressed views' decoded data stand in for it
+                None if fallback => {
+                    buffers.push(Vec::new());
+                    continue;
+                }
                 None => {
                     return Err(Error::input(
                         path,
@@ -94,22 +113,31 @@ impl GltfFile {
             data.truncate(b.byte_length as usize);
             buffers.push(data);
         }
-        Ok(GltfFile {
-            json,
-            root,
-            buffers,
-            path: path.to_path_buf(),
-        })
+        Self::new(json, buffers, path.to_path_buf())
     }
 
     /// A document from its JSON and loaded buffers, as if read from `path`; an error if the
     /// JSON is not a glTF 2.0 document.
-    pub fn new(json: serde_json::Value, buffers: Vec<Vec<u8>>, path: PathBuf) -> Result<GltfFile> {
-        let root = parse_root(&json, &path)?;
+    /// Compressed views and primitives are decoded here (see [`compressed`]).
+    pub fn new(
+        json: serde_json::Value,
+        mut buffers: Vec<Vec<u8>>,
+        path: PathBuf,
+    ) -> Result<GltfFile> {
+        let mut root = parse_root(&json, &path)?;
+        if buffers.len() != root.buffers.len() {
+            return Err(Error::Internal(format!(
+                "{} buffers loaded for {} declared",
+                buffers.len(),
+                root.buffers.len()
+            )));
+        }
+        let decoded = compressed::decode(&json, &mut root, &mut buffers, &path)?;
         Ok(GltfFile {
             json,
             root,
             buffers,
+            decoded,
             path,
         })
     }
@@ -119,7 +147,13 @@ impl GltfFile {
         &self.json
     }
 
-    /// The typed view of the JSON, parsed when the document was loaded.
+    /// How many buffers the JSON declares (`buffers` past them hold decoded data).
+    pub fn declared_buffers(&self) -> usize {
+        self.root.buffers.len()
+    }
+
+    /// The typed view of the JSON, parsed when the document was loaded, pointed at the decoded
+    /// data of compressed views and primitives.
     pub fn root(&self) -> &Root {
         &self.root
     }

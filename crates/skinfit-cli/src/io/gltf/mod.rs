@@ -11,6 +11,7 @@
 
 pub mod accessor;
 pub(crate) mod anim;
+pub mod compressed;
 pub mod doc;
 pub(crate) mod joints;
 pub mod json;

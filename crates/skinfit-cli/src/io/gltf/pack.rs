@@ -326,6 +326,36 @@ fn embed_images(
     Ok(blobs)
 }
 
+/// Takes EXT_meshopt_compression and KHR_draco_mesh_compression off `extensionsUsed` and
+/// `extensionsRequired` when no buffer view or primitive uses them any more.
+fn drop_unused_compression(json: &mut Value) {
+    let meshopt = array(json, "bufferViews")
+        .iter()
+        .any(|v| v.pointer("/extensions/EXT_meshopt_compression").is_some());
+    let draco = array(json, "meshes").iter().any(|m| {
+        array(m, "primitives").iter().any(|p| {
+            p.pointer("/extensions/KHR_draco_mesh_compression")
+                .is_some()
+        })
+    });
+    let unused: Vec<&str> = [
+        (!meshopt).then_some("EXT_meshopt_compression"),
+        (!draco).then_some("KHR_draco_mesh_compression"),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    for key in ["extensionsUsed", "extensionsRequired"] {
+        let Some(Value::Array(list)) = json.get_mut(key) else {
+            continue;
+        };
+        list.retain(|e| !e.as_str().is_some_and(|e| unused.contains(&e)));
+        if list.is_empty() {
+            json.as_object_mut().unwrap().remove(key);
+        }
+    }
+}
+
 /// Rounds `n` up to a multiple of `a`.
 fn align(n: usize, a: usize) -> usize {
     n.div_ceil(a) * a
@@ -340,23 +370,44 @@ pub(crate) fn pack(
     file: &Path,
     format: Format,
 ) -> Result<Vec<u8>> {
-    if array(&json, "extensionsUsed")
-        .iter()
-        .any(|e| e.as_str() == Some("EXT_meshopt_compression"))
-    {
-        return Err(Error::input(
-            file,
-            "EXT_meshopt_compression buffers cannot be repacked; decompress the file first",
-        ));
-    }
     collect_garbage(&mut json, "accessors", visit_accessor_refs, file)?;
     collect_garbage(&mut json, "bufferViews", visit_view_refs, file)?;
+    drop_unused_compression(&mut json);
     let first_image_view = array(&json, "bufferViews").len();
     let images = embed_images(&mut json, format, first_image_view, file)?;
 
     let mut bin = Vec::new();
+    // EXT_meshopt_compression views kept compressed: their bytes go to the one buffer, the
+    // views themselves to a fallback buffer without data (the extension is required).
+    let mut fallback = 0usize;
     let views = array_mut(&mut json, "bufferViews");
     for (k, view) in views.iter_mut().enumerate() {
+        if let Some(Value::Object(ext)) = view.pointer_mut("/extensions/EXT_meshopt_compression") {
+            let buffer = index(ext.get("buffer"));
+            let offset = index(ext.get("byteOffset")).unwrap_or(0);
+            let length = index(ext.get("byteLength"));
+            let bytes = match (buffer, length) {
+                (Some(b), Some(len)) if b < buffers.len() && offset + len <= buffers[b].len() => {
+                    &buffers[b][offset..offset + len]
+                }
+                _ => {
+                    return Err(Error::input(
+                        file,
+                        format!("bufferView {k}: compressed data lie outside their buffer"),
+                    ))
+                }
+            };
+            bin.resize(align(bin.len(), VIEW_ALIGN), 0);
+            ext.insert("buffer".into(), Value::from(0));
+            ext.insert("byteOffset".into(), Value::from(bin.len()));
+            bin.extend_from_slice(bytes);
+            let obj = view.as_object_mut().unwrap();
+            fallback = align(fallback, VIEW_ALIGN);
+            obj.insert("buffer".into(), Value::from(1));
+            obj.insert("byteOffset".into(), Value::from(fallback));
+            fallback += index(obj.get("byteLength")).unwrap_or(0);
+            continue;
+        }
         let buffer = index(view.get("buffer"));
         let offset = index(view.get("byteOffset")).unwrap_or(0);
         let length = index(view.get("byteLength"));
@@ -407,7 +458,14 @@ pub(crate) fn pack(
                 Value::from(format!("data:application/octet-stream;base64,{data}")),
             );
         }
-        obj.insert("buffers".into(), Value::Array(vec![Value::Object(buffer)]));
+        let mut list = vec![Value::Object(buffer)];
+        if fallback > 0 {
+            list.push(json!({
+                "byteLength": fallback,
+                "extensions": {"EXT_meshopt_compression": {"fallback": true}},
+            }));
+        }
+        obj.insert("buffers".into(), Value::Array(list));
     }
 
     match format {

@@ -14,6 +14,8 @@
 //! [`crate::io::gltf::pack`].
 
 use crate::error::{Error, Result};
+use crate::io::gltf::accessor::Accessors;
+use crate::io::gltf::compressed::{EXT_MESHOPT, KHR_DRACO};
 use crate::io::gltf::joints::{JointTrack, SkeletonPose};
 use crate::io::gltf::pack::{array, array_mut, index, pack};
 use crate::io::source::{AnimatedGroup, SkeletonParent, Source};
@@ -29,6 +31,7 @@ const FLOAT: u32 = 5126;
 const UNSIGNED_BYTE: u32 = 5121;
 const UNSIGNED_SHORT: u32 = 5123;
 const ARRAY_BUFFER: u32 = 34962;
+const ELEMENT_ARRAY_BUFFER: u32 = 34963;
 
 /// The whole output file for `src` skinned by `fits` (`fits[g]` for `src.groups[g]`).
 pub fn write_skinned(src: &Source, fits: &[Skinning], format: Format) -> Result<Vec<u8>> {
@@ -89,6 +92,8 @@ pub fn write_rigged(
     let touched = w.touched_meshes();
     drop_unused(&mut w.json, "meshes", "mesh", &touched);
     drop_empty_animations(&mut w.json);
+
+    w.decompress_optional_meshopt();
 
     let mut buffers: Vec<&[u8]> = src.doc.buffers.iter().map(Vec::as_slice).collect();
     buffers.push(&w.bin);
@@ -423,13 +428,12 @@ impl Writer<'_> {
     ) -> Result<Value> {
         let part = &group.parts[k];
         let where_ = format!("mesh {} primitive {}", part.mesh, part.primitive);
-        if prim
-            .pointer("/extensions/KHR_draco_mesh_compression")
-            .is_some()
-        {
-            return Err(self.bad(format!(
-                "{where_} is Draco-compressed and cannot be rewritten"
-            )));
+        // A Draco primitive is written uncompressed: its decoded accessors are copied out below.
+        if let Some(Value::Object(ext)) = prim.get_mut("extensions") {
+            ext.remove(KHR_DRACO);
+            if ext.is_empty() {
+                prim.as_object_mut().unwrap().remove("extensions");
+            }
         }
         let Some(attrs) = prim.get("attributes").and_then(Value::as_object) else {
             return Err(self.bad(format!("{where_} has no attributes")));
@@ -466,6 +470,16 @@ impl Writer<'_> {
             .map(|(n, v)| (n.clone(), v.clone()))
             .collect();
         attributes.insert("POSITION".into(), Value::from(position));
+        // what the primitive keeps from compressed storage is written out uncompressed
+        for (name, a) in attributes.iter_mut() {
+            if let Some(i) = index(Some(a)).filter(|&i| self.is_decoded(i)) {
+                *a = Value::from(self.copy_accessor(i, &format!("{name} of {where_}"), false)?);
+            }
+        }
+        if let Some(i) = index(prim.get("indices")).filter(|&i| self.is_decoded(i)) {
+            prim["indices"] =
+                Value::from(self.copy_accessor(i, &format!("indices of {where_}"), true)?);
+        }
         for set in 0..slots / 4 {
             let js = slot_set(&joints, slots, set);
             let ws = slot_set(&weights, slots, set);
@@ -485,6 +499,72 @@ impl Writer<'_> {
         obj.insert("attributes".into(), Value::Object(attributes));
         obj.remove("targets");
         Ok(prim)
+    }
+
+    /// Where EXT_meshopt_compression is not required, its views are written decoded (their
+    /// fallback data are not kept); where it is, [`pack`] keeps them compressed.
+    fn decompress_optional_meshopt(&mut self) {
+        let doc = &self.src.doc;
+        let required = array(doc.json(), "extensionsRequired")
+            .iter()
+            .any(|e| e.as_str() == Some(EXT_MESHOPT));
+        if required {
+            return;
+        }
+        for &k in &doc.decoded.meshopt_views {
+            let (Some(bv), Some(Value::Object(view))) = (
+                doc.root().buffer_views.get(k),
+                array_mut(&mut self.json, "bufferViews").get_mut(k),
+            ) else {
+                continue;
+            };
+            view.insert("buffer".into(), Value::from(bv.buffer));
+            view.insert("byteOffset".into(), Value::from(bv.byte_offset));
+            view.insert("byteLength".into(), Value::from(bv.byte_length));
+            if let Some(Value::Object(ext)) = view.get_mut("extensions") {
+                ext.remove(EXT_MESHOPT);
+                if ext.is_empty() {
+                    view.remove("extensions");
+                }
+            }
+        }
+    }
+
+    /// Whether input accessor `a` reads from decoded meshopt or Draco data.
+    fn is_decoded(&self, a: usize) -> bool {
+        self.src
+            .doc
+            .decoded
+            .accessor_is_decoded(self.src.doc.json(), a)
+    }
+
+    /// A plain copy of input accessor `a` (its decoded bytes in a view of their own, vertex
+    /// elements padded to 4 bytes); returns the new accessor.
+    fn copy_accessor(&mut self, a: usize, what: &str, indices: bool) -> Result<usize> {
+        let acc = Accessors::new(&self.src.doc);
+        let (bytes, stride) = acc.element_bytes(a, what, if indices { 1 } else { 4 })?;
+        let mut copy = array(self.src.doc.json(), "accessors")
+            .get(a)
+            .cloned()
+            .ok_or_else(|| self.bad(format!("accessor {a} does not exist")))?;
+        let target = if indices {
+            ELEMENT_ARRAY_BUFFER
+        } else {
+            ARRAY_BUFFER
+        };
+        let view = self.add_view(&bytes, Some(target));
+        let elem = stride_of(&copy);
+        if !indices && elem.is_some_and(|e| e != stride) {
+            array_mut(&mut self.json, "bufferViews")[view]["byteStride"] = Value::from(stride);
+        }
+        let obj = copy
+            .as_object_mut()
+            .ok_or_else(|| self.bad(format!("accessor {a} is not an object")))?;
+        obj.insert("bufferView".into(), Value::from(view));
+        obj.remove("byteOffset");
+        let accessors = array_mut(&mut self.json, "accessors");
+        accessors.push(copy);
+        Ok(accessors.len() - 1)
     }
 
     /// Takes the converted primitives off their original nodes: a node keeps a mesh of its
@@ -678,6 +758,24 @@ impl Writer<'_> {
         }
         drop_unused(&mut self.json, "skins", "skin", &skins_before);
     }
+}
+
+/// The byte size of one element of a JSON accessor (None when its type is unknown).
+fn stride_of(acc: &Value) -> Option<usize> {
+    let csize = match acc.get("componentType").and_then(Value::as_u64)? {
+        5120 | 5121 => 1,
+        5122 | 5123 => 2,
+        5125 | 5126 => 4,
+        _ => return None,
+    };
+    let n = match acc.get("type").and_then(Value::as_str)? {
+        "SCALAR" => 1,
+        "VEC2" => 2,
+        "VEC3" => 3,
+        "VEC4" => 4,
+        _ => return None,
+    };
+    Some(n * csize)
 }
 
 /// Per vertex of `range`: `slots` joint indices and f32 weights, non-zero first, duplicates
