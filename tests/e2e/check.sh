@@ -4,14 +4,60 @@
 # error three.js shows (output against input, both played in three.js) must match the error
 # skinfit reports within 1% (or within 1e-6 of the model's size for near-exact fits); with an
 # error target (--max-error/--max-distance), the file as three.js plays it must meet it.
+# Then the same samples as real-world tools compress them (gltfpack -c and -cc, gltf-transform
+# meshopt and draco, at the versions pinned in package-lock.json): `skinfit bake` of each such
+# file must equal three.js's playback of it (with its MeshoptDecoder and DRACOLoader) within
+# 1e-5 of the model's diagonal, and `skinfit compress` of it must pass the checks above.
 # usage: tests/e2e/check.sh [path/to/skinfit]
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(cd "$here/../.." && pwd)
 skinfit=${1:-$root/target/release/skinfit}
-(cd "$here" && [ -d node_modules/three ] || npm ci --no-audit --no-fund --silent)
+(cd "$here" && [ -d node_modules/gltfpack ] || npm ci --no-audit --no-fund --silent)
+bin=$here/node_modules/.bin
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
+
+# compress INPUT NAME OPTIONS...: skinfit compress, validate, play both in three.js, compare
+compress() {
+  local input=$1 name=$2 three
+  shift 2
+  local out="$work/$name.glb"
+  "$skinfit" compress "$input" "$out" "$@" --report "$work/$name.json" -q || return 1
+  node "$here/validate.mjs" "$out" || return 1
+  node "$here/play.mjs" "$input" "$work/$name.in.pc2" >/dev/null || return 1
+  node "$here/play.mjs" "$out" "$work/$name.out.pc2" >/dev/null || return 1
+  three=$(node "$here/compare.mjs" "$work/$name.in.pc2" "$work/$name.out.pc2") || return 1
+  node -e '
+    const r = JSON.parse(require("fs").readFileSync(process.argv[1], "utf8"));
+    const t = JSON.parse(process.argv[2]);
+    const a = r.error.erms, b = t.erms, floor = 1e-4 * r.error.diag; // ERMS is 100·rms
+    const ok = Math.abs(a - b) <= 0.01 * Math.max(a, b) || Math.abs(a - b) <= floor;
+    console.log(`  skinfit ERMS ${a.toPrecision(6)}, three.js ERMS ${b.toPrecision(6)}: ${ok ? "agree" : "DISAGREE"}`);
+    const s = r.search;
+    const met = !s || ((s.rms_bound === null || t.rms <= s.rms_bound) &&
+      (s.max_distance_bound === null || t.max <= s.max_distance_bound));
+    if (s) console.log(`  ${s.target}, ${r.bones} bones: three.js rms ${t.rms.toPrecision(6)}, max ${t.max.toPrecision(6)}: ${met ? "met" : "NOT MET"}`);
+    process.exit(ok && met ? 0 : 1);' "$work/$name.json" "$three"
+}
+
+# bake INPUT NAME: skinfit bake against three.js's playback of the same file
+bake() {
+  local input=$1 name=$2 three
+  "$skinfit" bake "$input" "$work/$name.bake.pc2" >/dev/null || return 1
+  node "$here/play.mjs" "$input" "$work/$name.three.pc2" >/dev/null || return 1
+  three=$(node "$here/compare.mjs" "$work/$name.three.pc2" "$work/$name.bake.pc2") || return 1
+  node -e '
+    const t = JSON.parse(process.argv[1]);
+    const ok = t.max <= 1e-5 * t.diag;
+    console.log(`  bake vs three.js: max ${t.max.toPrecision(3)} = ${(t.max / t.diag).toPrecision(3)} of the diagonal: ${ok ? "equal" : "DIFFERENT"}`);
+    process.exit(ok ? 0 : 1);' "$three"
+}
+
+passed=0 failed=0
+result() { # result OK LABEL
+  if [ "$1" = 1 ]; then passed=$((passed + 1)); echo "e2e ok: $2"; else failed=$((failed + 1)); echo "e2e FAILED: $2"; fi
+}
 
 # sample | options
 cases=(
@@ -23,31 +69,51 @@ cases=(
   "samples/dembones-bone.glb|--max-distance 3%"
   "samples/dembones-bone.glb|--bones 6 --skeleton --skeleton-iterations 30"
 )
-passed=0 failed=0
 for c in "${cases[@]}"; do
   sample=${c%%|*} opts=${c#*|}
   name="$(basename "${sample%.*}")-$passed$failed"
-  out="$work/$name.glb"
   ok=1
-  "$skinfit" compress "$root/$sample" "$out" $opts --report "$work/$name.json" -q || ok=0
-  if [ $ok = 1 ]; then
-    node "$here/validate.mjs" "$out" || ok=0
-    node "$here/play.mjs" "$root/$sample" "$work/$name.in.pc2" >/dev/null
-    node "$here/play.mjs" "$out" "$work/$name.out.pc2" >/dev/null
-    three=$(node "$here/compare.mjs" "$work/$name.in.pc2" "$work/$name.out.pc2")
-    node -e '
-      const r = JSON.parse(require("fs").readFileSync(process.argv[1], "utf8"));
-      const t = JSON.parse(process.argv[2]);
-      const a = r.error.erms, b = t.erms, floor = 1e-4 * r.error.diag; // ERMS is 100·rms
-      const ok = Math.abs(a - b) <= 0.01 * Math.max(a, b) || Math.abs(a - b) <= floor;
-      console.log(`  skinfit ERMS ${a.toPrecision(6)}, three.js ERMS ${b.toPrecision(6)}: ${ok ? "agree" : "DISAGREE"}`);
-      const s = r.search;
-      const met = !s || ((s.rms_bound === null || t.rms <= s.rms_bound) &&
-        (s.max_distance_bound === null || t.max <= s.max_distance_bound));
-      if (s) console.log(`  ${s.target}, ${r.bones} bones: three.js rms ${t.rms.toPrecision(6)}, max ${t.max.toPrecision(6)}: ${met ? "met" : "NOT MET"}`);
-      process.exit(ok && met ? 0 : 1);' "$work/$name.json" "$three" || ok=0
-  fi
-  if [ $ok = 1 ]; then passed=$((passed + 1)); echo "e2e ok: $sample $opts"; else failed=$((failed + 1)); echo "e2e FAILED: $sample $opts"; fi
+  # shellcheck disable=SC2086
+  compress "$root/$sample" "$name" $opts || ok=0
+  result $ok "$sample $opts"
+done
+
+# Real-world compressed input: sample | options, each through every tool below.
+compressed=(
+  "samples/dembones-bone.glb|--bones 10 --max-influences 4"
+  "samples/RiggedSimple/RiggedSimple.glb|--bones 2 --max-influences 2"
+  "samples/AnimatedMorphCube/AnimatedMorphCube.gltf|--bones 6 --max-influences 4"
+)
+tools=(
+  "gltfpack -c|$bin/gltfpack -c -i"
+  "gltfpack -cc|$bin/gltfpack -cc -i"
+  "gltf-transform meshopt|$bin/gltf-transform meshopt"
+  "gltf-transform draco|$bin/gltf-transform draco"
+)
+for c in "${compressed[@]}"; do
+  sample=${c%%|*} opts=${c#*|}
+  plain="$(basename "${sample%.*}")-plain"
+  # shellcheck disable=SC2086
+  compress "$root/$sample" "$plain" $opts >/dev/null || { result 0 "$sample $opts"; continue; }
+  for t in "${tools[@]}"; do
+    label=${t%%|*} cmd=${t#*|}
+    name="$(basename "${sample%.*}")-${label// /_}"
+    packed="$work/$name.packed.glb"
+    ok=1
+    # shellcheck disable=SC2086
+    if [[ $cmd == *gltfpack* ]]; then $cmd "$root/$sample" -o "$packed" >/dev/null 2>&1 || ok=0
+    else $cmd "$root/$sample" "$packed" >/dev/null 2>&1 || ok=0; fi
+    [ $ok = 1 ] && { bake "$packed" "$name" || ok=0; }
+    # shellcheck disable=SC2086
+    [ $ok = 1 ] && { compress "$packed" "$name" $opts || ok=0; }
+    # and it fits as well as the uncompressed sample (E_RMS_diag within 1.5× + 1e-3)
+    [ $ok = 1 ] && { node -e '
+      const [a, b] = process.argv.slice(1).map((f) => JSON.parse(require("fs").readFileSync(f, "utf8")).error.erms_diag);
+      const ok = a <= 1.5 * b + 1e-3;
+      console.log(`  E_RMS_diag ${a.toPrecision(4)}, uncompressed input ${b.toPrecision(4)}: ${ok ? "as good" : "WORSE"}`);
+      process.exit(ok ? 0 : 1);' "$work/$name.json" "$work/$plain.json" || ok=0; }
+    result $ok "$sample through $label: bake, compress $opts"
+  done
 done
 echo "e2e: $passed passed, $failed failed"
 [ "$failed" = 0 ]

@@ -1,5 +1,6 @@
-// Compares two PC2 caches of the same size: prints {"erms", "rms", "max"} with
-// ERMS = 100·‖A−B‖_F/√(3NP) (the definition skinfit reports).
+// Compares two PC2 caches of the same size: prints {"erms", "rms", "max", "diag"} with
+// ERMS = 100·‖A−B‖_F/√(3NP) (the definition skinfit reports) and diag the bounding-box
+// diagonal of REF's first frame.
 // usage: node compare.mjs REF.pc2 TEST.pc2
 import fs from 'node:fs';
 
@@ -18,4 +19,7 @@ for (let i = 0; i < a.data.length; i += 3) {
   sq += d; max = Math.max(max, Math.sqrt(d));
 }
 const rms = Math.sqrt(sq / a.data.length);
-console.log(JSON.stringify({ erms: 100 * rms, rms, max }));
+const lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
+for (let i = 0; i < 3 * a.n; i++) { lo[i % 3] = Math.min(lo[i % 3], a.data[i]); hi[i % 3] = Math.max(hi[i % 3], a.data[i]); }
+const diag = Math.hypot(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]);
+console.log(JSON.stringify({ erms: 100 * rms, rms, max, diag }));

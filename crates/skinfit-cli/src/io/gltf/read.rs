@@ -60,6 +60,33 @@ struct Instance {
     mesh: usize,
     skin: Option<Skin>,
     name: String,
+    /// The one skinning matrix every joint of a skinned instance has at the rest pose, when
+    /// that is not the identity: the mesh is stored in another space than its bind pose (as
+    /// gltfpack's KHR_mesh_quantization stores it, dequantized by the inverse bind matrices),
+    /// and its rest shape is the mesh mapped by it.
+    rest_map: Option<Matrix4<f64>>,
+}
+
+/// The skinning matrix all joints of `skin` share at the rest pose (`world` its node
+/// matrices), unless it is the identity or the joints disagree.
+fn shared_rest_skinning(skin: &Skin, world: &[Matrix4<f64>]) -> Option<Matrix4<f64>> {
+    let mut maps = skin
+        .joints
+        .iter()
+        .zip(&skin.inverse_bind)
+        .map(|(&j, ibm)| world.get(j).map(|w| w * ibm));
+    let first = maps.next()??;
+    let scale = first.amax().max(1.0);
+    let close = |a: &Matrix4<f64>, b: &Matrix4<f64>| (a - b).amax() <= 1e-5 * scale;
+    if close(&first, &Matrix4::identity()) {
+        return None;
+    }
+    for m in maps {
+        if !close(&m?, &first) {
+            return None;
+        }
+    }
+    Some(first)
 }
 
 struct Skin {
@@ -477,6 +504,7 @@ fn find_instances(
                 mesh: m,
                 skin,
                 name,
+                rest_map: None,
             });
         }
     }
@@ -575,7 +603,13 @@ fn build_group(
             }
         });
     let rest = match &inst.skin {
-        Some(_) => deform(prims, &rest_pose.weights[inst.node], None),
+        Some(_) => {
+            let rest = deform(prims, &rest_pose.weights[inst.node], None);
+            match inst.rest_map {
+                Some(m) => rest.iter().map(|v| (m * v.push(1.0)).xyz()).collect(),
+                None => rest,
+            }
+        }
         None => positions[..offset]
             .iter()
             .map(|v| Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64))
@@ -717,7 +751,7 @@ fn sample_document(
     let all_clips = load_clips(&acc, path, node_targets)?;
     let clips = select_clips(&all_clips, opts, path)?;
     let counts = sample_counts(&clips, opts.fps);
-    let instances = find_instances(&acc, &hierarchy, &clips, &targets)?;
+    let mut instances = find_instances(&acc, &hierarchy, &clips, &targets)?;
     let geometry: Vec<Vec<Prim>> = instances
         .iter()
         .map(|inst| read_mesh(&acc, inst.mesh, inst.skin.as_ref().map(|s| s.joints.len())))
@@ -741,6 +775,13 @@ fn sample_document(
     let samplings = sample_times(&clips, opts.fps);
     let total_frames = samplings.iter().map(|s| s.times.len()).sum();
     let rest_pose = Pose::rest(root, path, node_targets)?;
+    let rest_world = rest_pose.world(&hierarchy);
+    for inst in &mut instances {
+        inst.rest_map = inst
+            .skin
+            .as_ref()
+            .and_then(|s| shared_rest_skinning(s, &rest_world));
+    }
     let sample = |clips: &[&Clip], samplings: &[ClipSampling]| {
         sample_window(
             path, opts, &hierarchy, &rest_pose, &instances, &geometry, clips, samplings,
