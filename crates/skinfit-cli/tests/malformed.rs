@@ -174,6 +174,15 @@ fn glb_case(file: &'static str, fragment: &'static str, edit: impl Fn(&mut Gltf)
     }
 }
 
+/// Makes the grid's primitive Draco-compressed with `stream` as its data (view 6).
+fn draco(d: &mut Gltf, stream: Vec<u8>) {
+    let v = d.view(&stream, None);
+    d.json["meshes"][0]["primitives"][0]["extensions"] =
+        json!({"KHR_draco_mesh_compression": {"bufferView": v, "attributes": {"POSITION": 0}}});
+    d.json["extensionsUsed"] = json!(["KHR_draco_mesh_compression"]);
+    d.json["extensionsRequired"] = json!(["KHR_draco_mesh_compression"]);
+}
+
 fn gltf_cases() -> Vec<Case> {
     let good = base().glb();
     let mut cases = vec![
@@ -355,6 +364,104 @@ fn gltf_cases() -> Vec<Case> {
             "khr_meshopt.glb",
             "required extension KHR_meshopt_compression",
             |d| d.json["extensionsRequired"] = json!(["KHR_meshopt_compression"]),
+        ),
+        glb_case(
+            "meshopt_truncated.glb",
+            "bufferView 0 (EXT_meshopt_compression): truncated or corrupt",
+            |d| {
+                d.meshopt_view(0, 12, "ATTRIBUTES", None);
+                let ext = &mut d.json["bufferViews"][0]["extensions"]["EXT_meshopt_compression"];
+                ext["byteLength"] = json!(ext["byteLength"].as_u64().unwrap() / 2);
+            },
+        ),
+        glb_case(
+            "meshopt_truncated_indices.glb",
+            "bufferView 3 (EXT_meshopt_compression): truncated or corrupt",
+            |d| {
+                d.meshopt_view(3, 4, "TRIANGLES", None);
+                let ext = &mut d.json["bufferViews"][3]["extensions"]["EXT_meshopt_compression"];
+                ext["byteLength"] = json!(ext["byteLength"].as_u64().unwrap() - 3);
+            },
+        ),
+        glb_case(
+            "meshopt_stride.glb",
+            "bufferView 0 (EXT_meshopt_compression): byteStride 8 differs",
+            |d| {
+                d.meshopt_view(0, 12, "ATTRIBUTES", None);
+                d.json["bufferViews"][0]["byteStride"] = json!(12);
+                d.json["bufferViews"][0]["extensions"]["EXT_meshopt_compression"]["byteStride"] =
+                    json!(8);
+            },
+        ),
+        glb_case(
+            "meshopt_odd_stride.glb",
+            "bufferView 0 (EXT_meshopt_compression): byteStride 6 is not a multiple of 4",
+            |d| {
+                d.meshopt_view(0, 12, "ATTRIBUTES", None);
+                d.json["bufferViews"][0]["extensions"]["EXT_meshopt_compression"]["byteStride"] =
+                    json!(6);
+            },
+        ),
+        glb_case(
+            "meshopt_no_fallback.glb",
+            "bufferView 0 (EXT_meshopt_compression): its fallback buffer 1 does not exist",
+            |d| {
+                d.meshopt_view(0, 12, "ATTRIBUTES", None);
+                d.json["buffers"] = json!([{}]);
+            },
+        ),
+        glb_case(
+            "meshopt_outside.glb",
+            "bufferView 0 (EXT_meshopt_compression): compressed range",
+            |d| {
+                d.meshopt_view(0, 12, "ATTRIBUTES", None);
+                d.json["bufferViews"][0]["extensions"]["EXT_meshopt_compression"]["byteOffset"] =
+                    json!(1u64 << 40);
+            },
+        ),
+        glb_case(
+            "meshopt_fallback_read.glb",
+            "exceeds buffer 1 of 0 bytes",
+            |d| {
+                // a plain view into the data-less fallback buffer
+                d.meshopt_view(0, 12, "ATTRIBUTES", None);
+                d.json["bufferViews"][1]["buffer"] = json!(1);
+            },
+        ),
+        glb_case(
+            "draco_header.glb",
+            "mesh 0 primitive 0 (KHR_draco_mesh_compression, bufferView 6): not a Draco stream",
+            |d| draco(d, b"DRAC0 is not it".to_vec()),
+        ),
+        glb_case(
+            "draco_corrupt.glb",
+            "(KHR_draco_mesh_compression, bufferView 6): the Draco",
+            |d| {
+                draco(
+                    d,
+                    b"DRACO\x02\x02\x01\x01\x00\x00\x07\xff\xff\xff\xff\x10".to_vec(),
+                )
+            },
+        ),
+        glb_case(
+            "draco_truncated.glb",
+            "(KHR_draco_mesh_compression, bufferView 6): the Draco",
+            |d| {
+                let bytes = std::fs::read(
+                    Path::new(env!("CARGO_MANIFEST_DIR"))
+                        .join("tests/fixtures/RiggedSimple-draco.glb"),
+                )
+                .unwrap();
+                let (json, bin) = common::glb_chunks(&bytes);
+                let view = json["meshes"][0]["primitives"][0]["extensions"]
+                    ["KHR_draco_mesh_compression"]["bufferView"]
+                    .as_u64()
+                    .unwrap() as usize;
+                let v = &json["bufferViews"][view];
+                let off = v["byteOffset"].as_u64().unwrap_or(0) as usize;
+                let len = v["byteLength"].as_u64().unwrap() as usize;
+                draco(d, bin[off..off + len / 2].to_vec());
+            },
         ),
         glb_case("points.glb", "only TRIANGLES", |d| {
             d.json["meshes"][0]["primitives"][0]["mode"] = json!(0)

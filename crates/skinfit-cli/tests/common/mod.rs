@@ -98,14 +98,98 @@ impl Gltf {
         self.accessor(&bytes, UNSIGNED_INT, "SCALAR", data.len())
     }
 
-    /// The JSON with its buffer declared (at `uri`, or the GLB chunk for `None`).
+    /// The JSON with its buffer declared (at `uri`, or the GLB chunk for `None`) as buffer 0;
+    /// buffers the JSON already declares past it (a meshopt fallback buffer) are kept.
     pub fn json_with_buffer(&self, uri: Option<String>) -> Value {
         let mut j = self.json.clone();
-        j["buffers"] = json!([{"byteLength": self.bin.len()}]);
+        let mut first = json!({"byteLength": self.bin.len()});
         if let Some(u) = uri {
-            j["buffers"][0]["uri"] = json!(u);
+            first["uri"] = json!(u);
         }
+        let mut list = j["buffers"].as_array().cloned().unwrap_or_default();
+        if list.is_empty() {
+            list.push(first);
+        } else {
+            list[0] = first;
+        }
+        j["buffers"] = Value::Array(list);
         j
+    }
+
+    /// Compresses buffer view `view` with EXT_meshopt_compression: "ATTRIBUTES" (elements of
+    /// `stride` bytes, already `filter`ed by the caller) or "TRIANGLES" (u32 indices of
+    /// `stride` 4). The compressed bytes go to buffer 0, the view to fallback buffer 1 (no
+    /// data), and the extension is declared required.
+    pub fn meshopt_view(&mut self, view: usize, stride: usize, mode: &str, filter: Option<&str>) {
+        let v = self.json["bufferViews"][view].clone();
+        let off = v["byteOffset"].as_u64().unwrap_or(0) as usize;
+        let len = v["byteLength"].as_u64().unwrap() as usize;
+        let data = self.bin[off..off + len].to_vec();
+        let count = len / stride;
+        let encoded = match mode {
+            "TRIANGLES" => {
+                let idx: Vec<u32> = data
+                    .chunks_exact(4)
+                    .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                    .collect();
+                let vertices = idx.iter().max().map_or(0, |&m| m as usize + 1);
+                meshopt::encoding::encode_index_buffer(&idx, vertices).unwrap()
+            }
+            _ => {
+                // SAFETY: `out` is as large as meshoptimizer's bound for this input.
+                unsafe {
+                    let bound = meshopt::ffi::meshopt_encodeVertexBufferBound(count, stride);
+                    let mut out = vec![0u8; bound];
+                    let n = meshopt::ffi::meshopt_encodeVertexBuffer(
+                        out.as_mut_ptr(),
+                        out.len(),
+                        data.as_ptr().cast(),
+                        count,
+                        stride,
+                    );
+                    out.truncate(n);
+                    out
+                }
+            }
+        };
+        self.bin.resize(self.bin.len().div_ceil(4) * 4, 0);
+        let at = self.bin.len();
+        self.bin.extend_from_slice(&encoded);
+        if !self.json["buffers"].is_array() {
+            self.json["buffers"] = json!([{}]);
+        }
+        if self.json["buffers"].as_array().unwrap().len() < 2 {
+            self.push(
+                "buffers",
+                json!({"byteLength": 0, "extensions": {"EXT_meshopt_compression": {"fallback": true}}}),
+            );
+        }
+        let fallback = self.json["buffers"][1]["byteLength"].as_u64().unwrap() as usize;
+        let fallback = fallback.div_ceil(4) * 4;
+        self.json["buffers"][1]["byteLength"] = json!(fallback + len);
+        let mut ext = json!({"buffer": 0, "byteOffset": at, "byteLength": encoded.len(),
+            "byteStride": stride, "count": count, "mode": mode});
+        if let Some(f) = filter {
+            ext["filter"] = json!(f);
+        }
+        let v = &mut self.json["bufferViews"][view];
+        v["buffer"] = json!(1);
+        v["byteOffset"] = json!(fallback);
+        v["extensions"] = json!({"EXT_meshopt_compression": ext});
+        for key in ["extensionsUsed", "extensionsRequired"] {
+            if !self.json[key].is_array() {
+                self.json[key] = json!([]);
+            }
+            let list = self.json[key].as_array_mut().unwrap();
+            if !list.contains(&json!("EXT_meshopt_compression")) {
+                list.push(json!("EXT_meshopt_compression"));
+            }
+        }
+    }
+
+    /// The buffer view of accessor `a`.
+    pub fn view_of(&self, a: usize) -> usize {
+        self.json["accessors"][a]["bufferView"].as_u64().unwrap() as usize
     }
 
     /// The document as .glb bytes.
@@ -163,7 +247,10 @@ impl Gltf {
     /// The document as loaded from `dir/name` (nothing is written).
     pub fn into_file(self, dir: &Path, name: &str) -> GltfFile {
         let json = self.json_with_buffer(None);
-        GltfFile::new(json, vec![self.bin], dir.join(name)).unwrap()
+        let mut buffers = vec![self.bin];
+        let declared = json["buffers"].as_array().map_or(1, Vec::len);
+        buffers.resize(declared, Vec::new());
+        GltfFile::new(json, buffers, dir.join(name)).unwrap()
     }
 }
 

@@ -249,8 +249,8 @@ fn decode_meshopt_view(
     };
     if rc != 0 {
         return Err(format!(
-            "the {} compressed bytes do not decode as {count} elements of {stride} bytes \
-             ({mode}; truncated or corrupt)",
+            "truncated or corrupt: the {} compressed bytes do not decode as {count} elements \
+             of {stride} bytes ({mode})",
             src.len()
         ));
     }
@@ -367,6 +367,11 @@ fn decode_draco_primitive(
     if !src.starts_with(b"DRACO") {
         return Err("not a Draco stream (no DRACO header)".into());
     }
+    // draco-core returns errors for the malformed streams it was tested with; a panic past
+    // those is caught (and its message kept off stderr: the error below says what failed).
+    // The hook is global, but documents load on one thread.
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
     let mesh = std::panic::catch_unwind(|| {
         let mut buffer = draco_core::DecoderBuffer::new(src);
         let mut decoder = draco_core::MeshDecoder::new();
@@ -376,7 +381,9 @@ fn decode_draco_primitive(
             .map(|_| mesh)
             .map_err(|e| format!("the Draco stream does not decode: {e:?}"))
     })
-    .map_err(|_| "the Draco decoder failed on this stream".to_string())??;
+    .map_err(|_| "the Draco decoder failed on this stream".to_string());
+    std::panic::set_hook(hook);
+    let mesh = mesh??;
     let points = mesh.num_points();
 
     let mut new_view = |bytes: Vec<u8>, root: &mut Root| -> usize {
