@@ -83,6 +83,124 @@ fn obj_summary(obj: &ObjMesh) -> String {
 }
 
 /// Scenes, meshes (and what becomes of each instance), skins and animations of a glTF.
+/// What skinfit does with each extension it may meet.
+fn extension_purpose(name: &str) -> &'static str {
+    match name {
+        "EXT_meshopt_compression" => {
+            "meshopt-compressed vertex, index and animation data: decoded when read; the meshes \
+             compress converts are written uncompressed, the rest stay compressed"
+        }
+        "KHR_draco_mesh_compression" => {
+            "Draco-compressed primitives: decoded when read; the primitives compress converts \
+             are written uncompressed, the rest stay compressed"
+        }
+        "KHR_mesh_quantization" => "integer vertex attributes: read as the floats they stand for",
+        "KHR_texture_basisu" => "KTX2 (Basis Universal) textures: kept as they are",
+        "EXT_texture_webp" | "EXT_texture_avif" => "textures: kept as they are",
+        "KHR_texture_transform" => "texture coordinate transforms: kept as they are",
+        "EXT_mesh_gpu_instancing" => "instanced meshes: kept as they are",
+        n if n.starts_with("KHR_materials_") => "material properties: kept as they are",
+        "KHR_meshopt_compression" => "meshopt compression (KHR): not supported",
+        _ => "kept as it is",
+    }
+}
+
+/// Every object of `v` (at any depth) whose `extensions` holds `name`, counted by where it
+/// is: the top-level array it is under ("bufferViews", "meshes", …) or "" for the root.
+fn extension_users(v: &Value, name: &str, under: &str, out: &mut BTreeMap<String, usize>) {
+    match v {
+        Value::Object(map) => {
+            if map
+                .get("extensions")
+                .and_then(Value::as_object)
+                .is_some_and(|e| e.contains_key(name))
+            {
+                *out.entry(under.to_string()).or_default() += 1;
+            }
+            for (k, child) in map {
+                if k != "extensions" {
+                    extension_users(child, name, under, out);
+                }
+            }
+        }
+        Value::Array(items) => items
+            .iter()
+            .for_each(|c| extension_users(c, name, under, out)),
+        _ => {}
+    }
+}
+
+/// The extensions the document uses: required or not, which objects use each, and what
+/// skinfit does with it.
+fn extensions_summary(json: &Value, s: &mut String) {
+    let names = |key: &str| -> Vec<String> {
+        json.get(key)
+            .and_then(Value::as_array)
+            .map(|a| {
+                a.iter()
+                    .filter_map(|e| e.as_str().map(str::to_string))
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    let used = names("extensionsUsed");
+    let required = names("extensionsRequired");
+    if used.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "{} used ({} required)",
+        count(used.len(), "extension", "extensions"),
+        required.len()
+    );
+    for name in &used {
+        let mut users = BTreeMap::new();
+        if let Some(root) = json.as_object() {
+            if root
+                .get("extensions")
+                .and_then(Value::as_object)
+                .is_some_and(|e| e.contains_key(name))
+            {
+                users.insert("the document".to_string(), 1);
+            }
+            for (k, v) in root {
+                if k != "extensions" {
+                    extension_users(v, name, k, &mut users);
+                }
+            }
+        }
+        let what = |key: &str, n: usize| match key {
+            "meshes" => count(n, "mesh primitive", "mesh primitives"),
+            "bufferViews" => count(n, "buffer view", "buffer views"),
+            "buffers" => count(n, "buffer", "buffers"),
+            "materials" => count(n, "material", "materials"),
+            "textures" => count(n, "texture", "textures"),
+            "images" => count(n, "image", "images"),
+            "nodes" => count(n, "node", "nodes"),
+            "accessors" => count(n, "accessor", "accessors"),
+            "the document" => key.to_string(),
+            _ => format!("{n} in {key}"),
+        };
+        let by: Vec<String> = users.iter().map(|(k, &n)| what(k, n)).collect();
+        let _ = writeln!(
+            s,
+            "  {name}{}: {}; {}",
+            if required.contains(name) {
+                " (required)"
+            } else {
+                ""
+            },
+            if by.is_empty() {
+                "declared for the whole document".to_string()
+            } else {
+                by.join(", ")
+            },
+            extension_purpose(name)
+        );
+    }
+}
+
 fn document_summary(src: &Source, s: &mut String) -> Result<()> {
     let json = src.doc.json();
     let root = src.doc.root();
@@ -125,6 +243,8 @@ fn document_summary(src: &Source, s: &mut String) -> Result<()> {
             count(roots, "root node", "root nodes")
         );
     }
+
+    extensions_summary(json, s);
 
     // What becomes of each node with a mesh: fitted as a group, static, or outside the scene.
     let fitted: BTreeMap<usize, &str> = src

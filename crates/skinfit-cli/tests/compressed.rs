@@ -96,7 +96,6 @@ fn meshopt_views_read_as_the_plain_file() {
     assert_eq!(want.len(), 16 * 5);
     assert_eq!(frames(&b), want);
     assert_eq!(frames(&c), want);
-    // the compressed bytes are smaller than the views they stand for
     let doc = GltfFile::load(&b).unwrap();
     assert_eq!(doc.decoded.meshopt_views.len(), 6);
     assert!(doc.buffers[1].is_empty(), "the fallback buffer has no data");
@@ -366,4 +365,26 @@ fn corrupted_compressed_data_never_panics() {
             let _ = skinfit_cli::io::gltf::read::read_document(doc, &ReadOptions::default());
         }
     }
+}
+
+#[test]
+fn inspect_lists_the_extensions_and_what_uses_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut d = grid(false);
+    compress_all(&mut d);
+    let input = d.write_glb(dir.path(), "packed.glb");
+    let r = skinfit(&["inspect", s(&input)]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let text = String::from_utf8_lossy(&r.stdout);
+    assert!(text.contains("1 extension used (1 required)"), "{text}");
+    assert!(
+        text.contains("EXT_meshopt_compression (required): 6 buffer views, 1 buffer; meshopt"),
+        "{text}"
+    );
+    let r = skinfit(&["inspect", s(&fixture("RiggedSimple-draco.glb"))]);
+    let text = String::from_utf8_lossy(&r.stdout);
+    assert!(
+        text.contains("KHR_draco_mesh_compression (required): 1 mesh primitive; Draco"),
+        "{text}"
+    );
 }
