@@ -84,6 +84,9 @@ compressed=(
   "samples/RiggedSimple/RiggedSimple.glb|--bones 2 --max-influences 2"
   "samples/AnimatedMorphCube/AnimatedMorphCube.gltf|--bones 6 --max-influences 4"
 )
+# and a textured skinned model from ../shared/data (or $SKINFIT_DATA) when it is there
+cesium=${SKINFIT_DATA:-$root/../shared/data}/gltf/CesiumMan/CesiumMan.glb
+[ -f "$cesium" ] && compressed+=("$(realpath --relative-to="$root" "$cesium")|--bones 12 --max-influences 4")
 tools=(
   "gltfpack -c|$bin/gltfpack -c -i"
   "gltfpack -cc|$bin/gltfpack -cc -i"
@@ -115,5 +118,37 @@ for c in "${compressed[@]}"; do
     result $ok "$sample through $label: bake, compress $opts"
   done
 done
+# A second, static instance of gltfpack's compressed mesh keeps that mesh, so its meshopt views
+# stay compressed in skinfit's output (EXT_meshopt_compression still required, a fallback
+# buffer without data): still validator-clean and played alike.
+ok=1
+"$bin/gltfpack" -c -i "$root/samples/dembones-bone.glb" -o "$work/static.packed.glb" >/dev/null 2>&1 || ok=0
+[ $ok = 1 ] && node -e '
+  const fs = require("fs"), [src, dst] = process.argv.slice(1), b = fs.readFileSync(src);
+  const n = b.readUInt32LE(12), j = JSON.parse(b.subarray(20, 20 + n).toString());
+  j.nodes.push({ mesh: 0, translation: [5, 0, 0], name: "static copy" });
+  j.scenes[0].nodes.unshift(j.nodes.length - 1); // first: it stays first in the output
+  let js = Buffer.from(JSON.stringify(j)); js = Buffer.concat([js, Buffer.alloc((4 - js.length % 4) % 4, 0x20)]);
+  const rest = b.subarray(20 + n), head = Buffer.alloc(20);
+  head.write("glTF", 0); head.writeUInt32LE(2, 4); head.writeUInt32LE(20 + js.length + rest.length, 8);
+  head.writeUInt32LE(js.length, 12); head.writeUInt32LE(0x4e4f534a, 16);
+  fs.writeFileSync(dst, Buffer.concat([head, js, rest]));' "$work/static.packed.glb" "$work/static-in.glb" || ok=0
+# three.js plays both instances, skinfit's report covers the fitted one: the static half adds
+# no error, so three.js's ERMS over both is the report's / √2.
+[ $ok = 1 ] && { "$skinfit" compress "$work/static-in.glb" "$work/static.glb" --bones 10 --report "$work/static.json" -q &&
+  node "$here/validate.mjs" "$work/static.glb" &&
+  node "$here/play.mjs" "$work/static-in.glb" "$work/static.in.pc2" >/dev/null &&
+  node "$here/play.mjs" "$work/static.glb" "$work/static.out.pc2" >/dev/null &&
+  node -e '
+  const fs = require("fs"), [out, report, three] = process.argv.slice(1);
+  const b = fs.readFileSync(out), j = JSON.parse(b.subarray(20, 20 + b.readUInt32LE(12)).toString());
+  const kept = (j.extensionsRequired ?? []).includes("EXT_meshopt_compression") && j.buffers.length === 2;
+  const a = JSON.parse(fs.readFileSync(report, "utf8")).error.erms, t = JSON.parse(three).erms * Math.SQRT2;
+  const agree = Math.abs(a - t) <= 0.01 * Math.max(a, t);
+  console.log(`  static instance: EXT_meshopt_compression ${kept ? "kept" : "NOT KEPT"}; skinfit ERMS ${a.toPrecision(6)}, three.js ${t.toPrecision(6)}: ${agree ? "agree" : "DISAGREE"}`);
+  process.exit(kept && agree ? 0 : 1);' "$work/static.glb" "$work/static.json" \
+    "$(node "$here/compare.mjs" "$work/static.in.pc2" "$work/static.out.pc2")" || ok=0; }
+result $ok "gltfpack -c dembones-bone with a static instance: compressed views kept"
+
 echo "e2e: $passed passed, $failed failed"
 [ "$failed" = 0 ]

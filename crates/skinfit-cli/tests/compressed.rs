@@ -388,3 +388,44 @@ fn inspect_lists_the_extensions_and_what_uses_them() {
         "{text}"
     );
 }
+
+#[test]
+fn textures_and_material_extensions_pass_through_a_compressed_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut d = grid(false);
+    compress_all(&mut d);
+    let ktx2 = b"\xABKTX 20\xBB\r\n\x1A\n not a real texture".to_vec();
+    let image = d.view(&ktx2, None);
+    d.json["images"] = json!([{"bufferView": image, "mimeType": "image/ktx2"}]);
+    d.json["textures"] = json!([{"extensions": {"KHR_texture_basisu": {"source": 0}}}]);
+    d.json["materials"] = json!([{"emissiveTexture": {"index": 0},
+        "extensions": {"KHR_materials_emissive_strength": {"emissiveStrength": 4.0}}}]);
+    d.json["meshes"][0]["primitives"][0]["material"] = json!(0);
+    for key in ["extensionsUsed", "extensionsRequired"] {
+        d.json[key]
+            .as_array_mut()
+            .unwrap()
+            .push(json!("KHR_texture_basisu"));
+    }
+    d.json["extensionsUsed"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!("KHR_materials_emissive_strength"));
+    let input = d.write_glb(dir.path(), "in.glb");
+    let out = dir.path().join("out.glb");
+    let r = skinfit(&["compress", s(&input), s(&out), "--bones", "2", "-q"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let doc = GltfFile::load(&out).unwrap();
+    let j = doc.json();
+    assert_eq!(
+        names(&j["extensionsUsed"]),
+        ["KHR_texture_basisu", "KHR_materials_emissive_strength"]
+    );
+    assert_eq!(names(&j["extensionsRequired"]), ["KHR_texture_basisu"]);
+    assert_eq!(j["textures"], d.json["textures"]);
+    assert_eq!(j["materials"], d.json["materials"]);
+    assert_eq!(j["meshes"][0]["primitives"][0]["material"], json!(0));
+    let v = &j["bufferViews"][j["images"][0]["bufferView"].as_u64().unwrap() as usize];
+    let off = v["byteOffset"].as_u64().unwrap_or(0) as usize;
+    assert_eq!(&doc.buffers[0][off..off + ktx2.len()], &ktx2[..]);
+}
