@@ -411,6 +411,14 @@ fn gltf_cases() -> Vec<Case> {
             },
         ),
         glb_case(
+            "meshopt_huge_view.glb",
+            "bufferView 0 (EXT_meshopt_compression): the view's byteLength 1099511627776 exceeds",
+            |d| {
+                d.meshopt_view(0, 12, "ATTRIBUTES", None);
+                d.json["bufferViews"][0]["byteLength"] = json!(1u64 << 40);
+            },
+        ),
+        glb_case(
             "meshopt_outside.glb",
             "bufferView 0 (EXT_meshopt_compression): compressed range",
             |d| {

@@ -21,8 +21,10 @@ use std::path::Path;
 pub const EXT_MESHOPT: &str = "EXT_meshopt_compression";
 pub const KHR_DRACO: &str = "KHR_draco_mesh_compression";
 
-/// Most bytes one compressed view or primitive may decode to (checked before allocating).
+/// Most bytes one compressed view may decode to (checked before allocating).
 pub const MAX_DECODED_BYTES: u64 = 1 << 29;
+/// Most bytes all compressed views and primitives of a document may decode to.
+pub const MAX_TOTAL_DECODED_BYTES: u64 = 1 << 30;
 
 /// What [`decode`] replaced.
 #[derive(Debug, Clone, Default)]
@@ -66,6 +68,7 @@ pub fn decode(
     path: &Path,
 ) -> Result<Decoded> {
     let mut decoded = Decoded::default();
+    let mut total = 0u64;
     let views = json
         .get("bufferViews")
         .and_then(Value::as_array)
@@ -76,6 +79,16 @@ pub fn decode(
             let bytes = decode_meshopt_view(view, ext, buffers)
                 .map_err(|m| Error::input(path, format!("bufferView {k} ({EXT_MESHOPT}): {m}")))?;
             let byte_length = bytes.len() as u64;
+            total += byte_length;
+            if total > MAX_TOTAL_DECODED_BYTES {
+                return Err(Error::input(
+                    path,
+                    format!(
+                        "bufferView {k} ({EXT_MESHOPT}): the decoded views exceed the limit of \
+                         {MAX_TOTAL_DECODED_BYTES} bytes"
+                    ),
+                ));
+            }
             let stride = root.buffer_views.get(k).and_then(|v| v.byte_stride);
             buffers.push(bytes);
             if let Some(v) = root.buffer_views.get_mut(k) {
@@ -207,6 +220,11 @@ fn decode_meshopt_view(
                 "{count} elements of {stride} bytes exceed the limit of {MAX_DECODED_BYTES} bytes"
             )
         })?;
+    if parent_length > MAX_DECODED_BYTES {
+        return Err(format!(
+            "the view's byteLength {parent_length} exceeds the limit of {MAX_DECODED_BYTES} bytes"
+        ));
+    }
     if size > parent_length {
         return Err(format!(
             "{count} elements of {stride} bytes do not fit the view's byteLength {parent_length}"
