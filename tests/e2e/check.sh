@@ -4,9 +4,9 @@
 # error three.js shows (output against input, both played in three.js) must match the error
 # skinfit reports within 1% (or within 1e-6 of the model's size for near-exact fits); with an
 # error target (--max-error/--max-distance), the file as three.js plays it must meet it.
-# Then the same samples as real-world tools compress them (gltfpack -c and -cc, gltf-transform
-# meshopt and draco, at the versions pinned in package-lock.json): `skinfit bake` of each such
-# file must equal three.js's playback of it (with its MeshoptDecoder and DRACOLoader) within
+# Then the same samples as real-world tools compress them (gltfpack -c, -cc and -cf (meshopt
+# optional, with fallback data), gltf-transform meshopt and draco, at the versions pinned in
+# package-lock.json): `skinfit bake` of each such file must equal three.js's playback of it (with its MeshoptDecoder and DRACOLoader) within
 # 1e-5 of the model's diagonal, and `skinfit compress` of it must pass the checks above.
 # usage: tests/e2e/check.sh [path/to/skinfit]
 set -euo pipefail
@@ -90,6 +90,7 @@ cesium=${SKINFIT_DATA:-$root/../shared/data}/gltf/CesiumMan/CesiumMan.glb
 tools=(
   "gltfpack -c|$bin/gltfpack -c -i"
   "gltfpack -cc|$bin/gltfpack -cc -i"
+  "gltfpack -cf|$bin/gltfpack -cf -i"
   "gltf-transform meshopt|$bin/gltf-transform meshopt"
   "gltf-transform draco|$bin/gltf-transform draco"
 )
