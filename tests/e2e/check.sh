@@ -6,8 +6,9 @@
 # error target (--max-error/--max-distance), the file as three.js plays it must meet it.
 # Then the same samples as real-world tools compress them (gltfpack -c, -cc and -cf (meshopt
 # optional, with fallback data), gltf-transform meshopt and draco, at the versions pinned in
-# package-lock.json): `skinfit bake` of each such file must equal three.js's playback of it (with its MeshoptDecoder and DRACOLoader) within
-# 1e-5 of the model's diagonal, and `skinfit compress` of it must pass the checks above.
+# package-lock.json): `skinfit bake` of each such file must equal three.js's playback of it
+# (with its MeshoptDecoder and DRACOLoader) within 1e-5 of the model's diagonal, and `skinfit
+# compress` of it must pass the checks above and fit as well as the uncompressed sample.
 # usage: tests/e2e/check.sh [path/to/skinfit]
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
