@@ -391,7 +391,12 @@ fn decode_draco_primitive(
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
     let mesh = std::panic::catch_unwind(|| {
-        let mut buffer = draco_core::DecoderBuffer::new(src);
+        // draco-core's default ceilings (2 GiB decoded) are above what skinfit reads
+        let limits = draco_core::DecodeLimits::default()
+            .with_max_points(MAX_DECODED_BYTES / 12)
+            .with_max_faces(MAX_DECODED_BYTES / 12)
+            .with_max_decoded_bytes(MAX_DECODED_BYTES);
+        let mut buffer = draco_core::DecoderBuffer::new(src).with_limits(limits);
         let mut decoder = draco_core::MeshDecoder::new();
         let mut mesh = draco_core::Mesh::new();
         decoder
