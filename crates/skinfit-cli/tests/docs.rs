@@ -361,7 +361,7 @@ fn flags_in(text: &str) -> Vec<String> {
 }
 
 /// Flags of other programs the docs show (cargo, npm, Blender, the benchmark scripts).
-const OTHER_PROGRAMS: [&str; 19] = [
+const OTHER_PROGRAMS: [&str; 20] = [
     "--workspace",
     "--locked",
     "--release",
@@ -381,6 +381,7 @@ const OTHER_PROGRAMS: [&str; 19] = [
     "--test",
     "--factory-startup",
     "--python",
+    "--match-frame0",
 ];
 
 #[test]

@@ -406,6 +406,7 @@ fn set_fit_option(o: &mut FitOptions, name: &str, v: &Bound<'_, PyAny>) -> PyRes
         "basis_tolerance" => o.basis_tolerance = real(name, v)?,
         "swap_stage" => o.swap_stage = flag(name, v)?,
         "relocations" => o.relocations = whole(name, v)?,
+        "prune" => o.prune = real(name, v)?,
         "seed" => {
             o.seed = v.extract::<u64>().map_err(|_| {
                 value_error(format!(
@@ -979,6 +980,7 @@ fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     d.set_item("basis_tolerance", f.basis_tolerance)?;
     d.set_item("swap_stage", f.swap_stage)?;
     d.set_item("relocations", f.relocations)?;
+    d.set_item("prune", f.prune)?;
     d.set_item("seed", f.seed)?;
     d.set_item("smooth", f.smooth)?;
     d.set_item("lbfgs_ftol", f.lbfgs.ftol)?;

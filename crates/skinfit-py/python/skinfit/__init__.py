@@ -49,6 +49,7 @@ def fit(
     basis_tolerance: float = 1e-4,
     swap_stage: bool = True,
     relocations: int = 1,
+    prune: float = 0.3,
     smooth: float = 0.0,
     lbfgs_ftol: float = 1e-9,
     lbfgs_lambda: float = 100.0,
@@ -84,6 +85,9 @@ def fit(
             motion.
         swap_stage: end a converged reduced run with its swap stage.
         relocations: bone relocations the reduced method tries once converged (0..16).
+        prune: the pruning start of the reduced method: cluster ceil((1 + prune)·B) bones,
+            remove the cheapest until B are left, then trade bones while a trade pays
+            (0..4; 0 = cluster B bones).
         smooth: weight smoothness over mesh neighbours (needs ``triangles``; 0 = off).
         lbfgs_ftol, lbfgs_lambda, lbfgs_max_iterations, lbfgs_memory: the L-BFGS method's
             stopping tolerance, affinity penalty, iteration cap and memory.
