@@ -250,7 +250,9 @@ def test_float32_noncontiguous_and_lists_are_taken():
     b = skinfit.fit(rest.astype(np.float32).astype(np.float64).tolist(),
                     np.asfortranarray(frames.astype(np.float32)), bones=2)
     assert b.weights.shape == a.weights.shape
-    np.testing.assert_allclose(b.rms, a.rms, rtol=1e-3)
+    # exact data: both fits end at the float32 floor (rms ≪ 1e-6 of the strip's length),
+    # where the rounded rest pose may take the fit down another path to a different last bit
+    np.testing.assert_allclose(b.rms, a.rms, rtol=1e-3, atol=1e-6)
 
 
 def test_a_stopped_compress_leaves_no_file(tmp_path):
