@@ -114,13 +114,13 @@ fn on(
     let descent = descent_options(opts);
     let s = init::cluster(anim, start, opts.max_influences, opts.seed);
     let s = prune_to(anim, basis, s, opts, record)?;
-    let mut best = reduced::solve(anim, basis, s, &descent, record)?.skinning;
-    let mut error = reduced::bone_update(anim, basis, &mut best.clone(), opts.bone_model, 0)?;
+    let first = reduced::solve(anim, basis, s, &descent, record)?;
+    let (mut best, mut error) = (first.skinning, first.sq_error);
     for _ in 0..TRADES {
         let grown = grow(anim, basis, &best, TRADE_BONES, opts)?;
         let traded = prune_to(anim, basis, grown, opts, record)?;
-        let mut traded = reduced::solve(anim, basis, traded, &descent, record)?.skinning;
-        let e = reduced::bone_update(anim, basis, &mut traded.clone(), opts.bone_model, 0)?;
+        let traded = reduced::solve(anim, basis, traded, &descent, record)?;
+        let (mut traded, e) = (traded.skinning, traded.sq_error);
         if e >= error * (1.0 - TRADE_GAIN) {
             break;
         }

@@ -96,6 +96,8 @@ pub struct Outcome {
     /// be better than the basis can show (a near-exact LBS input), and only a fit against the
     /// frames themselves can tell (see [`crate::fit::fit_from`]).
     pub at_basis_floor: bool,
+    /// The squared error estimate of `skinning` (against the basis, with its residual).
+    pub sq_error: f64,
 }
 
 /// Alternates reduced weight and bone updates against `basis` (the [`Basis`] of `anim` for
@@ -119,6 +121,7 @@ pub fn solve(
             skinning: s,
             stop: Stop::Converged,
             at_basis_floor: true,
+            sq_error: first,
         });
     }
     let mut best = (first, s.clone());
@@ -230,6 +233,7 @@ pub fn solve(
         f.keep_better(&mut best);
     }
     Ok(Outcome {
+        sq_error: best.0,
         skinning: best.1,
         stop,
         at_basis_floor,
