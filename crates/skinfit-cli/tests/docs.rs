@@ -414,7 +414,7 @@ fn every_flag_the_docs_name_is_one_of_skinfit() {
 /// The README's test command is the one `.ci/run` runs.
 #[test]
 fn readme_test_command_is_the_ci_one() {
-    let command = "cargo test --workspace --locked";
+    let command = "cargo test --workspace --release --locked";
     assert!(read("README.md").lines().any(|l| l.trim() == command));
     assert!(read(".ci/run").lines().any(|l| l.trim() == command));
 }
