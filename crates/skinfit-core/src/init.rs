@@ -84,10 +84,7 @@ pub fn truncate_weights(w: &Weights, k: usize) -> Weights {
         pairs.extend(w.vertex(i).filter(|&(_, x)| x > 0.0));
         pairs.sort_by(crate::skinning::canonical_order);
         pairs.truncate(k);
-        let sum: f64 = pairs.iter().map(|p| p.1).sum();
-        if sum > 0.0 {
-            pairs.iter_mut().for_each(|p| p.1 /= sum);
-        } else {
+        if !crate::skinning::normalise(&mut pairs) {
             pairs.clear();
             pairs.push((0, 1.0));
         }

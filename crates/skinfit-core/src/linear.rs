@@ -163,10 +163,7 @@ pub fn seed_bone(anim: &Animation, s: &mut Skinning, bone: usize, err: &[f64]) {
             pairs.push((bone, 1.0));
         } else {
             pairs.extend(s.weights.vertex(i).filter(|&(b, w)| b != bone && w > 0.0));
-            let sum: f64 = pairs.iter().map(|p| p.1).sum();
-            if sum > 0.0 {
-                pairs.iter_mut().for_each(|p| p.1 /= sum);
-            } else {
+            if !crate::skinning::normalise(&mut pairs) {
                 continue;
             }
         }

@@ -279,10 +279,7 @@ fn without_bone(s: &Skinning, b: usize) -> Skinning {
                 .filter(|&(c, x)| c != b && x > 0.0)
                 .map(|(c, x)| (if c > b { c - 1 } else { c }, x)),
         );
-        let sum: f64 = pairs.iter().map(|p| p.1).sum();
-        if sum > 0.0 {
-            pairs.iter_mut().for_each(|p| p.1 /= sum);
-        } else {
+        if !crate::skinning::normalise(&mut pairs) {
             pairs.clear();
             pairs.push((0, 1.0));
         }

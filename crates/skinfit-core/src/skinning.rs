@@ -72,6 +72,16 @@ impl Weights {
     }
 }
 
+/// Scales (bone, weight) pairs to sum 1; `false` (pairs untouched) when their sum is not
+/// positive, for the caller to decide where such a vertex goes.
+pub fn normalise(pairs: &mut [(usize, f64)]) -> bool {
+    let sum: f64 = pairs.iter().map(|p| p.1).sum();
+    if sum > 0.0 {
+        pairs.iter_mut().for_each(|p| p.1 /= sum);
+    }
+    sum > 0.0
+}
+
 /// (bone, weight) pairs as [`Weights::set_vertex`] stores them: zero weights dropped, in
 /// [`canonical_order`].
 pub fn canonical_pairs(pairs: &mut Vec<(usize, f64)>) {
