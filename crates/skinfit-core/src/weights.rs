@@ -154,22 +154,11 @@ fn solve_all(
 ) {
     let nb = s.num_bones;
     let n = anim.num_vertices();
-    let coef = pair_moments(rows, nb, s.num_frames());
     let candidates = match source {
         Source::Frames(_) => None,
         Source::Basis { .. } => Some(CANDIDATES * k),
     };
-    let ctx = Context {
-        anim,
-        nb,
-        k,
-        source,
-        candidates,
-        coef,
-        old: &s.weights,
-        smooth,
-        swap,
-    };
+    let ctx = Context::new(anim, s, k, rows, candidates, smooth, swap);
     let mut out = Weights::zeros(n, k);
     out.bones
         .par_chunks_mut(CHUNK * k)
@@ -180,7 +169,7 @@ fn solve_all(
             let first = chunk * CHUNK;
             let len = bones.len() / k;
             let slots = bones.chunks_mut(k).zip(values.chunks_mut(k)).enumerate();
-            match &ctx.source {
+            match &source {
                 Source::Frames(rows) => {
                     for (j, (ob, ow)) in slots {
                         let vv = ctx.linear_term(rows, first + j, &mut sc.u);
@@ -219,17 +208,7 @@ pub fn removal_costs(anim: &Animation, basis: &Basis, s: &Skinning, k: usize) ->
     let rows = row_transforms(s);
     let r = basis.rank;
     let proj = DMatrix::from_row_slice(4 * nb, r, &project_rows(&rows, nb, basis));
-    let ctx = Context {
-        anim,
-        nb,
-        k,
-        source: Source::Frames(&[]),
-        candidates: Some(CANDIDATES * k),
-        coef: pair_moments(&rows, nb, s.num_frames()),
-        old: &s.weights,
-        smooth: None,
-        swap: false,
-    };
+    let ctx = Context::new(anim, s, k, &rows, Some(CANDIDATES * k), None, false);
     let n = anim.num_vertices();
     // per chunk of vertices, the bones' costs; summed in chunk order (deterministic)
     let partial: Vec<Vec<f64>> = (0..n.div_ceil(CHUNK))
@@ -383,7 +362,6 @@ struct Context<'a> {
     anim: &'a Animation,
     nb: usize,
     k: usize,
-    source: Source<'a>,
     /// `Some(m)`: each vertex's QP runs on its current bones and the m bones of least
     /// single-bone error (Q_bb) only; `None`: on all bones.
     candidates: Option<usize>,
@@ -392,6 +370,31 @@ struct Context<'a> {
     smooth: Option<Smoothing<'a>>,
     /// Whether a vertex cut to K bones goes on to the swap search ([`SWAP_ROUNDS`]).
     swap: bool,
+}
+
+impl<'a> Context<'a> {
+    /// The solves' shared terms for the bones of `s` (`rows` its [`row_transforms`]), its
+    /// weights the old ones.
+    fn new(
+        anim: &'a Animation,
+        s: &'a Skinning,
+        k: usize,
+        rows: &[f64],
+        candidates: Option<usize>,
+        smooth: Option<Smoothing<'a>>,
+        swap: bool,
+    ) -> Self {
+        Self {
+            anim,
+            nb: s.num_bones,
+            k,
+            candidates,
+            coef: pair_moments(rows, s.num_bones, s.num_frames()),
+            old: &s.weights,
+            smooth,
+            swap,
+        }
+    }
 }
 
 /// Per-thread buffers of the vertex solves (no allocation per vertex).
