@@ -28,8 +28,24 @@ use nalgebra::DMatrix;
 use rayon::prelude::*;
 
 /// The reduced weight update tries, besides a vertex's current bones, the CANDIDATES·K bones
-/// that fit it best alone (Q_bb); the linear method's tries all.
+/// that fit it best alone (least Q_bb) and the [`PRICED`]·K of least price; the linear
+/// method's tries all.
 pub const CANDIDATES: usize = 3;
+/// Bones (times K) the reduced weight update adds to its candidates by price: at the current
+/// weights w (Σ w = 1) the error's gradient along bone b is, up to terms equal for every bone,
+///
+/// ```text
+/// sᵦ = Σⱼ wⱼ G_bj(vᵢ) − h_b = ⟨T_b ṽᵢ, Σⱼ wⱼ T_j ṽᵢ − vᵢ⟩   (summed over the frames)
+/// ```
+///
+/// (bone b's trajectory against the vertex's residual), and moving weight onto the bone of
+/// least sᵦ lowers the error whenever the current weights are not optimal over all bones. So
+/// the QP on the candidates can improve a vertex whenever any bone could, which the
+/// best-alone bones do not promise: a vertex blended half and half fits its own bones badly
+/// alone, and on data with a bone hierarchy the bones that fit it best alone may all be
+/// others (tree5k from its true bones: E_RMS_r 0.44 after one update and 0.19 at convergence
+/// without priced candidates, 0.0004 with them). docs/methods.md measures it.
+pub const PRICED: usize = 2;
 /// Rounds of the swap search (one swap a round) when a vertex's weights are cut to K bones.
 pub const SWAP_ROUNDS: usize = 2;
 
@@ -409,6 +425,8 @@ struct Scratch {
     /// The bones the QP may use, and a buffer to rank them.
     cand: Vec<usize>,
     order: Vec<usize>,
+    /// Each bone's price sᵦ at the current weights (see [`PRICED`]).
+    price: Vec<f64>,
     keep: Vec<usize>,
     /// Bones the truncation to K dropped (the swap search's pool).
     pool: Vec<usize>,
@@ -425,6 +443,7 @@ impl Scratch {
             c: vec![0.0; nb],
             cand: Vec::with_capacity(nb),
             order: Vec::with_capacity(nb),
+            price: vec![0.0; nb],
             keep: Vec::with_capacity(nb),
             pool: Vec::with_capacity(nb),
             pairs: Vec::with_capacity(nb),
@@ -520,6 +539,26 @@ impl Context<'_> {
                     diag[a].total_cmp(&diag[b]).then(a.cmp(&b))
                 });
                 sc.cand.extend_from_slice(&sc.order[..m]);
+                // and the PRICED·K bones of least price sᵦ (see PRICED) at the current weights
+                let sum: f64 = sc.pairs.iter().map(|p| p.1).sum();
+                if sum > 0.0 {
+                    for (b, price) in sc.price.iter_mut().enumerate() {
+                        let blend: f64 = sc
+                            .pairs
+                            .iter()
+                            .map(|&(j, w)| w * quad(&self.coef[b * nb + j]))
+                            .sum();
+                        *price = blend / sum - sc.h[b];
+                    }
+                    let q = (PRICED * self.k).min(nb);
+                    sc.order.clear();
+                    sc.order.extend(0..nb);
+                    let price = &sc.price;
+                    sc.order.select_nth_unstable_by(q - 1, |&a, &b| {
+                        price[a].total_cmp(&price[b]).then(a.cmp(&b))
+                    });
+                    sc.cand.extend_from_slice(&sc.order[..q]);
+                }
                 sc.cand.extend(sc.pairs.iter().map(|p| p.0));
                 sc.cand.sort_unstable();
                 sc.cand.dedup();
@@ -971,6 +1010,62 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn priced_candidates_reach_a_blend_that_no_bone_fits_alone() {
+        // every vertex is half bone 0 (turning +θ about z) and half bone 1 (−θ): that blend
+        // shrinks the xy-plane by cos θ, which 16 other bones turning by a few degrees fit far
+        // better alone than bones 0 and 1 do. The best-alone candidates (3K = 12) are then all
+        // such decoys; the priced ones bring bones 0 and 1 back, and the update is exact.
+        use crate::animation::Animation;
+        use crate::transform::BoneTransform;
+        use nalgebra::{Rotation3, Vector3};
+        let (n, p, nb, k) = (200, 12, 18, 4);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let rest: Vec<Vector3<f64>> = (0..n)
+            .map(|_| Vector3::from_fn(|_, _| rng.gen_range(-1.0..1.0)))
+            .collect();
+        let turn = |angle: f64| {
+            BoneTransform::new(
+                *Rotation3::from_axis_angle(&Vector3::z_axis(), angle).matrix(),
+                Vector3::zeros(),
+            )
+        };
+        let decoys: Vec<f64> = (0..nb - 2).map(|_| rng.gen_range(-0.05..0.05)).collect();
+        let mut transforms = Vec::new();
+        for f in 0..p {
+            let theta = 0.6 * (f + 1) as f64 / p as f64;
+            transforms.push(turn(theta));
+            transforms.push(turn(-theta));
+            transforms.extend(decoys.iter().map(|&d| turn(d * theta)));
+        }
+        let mut truth = Skinning {
+            num_bones: nb,
+            transforms,
+            weights: Weights::zeros(n, k),
+        };
+        for i in 0..n {
+            truth.weights.set_vertex(i, &[(0, 0.5), (1, 0.5)]);
+        }
+        let frames = truth.deform_all(&rest);
+        let anim =
+            Animation::new(rest, frames, Animation::single_clip("t", p, 30.0), vec![]).unwrap();
+        let basis = Basis::new(&anim, 1e-9, 0);
+        // start: every vertex on decoy bone 2
+        let mut s = Skinning {
+            weights: Weights::one_hot(&vec![2; n], k),
+            ..truth.clone()
+        };
+        for _ in 0..3 {
+            update_reduced(&anim, &basis, &mut s, k, None, false);
+        }
+        let rms = (crate::record::squared_error(&anim, &s) / (3 * n * p) as f64).sqrt();
+        assert!(rms < 1e-5, "rms {rms}");
+        for i in 0..n {
+            let on_true: f64 = s.weights.vertex(i).filter(|x| x.0 < 2).map(|x| x.1).sum();
+            assert!((on_true - 1.0).abs() < 1e-4, "vertex {i}: {on_true}");
+        }
+    }
 
     /// Q = DᵀD for a random m×nb D, plus c.
     fn random_problem(rng: &mut ChaCha8Rng, nb: usize, m: usize) -> (Vec<f64>, Vec<f64>) {
