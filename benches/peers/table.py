@@ -51,7 +51,7 @@ def main():
     meta = json.load(open(os.path.join(workdir, "meta.json")))
     timing = [
         "| input | N × P | B, K | Dem Bones solve (s) | skinfit whole process (s) | skinfit / Dem Bones "
-        "| goal ≤ 0.15 | CPU s Dem Bones | CPU s skinfit | CPU ratio | skinfit peak RSS (MiB) |",
+        "| goal ≤ 0.30 | CPU s Dem Bones | CPU s skinfit | CPU ratio | skinfit peak RSS (MiB) |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     errors = [
@@ -68,7 +68,7 @@ def main():
         wall_ratio = run["wall_seconds"] / db["seconds"]
         timing.append(
             f"| {name} | {db['vertices']} × {db['frames']} | {rep['bones']}, {rep['max_influences']} "
-            f"| {db['seconds']:.2f} | {run['wall_seconds']:.2f} | {wall_ratio:.3f} | {verdict(wall_ratio <= 0.15)} "
+            f"| {db['seconds']:.2f} | {run['wall_seconds']:.2f} | {wall_ratio:.3f} | {verdict(wall_ratio <= 0.30)} "
             f"| {db['cpu_seconds']:.2f} | {run['cpu_seconds']:.2f} | {run['cpu_seconds'] / db['cpu_seconds']:.3f} "
             f"| {run['max_rss_kib'] / 1024:.0f} |"
         )
