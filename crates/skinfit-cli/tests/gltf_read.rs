@@ -243,6 +243,35 @@ fn skinned_rotation_linear_step_cubic() {
 }
 
 #[test]
+fn the_rig_reproduces_the_frames_under_a_moved_skeleton_root() {
+    // The skeleton hangs under node 3, turned and moved at rest while the inverse bind
+    // matrices stay those of the skeleton at the origin (as CesiumMan's Z-up root does):
+    // every joint then maps the stored mesh by one matrix M at rest, the rest shape is the
+    // mesh mapped by M, and the input's own bones must map that rest shape to each frame.
+    let dir = tempfile::tempdir().unwrap();
+    let mut d = skin_doc("LINEAR");
+    d.json["nodes"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({"children": [1], "translation": [0.0, 5.0, 0.0], "rotation": [0.0, 0.0, 0.38268343, 0.9238795]}));
+    d.json["scenes"] = json!([{"nodes": [0, 3]}]);
+    let opts = ReadOptions {
+        fps: Some(4.0),
+        ..Default::default()
+    };
+    let s = read_gltf(&d.write_glb(dir.path(), "moved.glb"), &opts).unwrap();
+    let g = &s.groups[0];
+    // the rest shape is the mesh where the skeleton holds it: vertex 1 (on joint 0) at M·0
+    let r1 = g.animation.rest[1];
+    assert!((r1.x).abs() < 1e-6 && (r1.y - 5.0).abs() < 1e-6, "{r1:?}");
+    let rig = g.rig.as_ref().unwrap();
+    let again = rig.skinning.deform_all(&g.animation.rest);
+    for (a, b) in again.iter().zip(&g.animation.frames) {
+        assert!((0..3).all(|c| (a[c] - b[c]).abs() < 1e-5), "{a:?} vs {b:?}");
+    }
+}
+
+#[test]
 fn sparse_and_quantized_accessors() {
     let dir = tempfile::tempdir().unwrap();
     let mut d = Doc::default();

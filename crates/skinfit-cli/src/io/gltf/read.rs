@@ -617,12 +617,18 @@ fn build_group(
     };
     let animation = Animation::new(rest, positions, clips, triangles)
         .map_err(|e| Error::input(path, format!("{}: {e}", inst.name)))?;
+    // the joints map the stored mesh; the rest shape is that mesh mapped by `rest_map` (M),
+    // so each bone maps the rest shape by S·M⁻¹
+    let from_rest = inst
+        .rest_map
+        .and_then(|m| m.try_inverse())
+        .unwrap_or_else(Matrix4::identity);
     let rig = inst.skin.as_ref().map(|s| Rig {
         skinning: Skinning {
             num_bones: s.joints.len(),
             transforms: frames
                 .iter()
-                .flat_map(|f| f[g].joints.iter().map(bone_transform))
+                .flat_map(|f| f[g].joints.iter().map(|j| bone_transform(&(j * from_rest))))
                 .collect(),
             weights: rig_weights(prims, animation.num_vertices()),
         },
