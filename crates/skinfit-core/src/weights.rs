@@ -143,11 +143,7 @@ pub fn update_reduced(
     swap: bool,
 ) {
     let rows = row_transforms(s);
-    let proj = DMatrix::from_row_slice(
-        4 * s.num_bones,
-        basis.rank,
-        &project_rows(&rows, s.num_bones, basis),
-    );
+    let proj = projection(&rows, s.num_bones, basis);
     solve_all(
         anim,
         s,
@@ -193,11 +189,7 @@ fn solve_all(
                     }
                 }
                 Source::Basis { basis, proj } => {
-                    // the chunk's u columns at once: (4B × r)·(r × chunk), a GEMM
-                    let r = basis.rank;
-                    let c = &basis.coef[first * r..(first + len) * r];
-                    let c = DMatrix::from_column_slice(r, len, c);
-                    let u = proj * &c;
+                    let (c, u) = chunk_terms(basis, proj, first, len);
                     for (j, (ob, ow)) in slots {
                         sc.u.copy_from_slice(u.column(j).as_slice());
                         let vv = c.column(j).norm_squared();
@@ -222,8 +214,7 @@ fn solve_all(
 pub fn removal_costs(anim: &Animation, basis: &Basis, s: &Skinning, k: usize) -> Vec<f64> {
     let nb = s.num_bones;
     let rows = row_transforms(s);
-    let r = basis.rank;
-    let proj = DMatrix::from_row_slice(4 * nb, r, &project_rows(&rows, nb, basis));
+    let proj = projection(&rows, nb, basis);
     let ctx = Context::new(anim, s, k, &rows, Some(CANDIDATES * k), None, false);
     let n = anim.num_vertices();
     // per chunk of vertices, the bones' costs; summed in chunk order (deterministic)
@@ -233,24 +224,20 @@ pub fn removal_costs(anim: &Animation, basis: &Basis, s: &Skinning, k: usize) ->
             let mut sc = Scratch::new(nb);
             let (mut ob, mut ow) = (vec![0u32; k], vec![0.0; k]);
             let mut cost = vec![0.0; nb];
+            let mut bones = Vec::with_capacity(k);
             let first = chunk * CHUNK;
             let len = CHUNK.min(n - first);
-            let c = DMatrix::from_column_slice(r, len, &basis.coef[first * r..(first + len) * r]);
-            let u = &proj * &c;
+            let (c, u) = chunk_terms(basis, &proj, first, len);
             for j in 0..len {
                 let i = first + j;
                 let vv = c.column(j).norm_squared();
-                let bones: Vec<usize> = s
-                    .weights
-                    .vertex(i)
-                    .filter(|x| x.1 > 0.0)
-                    .map(|x| x.0)
-                    .collect();
+                bones.clear();
+                bones.extend(s.weights.vertex(i).filter(|x| x.1 > 0.0).map(|x| x.0));
                 sc.u.copy_from_slice(u.column(j).as_slice());
                 let Some(free) = ctx.solve_vertex(i, vv, &mut sc, None, &mut ob, &mut ow) else {
                     continue;
                 };
-                for b in bones {
+                for &b in &bones {
                     sc.u.copy_from_slice(u.column(j).as_slice());
                     if let Some(without) =
                         ctx.solve_vertex(i, vv, &mut sc, Some(b), &mut ob, &mut ow)
@@ -267,6 +254,25 @@ pub fn removal_costs(anim: &Animation, basis: &Basis, s: &Skinning, k: usize) ->
         cost.iter_mut().zip(part).for_each(|(a, b)| *a += b);
     }
     cost
+}
+
+/// [`project_rows`] as the 4B × r matrix the chunks multiply.
+fn projection(rows: &[f64], nb: usize, basis: &Basis) -> DMatrix<f64> {
+    DMatrix::from_row_slice(4 * nb, basis.rank, &project_rows(rows, nb, basis))
+}
+
+/// The coordinates C (r × `len`) of vertices `first..first + len` in `basis` and their
+/// u columns U = `proj`·C at once, a GEMM (4B × r)·(r × len).
+fn chunk_terms(
+    basis: &Basis,
+    proj: &DMatrix<f64>,
+    first: usize,
+    len: usize,
+) -> (DMatrix<f64>, DMatrix<f64>) {
+    let r = basis.rank;
+    let c = DMatrix::from_column_slice(r, len, &basis.coef[first * r..(first + len) * r]);
+    let u = proj * &c;
+    (c, u)
 }
 
 /// P_b = T_bᵀ U (4 × r) for every bone, from [`row_transforms`]' layout: row 4b + k of the
@@ -378,8 +384,8 @@ struct Context<'a> {
     anim: &'a Animation,
     nb: usize,
     k: usize,
-    /// `Some(m)`: each vertex's QP runs on its current bones and the m bones of least
-    /// single-bone error (Q_bb) only; `None`: on all bones.
+    /// `Some(m)`: each vertex's QP runs on its current bones, the m bones of least
+    /// single-bone error (Q_bb) and the [`PRICED`]·K of least price only; `None`: on all bones.
     candidates: Option<usize>,
     coef: Vec<[f64; 10]>,
     old: &'a Weights,
