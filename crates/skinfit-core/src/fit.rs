@@ -24,7 +24,8 @@ pub struct FitResult {
 /// Fits an LBS model to `anim`, in stages:
 ///
 /// 1. the start: `opts.init` ([`init`]); for the reduced method from clustering, the pruning
-///    start ([`prune`]: more bones clustered, the cheapest removed one at a time down to B);
+///    start ([`prune`]: more bones clustered on a sample, the cheapest removed half the excess
+///    a round down to B, then trades of bones; the final descent then runs no relocation);
 /// 2. the method ([`fit_shared`]): the reduced alternation with its relocation and swap stage
 ///    ([`reduced`]), handing over to the linear method at the basis' floor; or the linear
 ///    method; then L-BFGS for `both` and `lbfgs` ([`lbfgs`]).
