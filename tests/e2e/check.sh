@@ -8,7 +8,9 @@
 # optional, with fallback data), gltf-transform meshopt and draco, at the versions pinned in
 # package-lock.json): `skinfit bake` of each such file must equal three.js's playback of it
 # (with its MeshoptDecoder and DRACOLoader) within 1e-5 of the model's diagonal, and `skinfit
-# compress` of it must pass the checks above and fit as well as the uncompressed sample.
+# compress` of it must pass the checks above and fit as well as the uncompressed sample. And
+# `--keep-skeleton` on RobotExpressive with its expressions animated: validator-clean, and
+# within 0.1 × the error of dropping the morphs as three.js plays it.
 # usage: tests/e2e/check.sh [path/to/skinfit]
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
@@ -78,6 +80,26 @@ for c in "${cases[@]}"; do
   compress "$root/$sample" "$name" $opts || ok=0
   result $ok "$sample $opts"
 done
+
+# --keep-skeleton on a real model: RobotExpressive with its face expressions animated
+# (expressions.mjs), 6 joints added. Validator-clean, and as three.js plays it (meshes paired by
+# their glTF index: the face and the hands move to root nodes) within 0.1 × the error of the
+# sample itself, which is the input with its morphs dropped.
+ok=1
+robot="$work/robot-expressive.glb"
+node "$here/expressions.mjs" "$root/samples/RobotExpressive/RobotExpressive.glb" "$robot" || ok=0
+[ $ok = 1 ] && { "$skinfit" compress "$robot" "$work/robot-kept.glb" --keep-skeleton --bones 6 -q &&
+  node "$here/validate.mjs" "$work/robot-kept.glb" &&
+  node "$here/play.mjs" "$robot" "$work/robot.in.pc2" --by-mesh >/dev/null &&
+  node "$here/play.mjs" "$work/robot-kept.glb" "$work/robot.kept.pc2" --by-mesh >/dev/null &&
+  node "$here/play.mjs" "$root/samples/RobotExpressive/RobotExpressive.glb" "$work/robot.dropped.pc2" --by-mesh >/dev/null &&
+  node -e '
+    const [kept, dropped] = process.argv.slice(1).map((s) => JSON.parse(s).rms);
+    const ok = kept <= 0.1 * dropped;
+    console.log(`  three.js rms: kept skeleton ${kept.toPrecision(4)}, morphs dropped ${dropped.toPrecision(4)}: ratio ${(kept / dropped).toPrecision(3)} ${ok ? "<= 0.1" : "> 0.1"}`);
+    process.exit(ok ? 0 : 1);' "$(node "$here/compare.mjs" "$work/robot.in.pc2" "$work/robot.kept.pc2")" \
+    "$(node "$here/compare.mjs" "$work/robot.in.pc2" "$work/robot.dropped.pc2")" || ok=0; }
+result $ok "samples/RobotExpressive with expressions: --keep-skeleton --bones 6"
 
 # Real-world compressed input: sample | options, each through every tool below.
 compressed=(

@@ -1,7 +1,9 @@
 // Plays the first clip of a glTF in three.js (GLTFLoader + AnimationMixer, three's own CPU
 // morphing and skinning) and writes the world-space positions of every animated mesh, in
-// scene traversal order, at the union of the clip's keyframe times, as a PC2 point cache.
-// usage: node play.mjs IN.glb|IN.gltf OUT.pc2
+// scene traversal order (with --by-mesh: in the order of their glTF mesh and primitive indices,
+// which stays when a writer moves nodes about), at the union of the clip's keyframe times, as a
+// PC2 point cache.
+// usage: node play.mjs IN.glb|IN.gltf OUT.pc2 [--by-mesh]
 import fs from 'node:fs';
 import path from 'node:path';
 import * as THREE from 'three';
@@ -75,7 +77,7 @@ function toGlb(file) {
   return all.buffer.slice(all.byteOffset, all.byteOffset + all.length);
 }
 
-const [input, output] = process.argv.slice(2);
+const [input, output, order] = process.argv.slice(2);
 const loader = new GLTFLoader();
 await MeshoptDecoder.ready;
 loader.setMeshoptDecoder(MeshoptDecoder);
@@ -93,6 +95,10 @@ const clip = gltf.animations[0];
 const times = clip ? [...new Set(clip.tracks.flatMap((t) => Array.from(t.times)))].sort((a, b) => a - b) : [0];
 const meshes = [];
 scene.traverse((o) => { if (o.isSkinnedMesh || (o.isMesh && o.morphTargetInfluences?.length)) meshes.push(o); });
+if (order === '--by-mesh') {
+  const key = (o) => { const a = gltf.parser.associations.get(o); return [a?.meshes ?? -1, a?.primitives ?? 0]; };
+  meshes.sort((a, b) => { const [x, y] = [key(a), key(b)]; return x[0] - y[0] || x[1] - y[1]; });
+}
 const mixer = new THREE.AnimationMixer(scene);
 if (clip) { const a = mixer.clipAction(clip); a.setLoop(THREE.LoopOnce); a.clampWhenFinished = true; a.play(); }
 const n = meshes.reduce((s, m) => s + m.geometry.attributes.position.count, 0);

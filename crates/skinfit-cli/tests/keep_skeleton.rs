@@ -129,13 +129,19 @@ fn morphed_rigged_simple(dir: &Path, weightless: bool, second_clip: bool) -> (Pa
     (g.write_glb(dir, "morphed.glb"), parts)
 }
 
-/// The written file's rig against the input's: the same nodes (a new child aside), joints
-/// and inverse bind matrices first, the same samples on every input track.
+/// The written file's rig against the input's: the same nodes (a new child aside, skinned
+/// mesh leaves moved to the scene root), joints and inverse bind matrices first, the same
+/// samples on every input track.
 fn assert_rig_kept(input: &GltfFile, output: &GltfFile, added: usize) {
     let (ij, oj) = (input.json(), output.json());
     let in_nodes = ij["nodes"].as_array().unwrap();
     let out_nodes = oj["nodes"].as_array().unwrap();
     assert_eq!(out_nodes.len(), in_nodes.len() + added);
+    let skinned_leaf = |c: &Value| {
+        let n = &in_nodes[c.as_u64().unwrap() as usize];
+        n.get("skin").is_some() && n.get("children").is_none()
+    };
+    let roots = &oj["scenes"][0]["nodes"];
     for (a, b) in in_nodes.iter().zip(out_nodes) {
         let strip = |n: &Value| {
             let mut n = n.clone();
@@ -144,7 +150,16 @@ fn assert_rig_kept(input: &GltfFile, output: &GltfFile, added: usize) {
         };
         assert_eq!(strip(a), strip(b));
         let children = |n: &Value| n["children"].as_array().cloned().unwrap_or_default();
-        assert_eq!(children(a), children(b)[..children(a).len()]);
+        let (stay, moved): (Vec<Value>, Vec<Value>) =
+            children(a).into_iter().partition(|c| !skinned_leaf(c));
+        assert_eq!(stay, children(b)[..stay.len()]);
+        for m in moved {
+            assert!(
+                !children(b).contains(&m),
+                "skinned leaf {m} still below a node"
+            );
+            assert!(roots.as_array().unwrap().contains(&m), "{m} is not a root");
+        }
     }
     let (is, os) = (&ij["skins"][0], &oj["skins"][0]);
     let in_joints = is["joints"].as_array().unwrap();
@@ -474,6 +489,16 @@ fn a_real_face_keeps_its_robot() {
     assert_eq!(&holder["name"], lost[0]);
     let scene_roots = aj["scenes"][0]["nodes"].as_array().unwrap();
     assert!(scene_roots.contains(&json!(out_nodes.len() - 1)));
+    // and every skinned mesh (the hands too) is on a root node, where glTF wants it
+    for (i, n) in out_nodes.iter().enumerate() {
+        if n.get("skin").is_some() {
+            assert!(
+                scene_roots.contains(&json!(i)),
+                "skinned {} is not a root",
+                n["name"]
+            );
+        }
+    }
     // the input's skins (the hands) as they were, and one new one for the face
     let skins = |j: &Value| j["skins"].as_array().unwrap().clone();
     assert_eq!(skins(aj).len(), skins(bj).len() + 1);

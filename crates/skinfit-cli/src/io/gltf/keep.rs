@@ -16,14 +16,17 @@
 //!   input's own slots copied, the others the fitted weights. POSITION stays unless the mesh's
 //!   default morph weights shaped the rest pose (then the rest pose is written, mapped back
 //!   into the mesh's stored space).
+//!
+//! Skinned mesh nodes that are leaves below another node (the converted ones and the input's
+//! others) move to the scene root, where glTF wants them; nothing plays differently.
 
 use crate::error::{Error, Result};
 use crate::io::gltf::accessor::Accessors;
 use crate::io::gltf::compressed::KHR_DRACO;
 use crate::io::gltf::pack::{array, array_mut, index};
 use crate::io::gltf::write::{
-    drop_empty_animations, remove_channels, remove_target_names, Format, Writer, ARRAY_BUFFER,
-    UNSIGNED_BYTE, UNSIGNED_SHORT,
+    drop_empty_animations, remove_channels, remove_target_names, skinned_leaves_to_root, Format,
+    Writer, ARRAY_BUFFER, UNSIGNED_BYTE, UNSIGNED_SHORT,
 };
 use crate::io::source::{AnimatedGroup, Source};
 use nalgebra::{Matrix4, Rotation3, Translation3, UnitQuaternion};
@@ -103,6 +106,7 @@ pub fn write_kept(src: &Source, kept: &[KeptGroup], format: Format) -> Result<Ve
         skin["inverseBindMatrices"] = Value::from(ibm);
         skin["joints"] = joints.into_iter().map(Value::from).collect();
     }
+    skinned_leaves_to_root(&mut w.json);
     drop_empty_animations(&mut w.json);
     w.finish(format)
 }

@@ -969,6 +969,47 @@ fn drop_unused(json: &mut Value, key: &str, node_key: &str, candidates: &BTreeSe
 }
 
 /// Drops samplers no channel uses and animations left without channels.
+/// Moves every skinned mesh node that hangs below another node, has no children and is no
+/// skin's joint to the root of the scenes that show it. glTF ignores a skinned mesh's parents
+/// (the validator warns of them: NODE_SKINNED_MESH_NON_ROOT), so the file plays as before; a
+/// node with children or a joint stays where it is, as moving it would move them.
+pub(super) fn skinned_leaves_to_root(json: &mut Value) {
+    let scenes = SceneMembership::new(json);
+    let joints: BTreeSet<usize> = array(json, "skins")
+        .iter()
+        .flat_map(|s| array(s, "joints").iter().filter_map(|j| index(Some(j))))
+        .collect();
+    let nodes = array(json, "nodes");
+    let mut parent = BTreeMap::new();
+    for (p, n) in nodes.iter().enumerate() {
+        for c in array(n, "children").iter().filter_map(|c| index(Some(c))) {
+            parent.insert(c, p);
+        }
+    }
+    let moved: Vec<(usize, usize, Vec<usize>)> = nodes
+        .iter()
+        .enumerate()
+        .filter(|(i, n)| {
+            n.get("skin").is_some() && array(n, "children").is_empty() && !joints.contains(i)
+        })
+        .filter_map(|(i, _)| Some((i, *parent.get(&i)?, scenes.beside(i))))
+        .collect();
+    for (node, from, to) in moved {
+        array_mut(&mut array_mut(json, "nodes")[from], "children")
+            .retain(|c| index(Some(c)) != Some(node));
+        if array(&array(json, "nodes")[from], "children").is_empty() {
+            array_mut(json, "nodes")[from]
+                .as_object_mut()
+                .map(|n| n.remove("children"));
+        }
+        for s in to {
+            if let Some(scene) = array_mut(json, "scenes").get_mut(s) {
+                array_mut(scene, "nodes").push(Value::from(node));
+            }
+        }
+    }
+}
+
 pub(super) fn drop_empty_animations(json: &mut Value) {
     let Some(Value::Array(anims)) = json.get_mut("animations") else {
         return;
