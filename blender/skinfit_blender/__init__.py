@@ -2,6 +2,9 @@
 whatever the evaluated mesh shows) into an armature, vertex-group weights and an action, by
 running the `skinfit` binary on the frames.
 
+With Keep Armature, a skinned mesh's shape keys become new bones on the armature it already
+has instead (`skinfit compress --keep-skeleton`, see keep.py).
+
 Object ▸ Animation ▸ Convert to Skinned (skinfit), or the skinfit tab of the 3D view's sidebar.
 From a script, `bpy.ops.object.skinfit_convert('EXEC_DEFAULT', bones=20, …)` runs to the end
 synchronously; from the UI it runs in the background with a progress bar (Esc cancels).
@@ -27,7 +30,7 @@ import traceback
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from . import export, glb, rig, runner
+from . import export, glb, keep, rig, runner
 
 _METHODS = [
     ("reduced", "Reduced", "Alternating least squares in a reduced trajectory basis (skinfit's default)"),
@@ -48,6 +51,7 @@ _OPTIONS = (
     "bound",
     "max_bones",
     "skeleton",
+    "keep_armature",
     "max_influences",
     "method",
     "smooth",
@@ -89,6 +93,13 @@ def _option_properties(skip_save):
             name="Skeleton",
             description="Find a joint hierarchy with fixed bone lengths over the fitted bones and "
             "re-fit under it (--skeleton)",
+            default=False,
+            **opts,
+        ),
+        "keep_armature": BoolProperty(
+            name="Keep Armature",
+            description="Keep the armature the mesh already has: its shape-key motion becomes new "
+            "bones on it, and only the vertices the shape keys move get new weights (--keep-skeleton)",
             default=False,
             **opts,
         ),
@@ -163,10 +174,13 @@ def _draw_options(layout, data, scene):
     else:
         col.prop(data, "bound")
         col.prop(data, "max_bones")
-    col.prop(data, "skeleton")
+    col.prop(data, "keep_armature")
+    if not data.keep_armature:  # the kept rig takes no new skeleton, method or smoothing
+        col.prop(data, "skeleton")
     col.prop(data, "max_influences")
-    col.prop(data, "method", text="")
-    col.prop(data, "smooth")
+    if not data.keep_armature:
+        col.prop(data, "method", text="")
+        col.prop(data, "smooth")
     col.prop(data, "use_scene_range")
     if data.use_scene_range:
         col.label(text=f"Frames {scene.frame_start}–{scene.frame_end}")
@@ -175,8 +189,9 @@ def _draw_options(layout, data, scene):
         sub.prop(data, "frame_start")
         sub.prop(data, "frame_end")
     col.separator()
-    col.prop(data, "iterations")
-    col.prop(data, "lbfgs_iterations")
+    if not data.keep_armature:
+        col.prop(data, "iterations")
+        col.prop(data, "lbfgs_iterations")
     col.prop(data, "seed")
 
 
@@ -290,35 +305,43 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
             self._started = time.monotonic()
 
             wm = context.window_manager
-            wm.progress_begin(0, 1000)
-            try:
-                positions, faces = export.sample_frames(
-                    context,
-                    obj,
-                    frames,
-                    lambda k, n: wm.progress_update(int(100 * k / n)),
-                )
-            finally:
-                if not modal:
-                    wm.progress_end()
             self._tmp = tempfile.mkdtemp(prefix="skinfit-blender-")
             paths = {
                 k: os.path.join(self._tmp, f)
                 for k, f in (
                     ("pc2", "frames.pc2"),
                     ("obj", "rest.obj"),
+                    ("rigged", "rigged.glb"),
                     ("glb", "skinned.glb"),
                     ("report", "report.json"),
                 )
             }
             self._paths = paths
-            export.write_pc2(paths["pc2"], positions, float(start))
-            export.write_obj(paths["obj"], positions[0], faces)
             options = {k: getattr(self, k) for k in _OPTIONS}
             options["fps"] = self._fps
-            args = runner.compress_args(
-                binary, paths["pc2"], paths["obj"], paths["glb"], paths["report"], options
-            )
+            wm.progress_begin(0, 1000)
+            try:
+                if self.keep_armature:
+                    # the armature's animation and the motion before its modifier, as glTF
+                    self._written = keep.write_input(context, obj, frames, self._fps, paths["rigged"])
+                else:
+                    positions, faces = export.sample_frames(
+                        context,
+                        obj,
+                        frames,
+                        lambda k, n: wm.progress_update(int(100 * k / n)),
+                    )
+            finally:
+                if not modal:
+                    wm.progress_end()
+            if self.keep_armature:
+                args = runner.keep_args(binary, paths["rigged"], paths["glb"], paths["report"], options)
+            else:
+                export.write_pc2(paths["pc2"], positions, float(start))
+                export.write_obj(paths["obj"], positions[0], faces)
+                args = runner.compress_args(
+                    binary, paths["pc2"], paths["obj"], paths["glb"], paths["report"], options
+                )
             self._job = runner.Job(args, options)
             self._exported = time.monotonic()
         except (SkinfitError, runner.BinaryError, export.ExportError) as e:
@@ -376,16 +399,19 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
                 raise SkinfitError(f"'{self._object_name}' was removed while skinfit ran")
             if context.mode != "OBJECT":  # the user may have switched while skinfit ran
                 bpy.ops.object.mode_set(mode="OBJECT")
-            mesh = _rest_mesh(context, obj, self._start_frame)
-            _check_rest(mesh, skinned)
             start, fps = self._start_frame, self._fps
 
             def frame_of(t):
                 f = start + t * fps
                 return float(round(f)) if abs(f - round(f)) < 1e-3 else f
 
-            arm, skinned_obj, _action = rig.build(context, obj, mesh, skinned, frame_of, obj.name)
-        except (SkinfitError, glb.GlbError, OSError, ValueError, KeyError) as e:
+            if self.keep_armature:
+                arm, skinned_obj, _added = keep.apply(context, obj, skinned, self._written, frame_of)
+            else:
+                mesh = _rest_mesh(context, obj, self._start_frame)
+                _check_rest(mesh, skinned)
+                arm, skinned_obj, _action = rig.build(context, obj, mesh, skinned, frame_of, obj.name)
+        except (SkinfitError, glb.GlbError, export.ExportError, OSError, ValueError, KeyError) as e:
             if mesh is not None:
                 bpy.data.meshes.remove(mesh)
             self._cleanup()
@@ -408,11 +434,16 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
             f"writing the frames {self._exported - self._started:.1f} s, skinfit "
             f"{self._ran - self._exported:.1f} s, the rig {now - self._ran:.1f} s"
         )
-        for target in (skinned_obj, arm):
+        kept = report.get("keep_skeleton")
+        # a kept armature is the user's: the figures go on the converted mesh only
+        for target in (skinned_obj,) if kept else (skinned_obj, arm):
             for key in _FIGURES:
                 target[f"skinfit_{key}"] = float(err[key])
             target["skinfit_bones"] = int(report["bones"])
-            target["skinfit_skeleton"] = bool(self.skeleton)
+            target["skinfit_skeleton"] = bool(self.skeleton) and not kept
+            if kept:
+                target["skinfit_added_bones"] = int(kept["added_joints"])
+                target["skinfit_dropped_erms"] = float(kept["dropped_morphs_error"]["erms"])
             if report.get("search") is not None:
                 target["skinfit_target"] = str(report["search"]["target"])
                 target["skinfit_target_met"] = bool(report["search"]["met"])
@@ -430,6 +461,15 @@ class OBJECT_OT_skinfit_convert(bpy.types.Operator):
         if missed:
             # the best file found is still imported; the user sees what it reached
             self.report({"WARNING"}, f"skinfit: {job.target_message()}")
+        if kept:
+            self.report(
+                {"INFO"},
+                f"skinfit: '{obj.name}' → {kept['added_joints']} new bones on '{arm.name}' over "
+                f"{report['frames']} frames: ERMS {err['erms']:.4g} (without the shape keys "
+                f"{kept['dropped_morphs_error']['erms']:.4g}), max {err['max']:.4g}, "
+                f"RMS/diag {err['erms_diag']:.4g} ‰ ({seconds:.1f} s: {steps})",
+            )
+            return {"FINISHED"}
         self.report(
             {"INFO"},
             f"skinfit: '{obj.name}' → {report['bones']} bones over {report['frames']} frames: "
@@ -501,6 +541,11 @@ class VIEW3D_PT_skinfit(bpy.types.Panel):
                 rows += (("Target", f"{obj['skinfit_target']} {met}"),)
             if obj.get("skinfit_skeleton"):
                 rows += (("Rig", "skeleton"),)
+            if "skinfit_added_bones" in obj:
+                rows += (
+                    ("New bones", f"{obj['skinfit_added_bones']}"),
+                    ("ERMS without them", f"{obj['skinfit_dropped_erms']:.4g}"),
+                )
             for name, value in rows:
                 split = box.split(factor=0.55)
                 split.label(text=name)

@@ -185,13 +185,13 @@ class SkinnedMesh:
         attributes = primitives[0]["attributes"]
         self.rest = glb.accessor(attributes["POSITION"])
         self.influences = [[] for _ in self.rest]
-        for k in range(2):
-            if f"JOINTS_{k}" not in attributes:
-                continue
+        k = 0
+        while f"JOINTS_{k}" in attributes:
             joints = glb.accessor(attributes[f"JOINTS_{k}"])
             weights = glb.accessor(attributes[f"WEIGHTS_{k}"])
             for i, (js, ws) in enumerate(zip(joints, weights)):
                 self.influences[i].extend((int(j), w) for j, w in zip(js, ws) if w > 0.0)
+            k += 1
         skin = glb.list("skins")[holder["skin"]]
         joint_nodes = skin["joints"]
         if "inverseBindMatrices" in skin:

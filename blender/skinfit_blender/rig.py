@@ -20,13 +20,13 @@ from mathutils import Matrix
 _LINEAR = 1
 
 
-def _rest_matrix(inverse_bind):
+def rest_matrix(inverse_bind):
     """inv(IBM) with its scale removed (Blender bones have none)."""
     loc, rot, _ = inverse_bind.inverted_safe().decompose()
     return Matrix.Translation(loc) @ rot.to_matrix().to_4x4()
 
 
-def _fcurve(action, owner, path, index, group):
+def fcurve(action, owner, path, index, group):
     """An F-curve of `action` for `owner`; Blender 4.4+ keeps F-curves in action slots."""
     if hasattr(action, "fcurve_ensure_for_datablock"):
         try:
@@ -36,13 +36,14 @@ def _fcurve(action, owner, path, index, group):
     return action.fcurves.new(path, index=index, action_group=group)
 
 
-def _keys(fcurve, frames, values):
-    points = fcurve.keyframe_points
+def keys(curve, frames, values):
+    """Linear keys of `values` at `frames` on F-curve `curve`."""
+    points = curve.keyframe_points
     points.add(len(frames))
     flat = [x for pair in zip(frames, values) for x in pair]
     points.foreach_set("co", flat)
     points.foreach_set("interpolation", [_LINEAR] * len(frames))
-    fcurve.update()
+    curve.update()
 
 
 def _edit_bones(context, armature_object, skinned, bone_length):
@@ -54,7 +55,7 @@ def _edit_bones(context, armature_object, skinned, bone_length):
     bpy.ops.object.mode_set(mode="EDIT")
     try:
         bones = armature_object.data.edit_bones
-        rests = [_rest_matrix(ibm) for ibm in skinned.inverse_bind]
+        rests = [rest_matrix(ibm) for ibm in skinned.inverse_bind]
         parents = skinned.joint_parents
         lengths = [bone_length] * len(rests)
         children = [[] for _ in rests]  # in index order
@@ -152,16 +153,16 @@ def build(context, source, mesh, skinned, frame_of, name):
         for n, (locs, rots, scales) in zip(names, tracks):
             base = f'pose.bones["{bpy.utils.escape_identifier(n)}"]'
             for c in range(3):
-                _keys(_fcurve(action, arm, base + ".location", c, n), frames, [v[c] for v in locs])
+                keys(fcurve(action, arm, base + ".location", c, n), frames, [v[c] for v in locs])
             for c in range(4):
-                _keys(
-                    _fcurve(action, arm, base + ".rotation_quaternion", c, n),
+                keys(
+                    fcurve(action, arm, base + ".rotation_quaternion", c, n),
                     frames,
                     [q[c] for q in rots],
                 )
             if any(abs(s[c] - 1.0) > 1e-6 for s in scales for c in range(3)):
                 for c in range(3):
-                    _keys(_fcurve(action, arm, base + ".scale", c, n), frames, [s[c] for s in scales])
+                    keys(fcurve(action, arm, base + ".scale", c, n), frames, [s[c] for s in scales])
         return arm, obj, action
     except BaseException:
         stores = (

@@ -85,6 +85,31 @@ def compress_args(binary, pc2, obj, glb, report, options):
     return args
 
 
+def keep_args(binary, glb_in, glb_out, report, options):
+    """The command line of a Keep Armature run (`--keep-skeleton` on the written glTF)."""
+    if options["budget"] == "BONES":
+        count = ["--bones", str(options["bones"])]
+    else:
+        flag = "--max-error" if options["budget"] == "MAX_ERROR" else "--max-distance"
+        count = [flag, options["bound"].strip(), "--max-bones", str(options["max_bones"])]
+    return [
+        binary,
+        "compress",
+        glb_in,
+        glb_out,
+        "--keep-skeleton",
+        "--report",
+        report,
+        *count,
+        "--max-influences",
+        str(options["max_influences"]),
+        "--seed",
+        str(options["seed"]),
+        "--force",
+        "-v",
+    ]
+
+
 class Job:
     """A running `skinfit compress`, its output collected by two reader threads."""
 

@@ -113,3 +113,71 @@ def modifier_sample():
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = 1, 20
     return obj
+
+
+def rigged_shape_key_sample():
+    """A tube skinned to a chain of three bones (smooth weights along it), the bones keyed,
+    with two shape keys that each move one rigid part bound wholly to one bone: the bottom
+    rings slide along X (bone 0), the top rings along Y and Z (bone 2). One loose
+    vertex has no weights (the Armature modifier leaves it where it is). Frames 1–20."""
+    obj = tube("RiggedTube")
+    mesh = obj.data
+    loose = len(mesh.vertices)
+    mesh.vertices.add(1)
+    mesh.vertices[loose].co = (1.5, 0.0, 2.0)
+    arm_data = bpy.data.armatures.new("Chain")
+    arm = bpy.data.objects.new("Chain", arm_data)
+    bpy.context.scene.collection.objects.link(arm)
+    arm.location = (0.5, 0.0, -0.25)  # the mesh sits off the armature's origin: M ≠ I
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    names, parent = [], None
+    for k in range(3):
+        b = arm_data.edit_bones.new(f"bone{k}")
+        b.head, b.tail = (0.0, 0.0, 4.0 * k / 3), (0.0, 0.0, 4.0 * (k + 1) / 3)
+        b.parent, b.use_connect = parent, parent is not None
+        parent = b
+        names.append(b.name)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    groups = [obj.vertex_groups.new(name=n) for n in names]
+    for v in mesh.vertices[:loose]:
+        z = v.co.z
+        if z <= 0.5:
+            groups[0].add([v.index], 1.0, "REPLACE")
+        elif z >= 3.5:
+            groups[2].add([v.index], 1.0, "REPLACE")
+        else:  # smooth blends of neighbouring bones in between
+            u = (z - 0.5) / 3.0 * 2.0
+            k = min(int(u), 1)
+            t = u - k
+            groups[k].add([v.index], 1.0 - t, "REPLACE")
+            groups[k + 1].add([v.index], t, "REPLACE")
+    mod = obj.modifiers.new("Armature", "ARMATURE")
+    mod.object = arm
+    obj.parent = arm
+    obj.matrix_parent_inverse = arm.matrix_world.inverted()
+    obj.shape_key_add(name="Basis")
+    slide = obj.shape_key_add(name="slide")
+    lift = obj.shape_key_add(name="lift")
+    for v in mesh.vertices[:loose]:
+        x, y, z = v.co
+        if z <= 0.2:
+            slide.data[v.index].co = (x + 0.3, y, z)
+        if z >= 3.8:  # shape keys blend linearly: a translation stays rigid at every value
+            lift.data[v.index].co = (x, y + 0.25, z + 0.15)
+    for frame, s, t in ((1, 0.0, 0.0), (7, 1.0, 0.2), (14, 0.3, 1.0), (20, 0.0, 0.0)):
+        slide.value, lift.value = s, t
+        slide.keyframe_insert("value", frame=frame)
+        lift.keyframe_insert("value", frame=frame)
+    for frame, a, b in ((1, 0.0, 0.0), (10, 0.6, -0.4), (20, -0.3, 0.5)):
+        arm.pose.bones["bone1"].rotation_mode = "XYZ"
+        arm.pose.bones["bone2"].rotation_mode = "XYZ"
+        arm.pose.bones["bone1"].rotation_euler = (a, 0.0, 0.0)
+        arm.pose.bones["bone2"].rotation_euler = (0.0, b, 0.2 * a)
+        arm.pose.bones["bone1"].keyframe_insert("rotation_euler", frame=frame)
+        arm.pose.bones["bone2"].keyframe_insert("rotation_euler", frame=frame)
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, 20
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    return obj

@@ -11,7 +11,9 @@ exit status 3, a warning and the result imported) — converts the mesh and chec
 the converted object's evaluated vertices over the frame range are the original's up to the
 error skinfit reported (E_RMS of Blender's own evaluation within 1 % of skinfit's), and that the
 rig is what the add-on promises; that the rig of a skinned glTF with a bone hierarchy (the shipped
-RiggedSimple) plays its skin. Then a bad binary path, a non-mesh object, a one-frame range and
+RiggedSimple) plays its skin; Keep Armature on a skinned tube whose shape keys move rigid parts
+(exact) and on the shipped RobotExpressive through Blender's glTF importer (its face's
+expressions keyed), and what Keep Armature refuses. Then a bad binary path, a non-mesh object, a one-frame range and
 an input skinfit itself refuses: each a Blender error report and the scene unchanged.
 """
 
@@ -23,7 +25,15 @@ import sys
 import bpy
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from samples import clear_scene, erms, modifier_sample, motion, shape_key_sample, world_positions
+from samples import (
+    clear_scene,
+    erms,
+    modifier_sample,
+    motion,
+    rigged_shape_key_sample,
+    shape_key_sample,
+    world_positions,
+)
 
 ADDON = "skinfit_blender"
 
@@ -188,6 +198,151 @@ def hierarchy_check():
     check(snapshot() == before, "a rig that fails half-way removes what it had made")
 
 
+def keep_armature_check():
+    """Keep Armature on a skinned tube whose two shape keys each move one rigid part: two new
+    bones on the same armature, the old bones and their keys as they were, the vertices the
+    shape keys do not move on their groups exactly, and Blender's playback of the copy within
+    10⁻³ of the shape keys' own motion of the original's (and of what skinfit reported)."""
+    clear_scene()
+    obj = rigged_shape_key_sample()
+    arm = obj.modifiers["Armature"].object
+    scene = bpy.context.scene
+    frames = list(range(scene.frame_start, scene.frame_end + 1))
+    before = world_positions(obj, frames)
+    old_bones = [(b.name, b.parent.name if b.parent else None, b.matrix_local.copy()) for b in arm.data.bones]
+
+    def keys(action):
+        return {
+            (c.data_path, c.array_index): [tuple(k.co) for k in c.keyframe_points] for c in action.fcurves
+        }
+
+    old_keys = keys(arm.animation_data.action)
+    old_groups = [sorted((obj.vertex_groups[g.group].name, g.weight) for g in v.groups) for v in obj.data.vertices]
+    # the shape keys' own motion: the original played with them muted
+    for k in obj.data.shape_keys.key_blocks[1:]:
+        k.mute = True
+    dropped = erms(before, world_positions(obj, frames))
+    for k in obj.data.shape_keys.key_blocks[1:]:
+        k.mute = False
+
+    result = bpy.ops.object.skinfit_convert("EXEC_DEFAULT", keep_armature=True, bones=2)
+    check(result == {"FINISHED"}, "keep armature: the operator finished")
+    conv = bpy.data.objects[f"{obj.name}_skinned"]
+    check([o for o in bpy.data.objects if o.type == "ARMATURE"] == [arm], "keep armature: no new armature")
+    check(conv.modifiers["Armature"].object == arm, "keep armature: the copy is deformed by the same armature")
+    check(conv.data.shape_keys is None, "keep armature: the copy has no shape keys")
+    check(obj.hide_get() and obj.data.shape_keys is not None, "keep armature: the original is kept, hidden")
+    bones = list(arm.data.bones)
+    check(len(bones) == len(old_bones) + 2, f"keep armature: two bones added ({len(bones)} in all)")
+    for (name, parent, rest), b in zip(old_bones, bones):
+        same = b.name == name and (b.parent.name if b.parent else None) == parent
+        check(same and b.matrix_local == rest, f"keep armature: bone {name} as it was")
+    for b in bones[len(old_bones) :]:
+        check(b.parent is not None and b.use_deform, f"keep armature: new bone {b.name} hangs under {b.parent.name}")
+    now = keys(arm.animation_data.action)
+    check(
+        all(now.get(k) == v for k, v in old_keys.items()),
+        "keep armature: the old bones' keys as they were",
+    )
+    check(len(now) == len(old_keys) + 2 * 7, "keep armature: a location and a rotation per new bone")
+    moved_by_keys = {
+        i
+        for k in obj.data.shape_keys.key_blocks[1:]
+        for i, (a, b) in enumerate(zip(k.data, obj.data.shape_keys.reference_key.data))
+        if a.co != b.co
+    }
+    kept = all(
+        sorted((conv.vertex_groups[g.group].name, g.weight) for g in v.groups) == old_groups[v.index]
+        for v in conv.data.vertices
+        if v.index not in moved_by_keys
+    )
+    check(kept, f"keep armature: the {len(old_groups) - len(moved_by_keys)} vertices no shape key moves keep their groups")
+    after = world_positions(conv, frames)
+    measured, reported = erms(before, after), conv["skinfit_erms"]
+    print(
+        f"keep armature: shape-key motion {dropped:.4f} (skinfit {conv['skinfit_dropped_erms']:.4f}), "
+        f"skinfit ERMS {reported:.3g}, Blender ERMS {measured:.3g}"
+    )
+    check(dropped > 1.0, f"keep armature: the shape keys move the mesh ({dropped:.4f})")
+    check(
+        abs(conv["skinfit_dropped_erms"] - dropped) <= 0.01 * dropped,
+        "keep armature: skinfit's error of dropping the shape keys is Blender's",
+    )
+    check(measured <= 1e-3 * dropped, f"keep armature: Blender plays the new bones within 10⁻³ ({measured:.3g})")
+    check(abs(measured - reported) <= 0.01 * reported + 1e-5, "keep armature: Blender's ERMS is skinfit's")
+
+    # what Keep Armature refuses, naming the problem, the scene unchanged
+    obj.hide_set(False)
+    bpy.context.view_layer.objects.active = obj
+    group = obj.vertex_groups["bone2"]
+    top = [v.index for v in obj.data.vertices if v.co.z >= 3.8]
+    group.remove(top)
+    expect_error("keep armature, a moved vertex without weights", "no weight on a deform bone", keep_armature=True)
+    clear_scene()
+    shape_key_sample()
+    expect_error("keep armature without an armature", "no Armature modifier", keep_armature=True)
+
+
+def robot_check():
+    """Keep Armature on a real model: the shipped RobotExpressive (CC0) as Blender's glTF
+    importer brings it in, its face (a mesh on an empty below the head bone, no Armature
+    modifier) with its three expressions keyed over the clip (each a sine bump over a third of
+    it, as the CLI's test does), 6 new bones: Blender's playback of the converted face within
+    0.1 of the error of dropping the expressions, and skinfit's ratio of the two Blender's."""
+    import numpy as np
+
+    np.bool = bool  # Blender 3.4's glTF importer still uses the alias NumPy 1.24 removed
+    clear_scene()
+    path = os.path.join(os.path.dirname(__file__), "..", "..", "samples", "RobotExpressive", "RobotExpressive.glb")
+    bpy.ops.import_scene.gltf(filepath=path)
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, 60
+
+    def moves(o):
+        keys = o.data.shape_keys
+        return any(
+            a.co != b.co for k in keys.key_blocks[1:] for a, b in zip(k.data, keys.reference_key.data)
+        )
+
+    faces = [o for o in bpy.data.objects if o.type == "MESH" and o.data.shape_keys and moves(o)]
+    check(len(faces) == 1, f"RobotExpressive: one mesh whose expressions move it ({[o.name for o in faces]})")
+    face = faces[0]
+    expressions = face.data.shape_keys.key_blocks[1:]
+    for f in range(scene.frame_start, scene.frame_end + 1):
+        u = (f - scene.frame_start) / (scene.frame_end - scene.frame_start)
+        for k, key in enumerate(expressions):
+            key.value = math.sin(math.pi * min(max(3 * u - k, 0.0), 1.0))
+            key.keyframe_insert("value", frame=f)
+    frames = list(range(scene.frame_start, scene.frame_end + 1))
+    before = world_positions(face, frames)
+    for key in expressions:
+        key.mute = True
+    dropped = erms(before, world_positions(face, frames))
+    for key in expressions:
+        key.mute = False
+    for o in bpy.context.view_layer.objects:
+        o.select_set(False)
+    bpy.context.view_layer.objects.active = face
+    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    bones_before = len(arm.data.bones)
+    result = bpy.ops.object.skinfit_convert("EXEC_DEFAULT", keep_armature=True, bones=6)
+    check(result == {"FINISHED"}, "RobotExpressive: the operator finished")
+    conv = bpy.data.objects[f"{face.name}_skinned"]
+    check(len(arm.data.bones) == bones_before + 6, f"RobotExpressive: 6 bones added to {arm.name}")
+    check(conv.modifiers["Armature"].object == arm, "RobotExpressive: the face is skinned to the robot's armature")
+    after = world_positions(conv, frames)
+    measured, reported = erms(before, after), conv["skinfit_erms"]
+    print(
+        f"RobotExpressive face: N {len(before[0])}, P {len(frames)}: expressions dropped ERMS {dropped:.4f} "
+        f"(skinfit {conv['skinfit_dropped_erms']:.4f}), 6 new bones: skinfit ERMS {reported:.4g}, "
+        f"Blender ERMS {measured:.4g}, ratio {measured / dropped:.4f}"
+    )
+    check(measured <= 0.1 * dropped, f"RobotExpressive: within 0.1 of dropping the expressions ({measured / dropped:.4f})")
+    # skinfit measures in the armature's space, which Blender's importer scales by 100 here
+    ours, theirs = measured / dropped, reported / conv["skinfit_dropped_erms"]
+    check(abs(ours - theirs) <= 0.01 * theirs, "RobotExpressive: Blender's error ratio within 1 % of skinfit's")
+
+
 def snapshot():
     """What an operator that fails must leave as it was."""
     scene = bpy.context.scene
@@ -261,6 +416,8 @@ def main():
     check(conv["skinfit_bones"] <= 2, "the search stayed within --max-bones 2")
 
     hierarchy_check()
+    keep_armature_check()
+    robot_check()
 
     clear_scene()
     obj = shape_key_sample()
