@@ -165,7 +165,8 @@ def write_input(context, obj, frames, fps, path):
 
     m3 = m.to_3x3()
     rest = [m @ Vector(basis[3 * i : 3 * i + 3]) for i in range(n)]
-    moved = sorted({k // 3 for shape in shapes for k in range(3 * n) if shape[k] != basis[k]})
+    # (a frame equal to the basis, compared whole, is skipped)
+    moved = sorted({k // 3 for shape in shapes if shape != basis for k in range(3 * n) if shape[k] != basis[k]})
     # per frame, M₃ (v_p − basis) of the moved vertices
     deltas = [
         [m3 @ Vector([shape[3 * i + c] - basis[3 * i + c] for c in range(3)]) for i in moved] for shape in shapes
