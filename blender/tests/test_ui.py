@@ -8,7 +8,8 @@ runs in the background while Blender goes on handling events (the checks here ru
 during the run), the result matches the original as in the headless test, and one undo step
 takes it back. Then a run is
 cancelled with Esc (a stand-in for skinfit that runs until stopped, since a real run may end
-first): the process is stopped, nothing is added, no temporary files are left.
+first): the process is stopped, nothing is added, no temporary files are left. Keep Armature
+runs in the background too, and one undo step takes its bones off the armature again.
 Blender exits with status 0 only when every check passed.
 """
 
@@ -22,7 +23,7 @@ import traceback
 import bpy
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from samples import clear_scene, erms, modifier_sample, world_positions
+from samples import clear_scene, erms, modifier_sample, rigged_shape_key_sample, world_positions
 
 ADDON = "skinfit_blender"
 ARGS = dict(zip(sys.argv[sys.argv.index("--") + 1 :: 2], sys.argv[sys.argv.index("--") + 2 :: 2]))
@@ -73,6 +74,11 @@ FAKE_SKINFIT = """#!/bin/sh
 echo "skinfit: reading $3" >&2
 exec sleep 600
 """
+
+
+def frames_of_scene():
+    scene = bpy.context.scene
+    return list(range(scene.frame_start, scene.frame_end + 1))
 
 
 def our_temp_dirs():
@@ -129,6 +135,37 @@ def scenario():
     check(
         set(bpy.data.objects.keys()) == names and not obj.hide_get(),
         "one undo step removes the rig and shows the original again",
+    )
+
+    # 1b. Keep Armature in the background: the new bones on the mesh's own armature, and one
+    # undo step takes them off it again
+    clear_scene()
+    obj = rigged_shape_key_sample()
+    arm = obj.modifiers["Armature"].object
+    before = world_positions(obj, frames_of_scene())
+    names, bones_before = set(bpy.data.objects.keys()), len(arm.data.bones)
+    window, area, region = view3d()
+    with bpy.context.temp_override(window=window, area=area, region=region):
+        bpy.ops.ed.undo_push(message="before keeping the armature")
+        result = bpy.ops.object.skinfit_convert("INVOKE_DEFAULT", keep_armature=True, bones=2)
+    check(result == {"RUNNING_MODAL"}, f"Keep Armature runs in the background ({result})")
+    started = time.monotonic()
+    while f"{obj.name}_skinned" not in bpy.data.objects:
+        within(started, 60, "the Keep Armature run")
+        yield
+    conv = bpy.data.objects[f"{obj.name}_skinned"]
+    measured = erms(before, world_positions(conv, frames_of_scene()))
+    check(len(arm.data.bones) == bones_before + 2, "Keep Armature added two bones to the armature")
+    check(measured < 1e-3, f"the converted mesh plays the shape keys on the new bones (ERMS {measured:.3g})")
+    name, arm_name = obj.name, arm.name
+    window, area, region = view3d()
+    with bpy.context.temp_override(window=window, area=area, region=region):
+        bpy.ops.ed.undo()
+    yield
+    obj, arm = bpy.data.objects[name], bpy.data.objects[arm_name]
+    check(
+        set(bpy.data.objects.keys()) == names and not obj.hide_get() and len(arm.data.bones) == bones_before,
+        "one undo step removes the new bones and the copy, and shows the original again",
     )
 
     # 2. Esc while skinfit runs: stopped, nothing added, nothing left behind
