@@ -16,7 +16,10 @@
 //!   R_b u_ib — an orthogonal Procrustes problem, R = argmax tr(R H), H = Σᵢ u_ib qᵢᵀ;
 //! - **root position** P: the mean of vᵢᵖ − Σ_b R_b u_ib.
 //!
-//! Gauss–Seidel over the bones. For fixed rotations the model is linear in the joints, with
+//! Gauss–Seidel over the bones, each update from sums over the vertices made once per weight
+//! update ([`LeverMoments`]: H = Y_b − s_b Pᵀ − Σ_{c ≠ b} M_bc R_cᵀ with M_bc = Σᵢ u_ib u_icᵀ,
+//! s_b = Σᵢ u_ib, Y_b = Σᵢ u_ib vᵢᵖᵀ), not from a pass over them per bone and sweep. For fixed
+//! rotations the model is linear in the joints, with
 //! ∂v̂ᵢ/∂j_e = W_ie (R_π(e) − R_e) for every non-root e: one linear least-squares problem of
 //! 3(B − 1) unknowns over all frames, whose normal matrix has blocks
 //! Σᵢ W_ie W_if · Σ_p (R_π(e)ᵖ − R_eᵖ)ᵀ(R_π(f)ᵖ − R_fᵖ). A penalty λ Σ_e (j_e − ĵ_e)ᵀ H_e (j_e −
@@ -179,10 +182,12 @@ pub(super) fn alternate(
     let mut sk = skeleton.clone();
     let mut s = start;
     sk.constrain(&mut s);
-    // W_ib depends on the weights and the tree only: made once per weight update
-    let mut sub = subtree_weights(&s, &sk);
-    rotations(anim, &mut s, &sk, &sub, START_SWEEPS);
-    let mut error = update_joints(anim, &mut s, &mut sk, &sub, anchor)?;
+    // W_ib depends on the weights and the tree only, the lever moments on the joints too: both
+    // made once per weight update (the joint update comes last)
+    let sub = subtree_weights(&s, &sk);
+    let lm = LeverMoments::new(anim, &s, &sk, &sub);
+    rotations(anim, &mut s, &sk, &lm, START_SWEEPS);
+    let mut error = update_joints(anim, &mut s, &mut sk, &lm, anchor)?;
     let first = IterationRecord::new(anim, error, Phase::Skeleton, 0);
     record(first);
     let mut best = (error, s.clone(), sk.clone());
@@ -192,9 +197,10 @@ pub(super) fn alternate(
     let mut stop = Stop::IterationCap;
     for it in 1..=opts.iterations {
         weights::update_with_swaps(anim, &mut s, fit.max_influences);
-        sub = subtree_weights(&s, &sk);
-        rotations(anim, &mut s, &sk, &sub, SWEEPS);
-        let sq_error = update_joints(anim, &mut s, &mut sk, &sub, anchor)?;
+        let sub = subtree_weights(&s, &sk);
+        let lm = LeverMoments::new(anim, &s, &sk, &sub);
+        rotations(anim, &mut s, &sk, &lm, SWEEPS);
+        let sq_error = update_joints(anim, &mut s, &mut sk, &lm, anchor)?;
         let r = IterationRecord {
             decrease: Some(if error > 0.0 {
                 (error - sq_error) / error
@@ -299,10 +305,46 @@ pub(super) fn subtree_weights(s: &Skinning, sk: &Skeleton) -> Vec<Vec<(usize, f6
         .collect()
 }
 
-/// The levers of each bone: bone b's (vertex, u_ib) pairs, vertices increasing, and
-/// S_b = Σᵢ u_ib u_ibᵀ.
+/// Calls `f(i, levers)` for every vertex in order, levers = its (b, W_ib, u_ib) for every b
+/// with W_ib > 0 (`sub`'s order), u_ib = w_ib vᵢ + Σ_{k child of b} W_ik j_k − W_ib j_b.
+fn each_vertex_levers(
+    anim: &Animation,
+    s: &Skinning,
+    sk: &Skeleton,
+    sub: &[Vec<(usize, f64)>],
+    mut f: impl FnMut(usize, &[(usize, f64, Vector3<f64>)]),
+) {
+    let nb = s.num_bones;
+    let mut own = vec![0.0; nb];
+    let mut child_sum = vec![Vector3::zeros(); nb];
+    let mut levers = Vec::with_capacity(8);
+    for (i, sums) in sub.iter().enumerate() {
+        for &(b, _) in sums {
+            own[b] = 0.0;
+            child_sum[b] = Vector3::zeros();
+        }
+        for (b, w) in s.weights.vertex(i).filter(|x| x.1 > 0.0) {
+            own[b] += w;
+        }
+        for &(k, wk) in sums {
+            if let Some(b) = sk.parents[k] {
+                child_sum[b] += wk * sk.joints[k];
+            }
+        }
+        levers.clear();
+        levers.extend(sums.iter().map(|&(b, wb)| {
+            (
+                b,
+                wb,
+                own[b] * anim.rest[i] + child_sum[b] - wb * sk.joints[b],
+            )
+        }));
+        f(i, &levers);
+    }
+}
+
+/// S_b = Σᵢ u_ib u_ibᵀ of each bone (the L-BFGS stage's scales, [`super::rig`]).
 pub(super) struct Levers {
-    lists: Vec<Vec<(u32, Vector3<f64>)>>,
     pub second: Vec<Matrix3<f64>>,
 }
 
@@ -313,99 +355,204 @@ impl Levers {
         sk: &Skeleton,
         sub: &[Vec<(usize, f64)>],
     ) -> Self {
-        let nb = s.num_bones;
-        let mut lists = vec![Vec::new(); nb];
-        let mut second = vec![Matrix3::zeros(); nb];
-        let mut own = vec![0.0; nb];
-        let mut child_sum = vec![Vector3::zeros(); nb];
-        for (i, sums) in sub.iter().enumerate() {
-            for &(b, _) in sums {
-                own[b] = 0.0;
-                child_sum[b] = Vector3::zeros();
-            }
-            for (b, w) in s.weights.vertex(i).filter(|x| x.1 > 0.0) {
-                own[b] += w;
-            }
-            for &(k, wk) in sums {
-                if let Some(b) = sk.parents[k] {
-                    child_sum[b] += wk * sk.joints[k];
-                }
-            }
-            for &(b, wb) in sums {
-                let u = own[b] * anim.rest[i] + child_sum[b] - wb * sk.joints[b];
-                lists[b].push((i as u32, u));
+        let mut second = vec![Matrix3::zeros(); s.num_bones];
+        each_vertex_levers(anim, s, sk, sub, |_, levers| {
+            for &(b, _, u) in levers {
                 second[b] += u * u.transpose();
             }
-        }
-        Self { lists, second }
+        });
+        Self { second }
     }
 }
 
-/// `sweeps` Gauss–Seidel sweeps over the rotations and the root position, frame by frame in
-/// parallel; the translations of `s` are rebuilt to satisfy the constraint. `sub` is
-/// [`subtree_weights`] of `s` and `sk`.
-fn rotations(
-    anim: &Animation,
-    s: &mut Skinning,
-    sk: &Skeleton,
-    sub: &[Vec<(usize, f64)>],
-    sweeps: usize,
-) {
-    let nb = s.num_bones;
-    let n = anim.num_vertices();
-    let levers = Levers::new(anim, s, sk, sub);
-    let order = sk.order();
-    let root = sk.root();
-    s.transforms.par_chunks_mut(nb).enumerate().for_each_init(
-        || vec![Vector3::zeros(); n],
-        |recon, (p, tf)| {
-            let target = |i: usize| anim.position(p, i);
-            let mut pos = tf[root].apply(&sk.joints[root]);
-            recon.iter_mut().for_each(|x| *x = pos);
-            for (b, list) in levers.lists.iter().enumerate() {
-                for &(i, u) in list {
-                    recon[i as usize] += tf[b].m * u;
+/// The frame-independent sums over the vertices that let the rotation and joint updates run
+/// without a pass over the vertices per sweep: with v̂ᵢ = P + Σ_c R_c u_ic,
+///
+/// ```text
+/// Σᵢ u_ib (vᵢ − v̂ᵢ)ᵀ = Y_b − s_b Pᵀ − Σ_c M_bc R_cᵀ,    Σᵢ W_ie (vᵢ − v̂ᵢ) = Z_e − w_e P − Σ_c R_c g_ec,
+/// Σᵢ (vᵢ − v̂ᵢ) = Σᵢ vᵢ − N P − Σ_c R_c s_c,
+/// ```
+///
+/// M_bc = Σᵢ u_ib u_icᵀ, s_b = Σᵢ u_ib, g_ec = Σᵢ W_ie u_ic, w_e = Σᵢ W_ie (and m_ef = Σᵢ W_ie W_if
+/// for the joints' normal matrix): fixed for fixed weights and joints, summed once; only
+/// Y_b = Σᵢ u_ib vᵢᵖᵀ and Z_e = Σᵢ W_ie vᵢᵖ are per frame, one pass over the levers
+/// ([`Self::frame_sums`]). A Gauss–Seidel sweep then costs O(B²) per frame instead of two
+/// passes over every vertex's levers (dembones-bone B 10, seed 0: the same rig, the whole
+/// run 27 % shorter).
+pub(super) struct LeverMoments {
+    /// Per bone b, its (vertex, u_ib, W_ib), vertices increasing.
+    pub(super) lists: Vec<Vec<(u32, Vector3<f64>, f64)>>,
+    /// Per bone b, (c, M_bc) for every c ≠ b that shares a vertex with it.
+    pub(super) cross: Vec<Vec<(usize, Matrix3<f64>)>>,
+    /// s_b.
+    pub(super) sum: Vec<Vector3<f64>>,
+    /// Per bone e, (c, g_ec) for every c that shares a vertex with it (c = e included).
+    pub(super) g: Vec<Vec<(usize, Vector3<f64>)>>,
+    /// w_e.
+    pub(super) w: Vec<f64>,
+    /// m_ef, B × B row-major.
+    pub(super) ww: Vec<f64>,
+    /// N.
+    vertices: usize,
+}
+
+impl LeverMoments {
+    pub(super) fn new(
+        anim: &Animation,
+        s: &Skinning,
+        sk: &Skeleton,
+        sub: &[Vec<(usize, f64)>],
+    ) -> Self {
+        let nb = s.num_bones;
+        let mut lists = vec![Vec::new(); nb];
+        let mut m = vec![Matrix3::zeros(); nb * nb];
+        let mut g = vec![Vector3::zeros(); nb * nb];
+        let mut ww = vec![0.0; nb * nb];
+        let mut shared = vec![false; nb * nb];
+        let mut sum = vec![Vector3::zeros(); nb];
+        let mut w = vec![0.0; nb];
+        each_vertex_levers(anim, s, sk, sub, |i, levers| {
+            for &(b, wb, u) in levers {
+                lists[b].push((i as u32, u, wb));
+                sum[b] += u;
+                w[b] += wb;
+                for &(c, wc, v) in levers {
+                    shared[b * nb + c] = true;
+                    if c != b {
+                        m[b * nb + c] += u * v.transpose();
+                    }
+                    g[b * nb + c] += wb * v;
+                    ww[b * nb + c] += wb * wc;
                 }
             }
+        });
+        let shared = &shared;
+        let pairs = |b: usize, with_self: bool| {
+            (0..nb).filter(move |&c| (with_self || c != b) && shared[b * nb + c])
+        };
+        let cross = (0..nb)
+            .map(|b| pairs(b, false).map(|c| (c, m[b * nb + c])).collect())
+            .collect();
+        let g = (0..nb)
+            .map(|e| pairs(e, true).map(|c| (c, g[e * nb + c])).collect())
+            .collect();
+        Self {
+            lists,
+            cross,
+            sum,
+            g,
+            w,
+            ww,
+            vertices: anim.num_vertices(),
+        }
+    }
+
+    /// Frame p's pass over the levers: Y_b = Σᵢ u_ib vᵢᵖᵀ and Z_b = Σᵢ W_ib vᵢᵖ for every bone b,
+    /// and Σᵢ vᵢᵖ.
+    pub(super) fn frame_sums(&self, anim: &Animation, p: usize) -> FrameSums {
+        let mut y = Vec::with_capacity(self.lists.len());
+        let mut z = Vec::with_capacity(self.lists.len());
+        for list in &self.lists {
+            let (mut yb, mut zb) = (Matrix3::zeros(), Vector3::zeros());
+            for &(i, u, wb) in list {
+                let v = anim.position(p, i as usize);
+                yb += u * v.transpose();
+                zb += wb * v;
+            }
+            y.push(yb);
+            z.push(zb);
+        }
+        let total = (0..anim.num_vertices()).map(|i| anim.position(p, i)).sum();
+        FrameSums { y, z, total }
+    }
+
+    /// Bone b's Procrustes matrix H = Σᵢ u_ib (vᵢ − v̂ᵢ + R_b u_ib)ᵀ = Y_b − s_b Pᵀ −
+    /// Σ_{c ≠ b} M_bc R_cᵀ for the root position P and the frame's rotations `tf`.
+    pub(super) fn procrustes(
+        &self,
+        b: usize,
+        sums: &FrameSums,
+        pos: &Vector3<f64>,
+        tf: &[BoneTransform],
+    ) -> Matrix3<f64> {
+        let mut h = sums.y[b] - self.sum[b] * pos.transpose();
+        for &(c, m) in &self.cross[b] {
+            h -= m * tf[c].m.transpose();
+        }
+        h
+    }
+
+    /// The root position that fits the frame best for its rotations: P = (Σᵢ vᵢ − Σ_c R_c s_c)/N.
+    pub(super) fn root_position(&self, sums: &FrameSums, tf: &[BoneTransform]) -> Vector3<f64> {
+        let placed: Vector3<f64> = tf.iter().zip(&self.sum).map(|(t, s)| t.m * s).sum();
+        (sums.total - placed) / self.vertices as f64
+    }
+
+    /// ρ_e = Σᵢ W_ie (vᵢ − v̂ᵢ) = Z_e − w_e P − Σ_c R_c g_ec.
+    pub(super) fn joint_residual(
+        &self,
+        e: usize,
+        sums: &FrameSums,
+        pos: &Vector3<f64>,
+        tf: &[BoneTransform],
+    ) -> Vector3<f64> {
+        let mut r = sums.z[e] - self.w[e] * pos;
+        for &(c, g) in &self.g[e] {
+            r -= tf[c].m * g;
+        }
+        r
+    }
+}
+
+/// One frame's sums over the vertices ([`LeverMoments::frame_sums`]).
+pub(super) struct FrameSums {
+    /// Y_b = Σᵢ u_ib vᵢᵖᵀ.
+    pub(super) y: Vec<Matrix3<f64>>,
+    /// Z_b = Σᵢ W_ib vᵢᵖ.
+    pub(super) z: Vec<Vector3<f64>>,
+    /// Σᵢ vᵢᵖ.
+    pub(super) total: Vector3<f64>,
+}
+
+/// `sweeps` Gauss–Seidel sweeps over the rotations and the root position, frame by frame in
+/// parallel; the translations of `s` are rebuilt to satisfy the constraint. `lm` is
+/// [`LeverMoments`] of `s` and `sk`. Bone b's Procrustes matrix H = Σᵢ u_ib qᵢᵀ (module doc)
+/// is Y_b − s_b Pᵀ − Σ_{c ≠ b} M_bc R_cᵀ, the root position (Σᵢ vᵢ − Σ_c R_c s_c)/N.
+fn rotations(anim: &Animation, s: &mut Skinning, sk: &Skeleton, lm: &LeverMoments, sweeps: usize) {
+    let nb = s.num_bones;
+    let order = sk.order();
+    let root = sk.root();
+    s.transforms
+        .par_chunks_mut(nb)
+        .enumerate()
+        .for_each(|(p, tf)| {
+            let sums = lm.frame_sums(anim, p);
+            let mut pos = tf[root].apply(&sk.joints[root]);
             for _ in 0..sweeps {
                 for &b in &order {
-                    let list = &levers.lists[b];
-                    if list.is_empty() {
+                    if lm.lists[b].is_empty() {
                         continue;
                     }
-                    let old = tf[b].m;
-                    let mut h = levers.second[b] * old.transpose();
-                    for &(i, u) in list {
-                        let i = i as usize;
-                        h += u * (target(i) - recon[i]).transpose();
-                    }
-                    let new = rotation_near(&h, &old);
-                    let dm = new - old;
-                    for &(i, u) in list {
-                        recon[i as usize] += dm * u;
-                    }
-                    tf[b].m = new;
+                    let h = lm.procrustes(b, &sums, &pos, tf);
+                    tf[b].m = rotation_near(&h, &tf[b].m);
                 }
-                let shift = (0..n).map(|i| target(i) - recon[i]).sum::<Vector3<f64>>() / n as f64;
-                recon.iter_mut().for_each(|x| *x += shift);
-                pos += shift;
+                pos = lm.root_position(&sums, tf);
             }
             let m = tf[root].m;
             tf[root] = BoneTransform::new(m, pos - m * sk.joints[root]);
-        },
-    );
+        });
     sk.constrain(s);
 }
 
 /// Re-solves the non-root joints for the rotations and root positions of `s` (one linear
 /// least-squares problem over all frames, penalised toward `anchor`), updates `sk` and the
-/// translations of `s`, and returns the squared error. `sub` is [`subtree_weights`] of `s`
-/// and `sk` (the joints do not change it).
+/// translations of `s`, and returns the squared error. `lm` is [`LeverMoments`] of `s` and
+/// `sk`.
 fn update_joints(
     anim: &Animation,
     s: &mut Skinning,
     sk: &mut Skeleton,
-    sub: &[Vec<(usize, f64)>],
+    lm: &LeverMoments,
     anchor: &Anchor,
 ) -> Result<f64> {
     let nb = s.num_bones;
@@ -437,15 +584,14 @@ fn update_joints(
                     c[x * e_count + y] = d[x].transpose() * d[y];
                 }
             }
-            let mut rhs = vec![Vector3::zeros(); e_count];
-            for (i, sums) in sub.iter().enumerate() {
-                let r = anim.position(p, i) - s.deform_vertex(p, i, &anim.rest[i]);
-                for &(e, w) in sums {
-                    if e != root {
-                        rhs[index[e]] += w * r;
-                    }
-                }
-            }
+            // ρ_e = Σᵢ W_ie rᵢ from the lever moments
+            let sums = lm.frame_sums(anim, p);
+            let pos = s.transform(p, root).apply(&sk.joints[root]);
+            let tf = s.frame_transforms(p);
+            let rhs: Vec<Vector3<f64>> = free
+                .iter()
+                .map(|&e| lm.joint_residual(e, &sums, &pos, tf))
+                .collect();
             let rhs = rhs.iter().zip(&d).map(|(r, d)| d.transpose() * r).collect();
             (c, rhs)
         })
@@ -456,23 +602,11 @@ fn update_joints(
         c.iter_mut().zip(pc).for_each(|(a, b)| *a += b);
         rhs.iter_mut().zip(pr).for_each(|(a, b)| *a += b);
     }
-    // Σᵢ W_ie W_if
-    let mut ww = vec![0.0; e_count * e_count];
-    for sums in sub {
-        for &(e, we) in sums.iter().filter(|x| x.0 != root) {
-            for &(f, wf) in sums.iter().filter(|x| x.0 != root) {
-                let (x, y) = (index[e], index[f]);
-                if x <= y {
-                    ww[x * e_count + y] += we * wf;
-                }
-            }
-        }
-    }
     let dim = 3 * e_count;
     let mut a = DMatrix::<f64>::zeros(dim, dim);
     for x in 0..e_count {
         for y in x..e_count {
-            let block = c[x * e_count + y] * ww[x * e_count + y];
+            let block = c[x * e_count + y] * lm.ww[free[x] * nb + free[y]];
             for k in 0..3 {
                 for l in 0..3 {
                     a[(3 * x + k, 3 * y + l)] = block[(k, l)];

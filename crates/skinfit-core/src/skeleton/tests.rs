@@ -572,3 +572,57 @@ fn an_exact_rig_skips_lbfgs_at_the_error_floor() {
     assert!(erms_diag(&truth.anim, &s) < 1e-5);
     assert_eq!(stops.len(), 1, "{stops:?}");
 }
+
+#[test]
+fn lever_moments_give_the_sums_over_the_vertices() {
+    // the rotation and joint updates take their sums from LeverMoments: the same as a pass
+    // over the vertices, on a rough fit projected onto its tree (not a fixed point)
+    let truth = branching(4);
+    let anim = &truth.anim;
+    let opts = FitOptions {
+        bones: truth.parents.len(),
+        max_influences: 3,
+        method: Method::Linear,
+        iterations: 2,
+        ..FitOptions::default()
+    };
+    let mut s = fit(anim, &opts, None, &|_| {}).unwrap().skinning;
+    let sk = find(anim, &s);
+    sk.constrain(&mut s);
+    let sub = refit::subtree_weights(&s, &sk);
+    let lm = refit::LeverMoments::new(anim, &s, &sk, &sub);
+    let root = sk.root();
+    let n = anim.num_vertices();
+    let scale = anim.rest_diagonal().powi(2) * n as f64;
+    for p in [0, 7, 23] {
+        let tf = s.frame_transforms(p);
+        let residual: Vec<Vector3<f64>> = (0..n)
+            .map(|i| anim.position(p, i) - s.deform_vertex(p, i, &anim.rest[i]))
+            .collect();
+        let pos = tf[root].apply(&sk.joints[root]);
+        let sums = lm.frame_sums(anim, p);
+        for b in 0..s.num_bones {
+            let direct: Matrix3<f64> = lm.lists[b]
+                .iter()
+                .map(|&(i, u, _)| u * (residual[i as usize] + tf[b].m * u).transpose())
+                .sum();
+            let h = lm.procrustes(b, &sums, &pos, tf);
+            assert!((h - direct).norm() <= 1e-9 * scale, "bone {b}, frame {p}");
+            if b != root {
+                let direct: Vector3<f64> = sub
+                    .iter()
+                    .zip(&residual)
+                    .flat_map(|(sums, r)| sums.iter().filter(|x| x.0 == b).map(move |x| x.1 * r))
+                    .sum();
+                let rho = lm.joint_residual(b, &sums, &pos, tf);
+                assert!(
+                    (rho - direct).norm() <= 1e-9 * scale,
+                    "joint {b}, frame {p}"
+                );
+            }
+        }
+        let mean: Vector3<f64> = residual.iter().sum::<Vector3<f64>>() / n as f64;
+        let at = lm.root_position(&sums, tf);
+        assert!((at - (pos + mean)).norm() <= 1e-9 * anim.rest_diagonal());
+    }
+}
