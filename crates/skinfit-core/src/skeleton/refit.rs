@@ -378,7 +378,7 @@ impl Levers {
 /// Y_b = Σᵢ u_ib vᵢᵖᵀ and Z_e = Σᵢ W_ie vᵢᵖ are per frame, one pass over the levers
 /// ([`Self::frame_sums`]). A Gauss–Seidel sweep then costs O(B²) per frame instead of two
 /// passes over every vertex's levers (dembones-bone B 10, seed 0: the same rig, the whole
-/// run 27 % shorter).
+/// run 21 % shorter).
 pub(super) struct LeverMoments {
     /// Per bone b, its (vertex, u_ib, W_ib), vertices increasing.
     pub(super) lists: Vec<Vec<(u32, Vector3<f64>, f64)>>,
