@@ -48,6 +48,9 @@ pub const CANDIDATES: usize = 3;
 pub const PRICED: usize = 2;
 /// Rounds of the swap search (one swap a round) when a vertex's weights are cut to K bones.
 pub const SWAP_ROUNDS: usize = 2;
+/// Vertices per parallel work item of the per-vertex solves, within a [`CHUNK`] (whose
+/// vertices' terms come from one product).
+const SOLVE_CHUNK: usize = 32;
 
 /// The ten (k, l), k ≤ l, index pairs of a symmetric 4×4 quadratic form.
 const PAIRS: [(usize, usize); 10] = [
@@ -177,24 +180,33 @@ fn solve_all(
         .zip(out.values.par_chunks_mut(CHUNK * k))
         .enumerate()
         .for_each(|(chunk, (bones, values))| {
-            let mut sc = Scratch::new(nb);
             let first = chunk * CHUNK;
             let len = bones.len() / k;
-            let slots = bones.chunks_mut(k).zip(values.chunks_mut(k)).enumerate();
+            // the vertices of a chunk solve in parallel too, SOLVE_CHUNK at a time (a mesh of
+            // a few chunks would leave threads idle); each vertex's solve depends only on its
+            // own terms, so the weights are the same however the chunk is split
+            let mut solve = |terms: &(dyn Fn(usize, &mut Scratch) -> f64 + Sync)| {
+                bones
+                    .par_chunks_mut(SOLVE_CHUNK * k)
+                    .zip(values.par_chunks_mut(SOLVE_CHUNK * k))
+                    .enumerate()
+                    .for_each(|(part, (bones, values))| {
+                        let mut sc = Scratch::new(nb);
+                        let slots = bones.chunks_mut(k).zip(values.chunks_mut(k));
+                        for (j, (ob, ow)) in (part * SOLVE_CHUNK..).zip(slots) {
+                            let vv = terms(j, &mut sc);
+                            _ = ctx.solve_vertex(first + j, vv, &mut sc, None, ob, ow);
+                        }
+                    })
+            };
             match &source {
-                Source::Frames(rows) => {
-                    for (j, (ob, ow)) in slots {
-                        let vv = ctx.linear_term(rows, first + j, &mut sc.u);
-                        _ = ctx.solve_vertex(first + j, vv, &mut sc, None, ob, ow);
-                    }
-                }
+                Source::Frames(rows) => solve(&|j, sc| ctx.linear_term(rows, first + j, &mut sc.u)),
                 Source::Basis { basis, proj } => {
                     let (c, u) = chunk_terms(basis, proj, first, len);
-                    for (j, (ob, ow)) in slots {
+                    solve(&|j, sc| {
                         sc.u.copy_from_slice(u.column(j).as_slice());
-                        let vv = c.column(j).norm_squared();
-                        _ = ctx.solve_vertex(first + j, vv, &mut sc, None, ob, ow);
-                    }
+                        c.column(j).norm_squared()
+                    })
                 }
             }
         });
@@ -221,30 +233,43 @@ pub fn removal_costs(anim: &Animation, basis: &Basis, s: &Skinning, k: usize) ->
     let partial: Vec<Vec<f64>> = (0..n.div_ceil(CHUNK))
         .into_par_iter()
         .map(|chunk| {
-            let mut sc = Scratch::new(nb);
-            let (mut ob, mut ow) = (vec![0u32; k], vec![0.0; k]);
-            let mut cost = vec![0.0; nb];
-            let mut bones = Vec::with_capacity(k);
             let first = chunk * CHUNK;
             let len = CHUNK.min(n - first);
             let (c, u) = chunk_terms(basis, &proj, first, len);
-            for j in 0..len {
-                let i = first + j;
-                let vv = c.column(j).norm_squared();
-                bones.clear();
-                bones.extend(s.weights.vertex(i).filter(|x| x.1 > 0.0).map(|x| x.0));
-                sc.u.copy_from_slice(u.column(j).as_slice());
-                let Some(free) = ctx.solve_vertex(i, vv, &mut sc, None, &mut ob, &mut ow) else {
-                    continue;
-                };
-                for &b in &bones {
-                    sc.u.copy_from_slice(u.column(j).as_slice());
-                    if let Some(without) =
-                        ctx.solve_vertex(i, vv, &mut sc, Some(b), &mut ob, &mut ow)
-                    {
-                        cost[b] += (without - free).max(0.0);
+            // each vertex's rises, SOLVE_CHUNK vertices at a time in parallel, then added in
+            // vertex order: the sums of one pass over the chunk
+            let rises: Vec<Vec<(usize, f64)>> = (0..len.div_ceil(SOLVE_CHUNK))
+                .into_par_iter()
+                .map(|part| {
+                    let mut sc = Scratch::new(nb);
+                    let (mut ob, mut ow) = (vec![0u32; k], vec![0.0; k]);
+                    let mut bones = Vec::with_capacity(k);
+                    let mut rises = Vec::new();
+                    for j in part * SOLVE_CHUNK..len.min((part + 1) * SOLVE_CHUNK) {
+                        let i = first + j;
+                        let vv = c.column(j).norm_squared();
+                        bones.clear();
+                        bones.extend(s.weights.vertex(i).filter(|x| x.1 > 0.0).map(|x| x.0));
+                        sc.u.copy_from_slice(u.column(j).as_slice());
+                        let Some(free) = ctx.solve_vertex(i, vv, &mut sc, None, &mut ob, &mut ow)
+                        else {
+                            continue;
+                        };
+                        for &b in &bones {
+                            sc.u.copy_from_slice(u.column(j).as_slice());
+                            if let Some(without) =
+                                ctx.solve_vertex(i, vv, &mut sc, Some(b), &mut ob, &mut ow)
+                            {
+                                rises.push((b, (without - free).max(0.0)));
+                            }
+                        }
                     }
-                }
+                    rises
+                })
+                .collect();
+            let mut cost = vec![0.0; nb];
+            for (b, rise) in rises.into_iter().flatten() {
+                cost[b] += rise;
             }
             cost
         })
@@ -433,6 +458,18 @@ struct Scratch {
     order: Vec<usize>,
     /// Each bone's price sᵦ at the current weights (see [`PRICED`]).
     price: Vec<f64>,
+    /// The G_bj the prices read, kept for the QP's columns of the current bones: row s (B
+    /// long) is G_·j for j the s-th current bone, and `row_of[j]` = s (`usize::MAX` for a bone
+    /// with no row; `rows_for` lists the bones that have one).
+    gram: Vec<f64>,
+    row_of: Vec<usize>,
+    rows_for: Vec<usize>,
+    /// Which bones are candidates already (to merge the candidate lists without sorting).
+    marked: Vec<bool>,
+    /// The vertex whose columns of Q the solver holds over all bones, if any: they are read
+    /// over all bones when every bone is a candidate, and a further solve of the same vertex
+    /// (removal_costs' K + 1) reads them again instead of computing them.
+    columns_of: Option<usize>,
     keep: Vec<usize>,
     /// Bones the truncation to K dropped (the swap search's pool).
     pool: Vec<usize>,
@@ -450,6 +487,11 @@ impl Scratch {
             cand: Vec::with_capacity(nb),
             order: Vec::with_capacity(nb),
             price: vec![0.0; nb],
+            gram: Vec::new(),
+            row_of: vec![usize::MAX; nb],
+            rows_for: Vec::with_capacity(nb),
+            marked: vec![false; nb],
+            columns_of: None,
             keep: Vec::with_capacity(nb),
             pool: Vec::with_capacity(nb),
             pairs: Vec::with_capacity(nb),
@@ -535,6 +577,7 @@ impl Context<'_> {
                 .filter(|&(b, w)| w > 0.0 && Some(b) != banned),
         );
         // candidates: all bones, or the current ones and the `m` of least error alone
+        let every_bone = !matches!(self.candidates, Some(m) if m + self.k < nb);
         sc.cand.clear();
         match self.candidates {
             Some(m) if m + self.k < nb => {
@@ -545,14 +588,27 @@ impl Context<'_> {
                     diag[a].total_cmp(&diag[b]).then(a.cmp(&b))
                 });
                 sc.cand.extend_from_slice(&sc.order[..m]);
+                sc.cand.iter().for_each(|&b| sc.marked[b] = true);
                 // and the PRICED·K bones of least price sᵦ (see PRICED) at the current weights
                 let sum: f64 = sc.pairs.iter().map(|p| p.1).sum();
                 if sum > 0.0 {
+                    // G_bj for the current bones j: the QP's first columns are these
+                    sc.gram.resize(sc.pairs.len() * nb, 0.0);
+                    for (row, &(j, _)) in sc.pairs.iter().enumerate() {
+                        sc.row_of[j] = row;
+                        sc.rows_for.push(j);
+                    }
+                    let gram = &mut sc.gram;
                     for (b, price) in sc.price.iter_mut().enumerate() {
                         let blend: f64 = sc
                             .pairs
                             .iter()
-                            .map(|&(j, w)| w * quad(&self.coef[b * nb + j]))
+                            .enumerate()
+                            .map(|(row, &(j, w))| {
+                                let g = quad(&self.coef[b * nb + j]);
+                                gram[row * nb + b] = g;
+                                w * g
+                            })
                             .sum();
                         *price = blend / sum - sc.h[b];
                     }
@@ -563,11 +619,16 @@ impl Context<'_> {
                     sc.order.select_nth_unstable_by(q - 1, |&a, &b| {
                         price[a].total_cmp(&price[b]).then(a.cmp(&b))
                     });
-                    sc.cand.extend_from_slice(&sc.order[..q]);
+                    sc.order[..q].iter().for_each(|&b| sc.marked[b] = true);
                 }
-                sc.cand.extend(sc.pairs.iter().map(|p| p.0));
-                sc.cand.sort_unstable();
-                sc.cand.dedup();
+                sc.pairs.iter().for_each(|p| sc.marked[p.0] = true);
+                // the union in increasing order (what sorting and deduplicating would give)
+                sc.cand.clear();
+                for (b, marked) in sc.marked.iter_mut().enumerate() {
+                    if std::mem::take(marked) {
+                        sc.cand.push(b);
+                    }
+                }
             }
             _ => sc.cand.extend(0..nb),
         }
@@ -575,14 +636,37 @@ impl Context<'_> {
             sc.cand.retain(|&c| c != b);
         }
         let (coef, h, cand) = (&self.coef, &sc.h, &sc.cand);
+        let (gram, row_of) = (&sc.gram, &sc.row_of);
         let mut column = |c: usize, out: &mut [f64]| {
-            // coef is symmetric in (b, c): row c is column c; only the candidates are read
-            for &j in cand {
-                out[j] = quad(&coef[c * nb + j]) - h[j] - h[c] + vv;
+            // coef is symmetric in (b, c), bit for bit: row c is column c, and a current
+            // bone's G_·c was read for the prices; only the candidates are read
+            match row_of[c] {
+                // every bone when every bone may be a candidate (a banned one too), so that
+                // the column serves the vertex's other solves
+                usize::MAX if every_bone => {
+                    for (j, out) in out.iter_mut().enumerate() {
+                        *out = quad(&coef[c * nb + j]) - h[j] - h[c] + vv;
+                    }
+                }
+                usize::MAX => {
+                    for &j in cand {
+                        out[j] = quad(&coef[c * nb + j]) - h[j] - h[c] + vv;
+                    }
+                }
+                row => {
+                    let g = &gram[row * nb..(row + 1) * nb];
+                    for &j in cand {
+                        out[j] = g[j] - h[j] - h[c] + vv;
+                    }
+                }
             }
             out[c] += lambda;
         };
-        sc.qp.reset();
+        // the same vertex's Q as the last solve's, with every column read whole: kept
+        if !every_bone || sc.columns_of != Some(i) {
+            sc.qp.reset();
+        }
+        sc.columns_of = every_bone.then_some(i);
         sc.qp
             .solve(&sc.diag, &sc.c, &mut column, floor, cand, &sc.pairs);
         sc.pairs.clear();
@@ -607,6 +691,9 @@ impl Context<'_> {
         // the swap search leaves the solver on its last trial, whose value is not the result's
         let value = (!self.swap).then(|| sc.qp.value(&sc.c));
         write_slots(&mut sc.pairs, out_b, out_w);
+        for b in sc.rows_for.drain(..) {
+            sc.row_of[b] = usize::MAX;
+        }
         value
     }
 }
