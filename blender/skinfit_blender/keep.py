@@ -31,7 +31,7 @@ import bpy
 from mathutils import Matrix, Vector
 
 from .export import ExportError
-from .rig import fcurve, keys, rest_matrix
+from .rig import edit_mode, fcurve, keys, rest_matrix
 
 # glTF component types and buffer targets
 _FLOAT, _USHORT, _UINT = 5126, 5123, 5125
@@ -219,10 +219,11 @@ def write_input(context, obj, frames, fps, path):
     else:
         prim["mode"] = 0  # points
     most = max(len(inf) for inf in influences)
+    largest_first = [sorted(inf, key=lambda p: -p[1]) for inf in influences]
     for s in range((most + 3) // 4):
         js, ws = array("H"), array("f")
-        for inf in influences:
-            slot = sorted(inf, key=lambda p: -p[1])[4 * s : 4 * s + 4]
+        for inf in largest_first:
+            slot = inf[4 * s : 4 * s + 4]
             slot += [(0, 0.0)] * (4 - len(slot))
             js.extend(j for j, _ in slot)
             ws.extend(w for _, w in slot)
@@ -291,14 +292,7 @@ def apply(context, obj, skinned, written, frame_of):
     rests = {c: rest_matrix(skinned.inverse_bind[c]) for c in added}
 
     # the bones, in edit mode on the armature
-    view_layer = context.view_layer
-    previous = view_layer.objects.active
-    hidden = arm.hide_get()
-    arm.hide_set(False)
-    view_layer.objects.active = arm
-    bpy.ops.object.mode_set(mode="EDIT")
-    try:
-        edit = arm.data.edit_bones
+    with edit_mode(context, arm) as edit:
         names = {}
         for c in added:
             parent = edit[written.bones[skinned.joint_parents[c]]]
@@ -310,10 +304,6 @@ def apply(context, obj, skinned, written, frame_of):
             bone.use_connect = False
             bone.use_deform = True
             names[c] = bone.name
-    finally:
-        bpy.ops.object.mode_set(mode="OBJECT")
-        view_layer.objects.active = previous
-        arm.hide_set(hidden)
 
     # their keys: L_c = (R_π⁻¹ R_c)⁻¹ P_π⁻¹ P_c
     if arm.animation_data is None:

@@ -13,6 +13,8 @@ its tail on that child's head and that child is connected (a bone has one tail: 
 children hang free); other bones get a tenth of the diagonal.
 """
 
+import contextlib
+
 import bpy
 from mathutils import Matrix
 
@@ -46,15 +48,28 @@ def keys(curve, frames, values):
     curve.update()
 
 
-def _edit_bones(context, armature_object, skinned, bone_length):
-    """Creates the bones in edit mode; returns their names, joint by joint. `bone_length` is
-    that of a bone whose tail meets no child."""
+@contextlib.contextmanager
+def edit_mode(context, armature_object):
+    """Edit mode on `armature_object` (made active and shown meanwhile), yielding its edit
+    bones; then Object mode again, the active object and the visibility as they were."""
     view_layer = context.view_layer
     previous = view_layer.objects.active
+    hidden = armature_object.hide_get()
+    armature_object.hide_set(False)
     view_layer.objects.active = armature_object
     bpy.ops.object.mode_set(mode="EDIT")
     try:
-        bones = armature_object.data.edit_bones
+        yield armature_object.data.edit_bones
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+        view_layer.objects.active = previous
+        armature_object.hide_set(hidden)
+
+
+def _edit_bones(context, armature_object, skinned, bone_length):
+    """Creates the bones in edit mode; returns their names, joint by joint. `bone_length` is
+    that of a bone whose tail meets no child."""
+    with edit_mode(context, armature_object) as bones:
         rests = [rest_matrix(ibm) for ibm in skinned.inverse_bind]
         parents = skinned.joint_parents
         lengths = [bone_length] * len(rests)
@@ -82,9 +97,6 @@ def _edit_bones(context, armature_object, skinned, bone_length):
                 edit[j].parent = edit[parent]
                 edit[j].use_connect = child_of.get(parent) == j
         names = [b.name for b in edit]
-    finally:
-        bpy.ops.object.mode_set(mode="OBJECT")
-        view_layer.objects.active = previous
     return names
 
 

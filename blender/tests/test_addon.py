@@ -198,6 +198,18 @@ def hierarchy_check():
     check(snapshot() == before, "a rig that fails half-way removes what it had made")
 
 
+def without_shape_keys(obj, frames):
+    """`obj`'s world positions at `frames` with its shape keys muted: the error of dropping them."""
+    keys = obj.data.shape_keys.key_blocks[1:]
+    for k in keys:
+        k.mute = True
+    try:
+        return world_positions(obj, frames)
+    finally:
+        for k in keys:
+            k.mute = False
+
+
 def keep_armature_check():
     """Keep Armature on a skinned tube whose two shape keys each move one rigid part: two new
     bones on the same armature, the old bones and their keys as they were, the vertices the
@@ -218,12 +230,7 @@ def keep_armature_check():
 
     old_keys = keys(arm.animation_data.action)
     old_groups = [sorted((obj.vertex_groups[g.group].name, g.weight) for g in v.groups) for v in obj.data.vertices]
-    # the shape keys' own motion: the original played with them muted
-    for k in obj.data.shape_keys.key_blocks[1:]:
-        k.mute = True
-    dropped = erms(before, world_positions(obj, frames))
-    for k in obj.data.shape_keys.key_blocks[1:]:
-        k.mute = False
+    dropped = erms(before, without_shape_keys(obj, frames))
 
     result = bpy.ops.object.skinfit_convert("EXEC_DEFAULT", keep_armature=True, bones=2)
     check(result == {"FINISHED"}, "keep armature: the operator finished")
@@ -315,11 +322,7 @@ def robot_check():
             key.keyframe_insert("value", frame=f)
     frames = list(range(scene.frame_start, scene.frame_end + 1))
     before = world_positions(face, frames)
-    for key in expressions:
-        key.mute = True
-    dropped = erms(before, world_positions(face, frames))
-    for key in expressions:
-        key.mute = False
+    dropped = erms(before, without_shape_keys(face, frames))
     for o in bpy.context.view_layer.objects:
         o.select_set(False)
     bpy.context.view_layer.objects.active = face

@@ -577,10 +577,11 @@ impl Context<'_> {
                 .filter(|&(b, w)| w > 0.0 && Some(b) != banned),
         );
         // candidates: all bones, or the current ones and the `m` of least error alone
-        let every_bone = !matches!(self.candidates, Some(m) if m + self.k < nb);
+        let shortlist = self.candidates.filter(|&m| m + self.k < nb);
+        let every_bone = shortlist.is_none();
         sc.cand.clear();
-        match self.candidates {
-            Some(m) if m + self.k < nb => {
+        match shortlist {
+            Some(m) => {
                 sc.order.clear();
                 sc.order.extend(0..nb);
                 let diag = &sc.diag;
@@ -630,7 +631,7 @@ impl Context<'_> {
                     }
                 }
             }
-            _ => sc.cand.extend(0..nb),
+            None => sc.cand.extend(0..nb),
         }
         if let Some(b) = banned {
             sc.cand.retain(|&c| c != b);

@@ -186,7 +186,7 @@ pub(super) fn alternate(
     // made once per weight update (the joint update comes last)
     let sub = subtree_weights(&s, &sk);
     let lm = LeverMoments::new(anim, &s, &sk, &sub);
-    rotations(anim, &mut s, &sk, &lm, START_SWEEPS);
+    rotations(&mut s, &sk, &lm, START_SWEEPS);
     let mut error = update_joints(anim, &mut s, &mut sk, &lm, anchor)?;
     let first = IterationRecord::new(anim, error, Phase::Skeleton, 0);
     record(first);
@@ -199,7 +199,7 @@ pub(super) fn alternate(
         weights::update_with_swaps(anim, &mut s, fit.max_influences);
         let sub = subtree_weights(&s, &sk);
         let lm = LeverMoments::new(anim, &s, &sk, &sub);
-        rotations(anim, &mut s, &sk, &lm, SWEEPS);
+        rotations(&mut s, &sk, &lm, SWEEPS);
         let sq_error = update_joints(anim, &mut s, &mut sk, &lm, anchor)?;
         let r = IterationRecord {
             decrease: Some(if error > 0.0 {
@@ -376,7 +376,7 @@ impl Levers {
 /// M_bc = Σᵢ u_ib u_icᵀ, s_b = Σᵢ u_ib, g_ec = Σᵢ W_ie u_ic, w_e = Σᵢ W_ie (and m_ef = Σᵢ W_ie W_if
 /// for the joints' normal matrix): fixed for fixed weights and joints, summed once; only
 /// Y_b = Σᵢ u_ib vᵢᵖᵀ and Z_e = Σᵢ W_ie vᵢᵖ are per frame, one pass over the levers
-/// ([`Self::frame_sums`]). A Gauss–Seidel sweep then costs O(B²) per frame instead of two
+/// ([`Self::frame_sums`], kept for the rotations and the joint update alike). A Gauss–Seidel sweep then costs O(B²) per frame instead of two
 /// passes over every vertex's levers (dembones-bone B 10, seed 0: the same rig, the whole
 /// run 21 % shorter).
 pub(super) struct LeverMoments {
@@ -394,6 +394,8 @@ pub(super) struct LeverMoments {
     pub(super) ww: Vec<f64>,
     /// N.
     vertices: usize,
+    /// Each frame's [`Self::frame_sums`], made once for both the rotations and the joints.
+    pub(super) frames: Vec<FrameSums>,
 }
 
 impl LeverMoments {
@@ -436,7 +438,7 @@ impl LeverMoments {
         let g = (0..nb)
             .map(|e| pairs(e, true).map(|c| (c, g[e * nb + c])).collect())
             .collect();
-        Self {
+        let mut moments = Self {
             lists,
             cross,
             sum,
@@ -444,7 +446,13 @@ impl LeverMoments {
             w,
             ww,
             vertices: anim.num_vertices(),
-        }
+            frames: Vec::new(),
+        };
+        moments.frames = (0..anim.num_frames())
+            .into_par_iter()
+            .map(|p| moments.frame_sums(anim, p))
+            .collect();
+        moments
     }
 
     /// Frame p's pass over the levers: Y_b = Σᵢ u_ib vᵢᵖᵀ and Z_b = Σᵢ W_ib vᵢᵖ for every bone b,
@@ -518,7 +526,7 @@ pub(super) struct FrameSums {
 /// parallel; the translations of `s` are rebuilt to satisfy the constraint. `lm` is
 /// [`LeverMoments`] of `s` and `sk`. Bone b's Procrustes matrix H = Σᵢ u_ib qᵢᵀ (module doc)
 /// is Y_b − s_b Pᵀ − Σ_{c ≠ b} M_bc R_cᵀ, the root position (Σᵢ vᵢ − Σ_c R_c s_c)/N.
-fn rotations(anim: &Animation, s: &mut Skinning, sk: &Skeleton, lm: &LeverMoments, sweeps: usize) {
+fn rotations(s: &mut Skinning, sk: &Skeleton, lm: &LeverMoments, sweeps: usize) {
     let nb = s.num_bones;
     let order = sk.order();
     let root = sk.root();
@@ -526,17 +534,17 @@ fn rotations(anim: &Animation, s: &mut Skinning, sk: &Skeleton, lm: &LeverMoment
         .par_chunks_mut(nb)
         .enumerate()
         .for_each(|(p, tf)| {
-            let sums = lm.frame_sums(anim, p);
+            let sums = &lm.frames[p];
             let mut pos = tf[root].apply(&sk.joints[root]);
             for _ in 0..sweeps {
                 for &b in &order {
                     if lm.lists[b].is_empty() {
                         continue;
                     }
-                    let h = lm.procrustes(b, &sums, &pos, tf);
+                    let h = lm.procrustes(b, sums, &pos, tf);
                     tf[b].m = rotation_near(&h, &tf[b].m);
                 }
-                pos = lm.root_position(&sums, tf);
+                pos = lm.root_position(sums, tf);
             }
             let m = tf[root].m;
             tf[root] = BoneTransform::new(m, pos - m * sk.joints[root]);
@@ -585,12 +593,12 @@ fn update_joints(
                 }
             }
             // ρ_e = Σᵢ W_ie rᵢ from the lever moments
-            let sums = lm.frame_sums(anim, p);
+            let sums = &lm.frames[p];
             let pos = s.transform(p, root).apply(&sk.joints[root]);
             let tf = s.frame_transforms(p);
             let rhs: Vec<Vector3<f64>> = free
                 .iter()
-                .map(|&e| lm.joint_residual(e, &sums, &pos, tf))
+                .map(|&e| lm.joint_residual(e, sums, &pos, tf))
                 .collect();
             let rhs = rhs.iter().zip(&d).map(|(r, d)| d.transpose() * r).collect();
             (c, rhs)
