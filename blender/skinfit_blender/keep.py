@@ -31,7 +31,7 @@ import bpy
 from mathutils import Matrix, Vector
 
 from .export import ExportError
-from .rig import edit_mode, fcurve, keys, rest_matrix
+from .rig import bone_keys, edit_mode, key_bone, rest_matrix
 
 # glTF component types and buffer targets
 _FLOAT, _USHORT, _UINT = 5126, 5123, 5125
@@ -317,21 +317,7 @@ def apply(context, obj, skinned, written, frame_of):
         p = skinned.joint_parents[c]
         rest_p = arm.data.bones[written.bones[p]].matrix_local
         rest_c = arm.data.bones[names[c]].matrix_local
-        offset_inv = (rest_p.inverted() @ rest_c).inverted()
-        locs, rots = [], []
-        for k in range(len(skinned.times)):
-            posed_p = skinned.skin_matrix(k, p) @ rest_p
-            posed_c = skinned.skin_matrix(k, c) @ rest_c
-            loc, rot, _ = (offset_inv @ posed_p.inverted() @ posed_c).decompose()
-            if rots and rots[-1].dot(rot) < 0:
-                rot.negate()
-            locs.append(loc)
-            rots.append(rot)
-        base = f'pose.bones["{bpy.utils.escape_identifier(names[c])}"]'
-        for i in range(3):
-            keys(fcurve(action, arm, base + ".location", i, names[c]), frames, [v[i] for v in locs])
-        for i in range(4):
-            keys(fcurve(action, arm, base + ".rotation_quaternion", i, names[c]), frames, [q[i] for q in rots])
+        key_bone(action, arm, names[c], frames, *bone_keys(skinned, c, rest_c, p, rest_p))
 
     # the mesh: a copy without shape keys, the moved vertices on the file's weights
     copy = obj.copy()

@@ -48,6 +48,39 @@ def keys(curve, frames, values):
     curve.update()
 
 
+def bone_keys(skinned, j, rest_j, p=None, rest_p=None):
+    """Pose-bone keys of joint `j` at every key time of `skinned`, from its rest `rest_j` and its
+    parent's (`p`, `rest_p`; none for a root): L = (R_p⁻¹ R_j)⁻¹ P_p⁻¹ P_j, P = S R (L = R_j⁻¹ P_j
+    for a root), as lists of locations, rotations (each the nearer of ±q to the one before, so
+    that keys interpolate the short way) and scales."""
+    offset_inv = (rest_p.inverted() @ rest_j).inverted() if p is not None else rest_j.inverted()
+    locs, rots, scales = [], [], []
+    for k in range(len(skinned.times)):
+        posed = skinned.skin_matrix(k, j) @ rest_j
+        if p is not None:
+            posed = (skinned.skin_matrix(k, p) @ rest_p).inverted() @ posed
+        loc, rot, scale = (offset_inv @ posed).decompose()
+        if rots and rots[-1].dot(rot) < 0:
+            rot.negate()
+        locs.append(loc)
+        rots.append(rot)
+        scales.append(scale)
+    return locs, rots, scales
+
+
+def key_bone(action, arm, name, frames, locs, rots, scales):
+    """Linear location and rotation keys of pose bone `name` at `frames` in `action`, and scale
+    keys where a scale is not 1."""
+    base = f'pose.bones["{bpy.utils.escape_identifier(name)}"]'
+    for c in range(3):
+        keys(fcurve(action, arm, base + ".location", c, name), frames, [v[c] for v in locs])
+    for c in range(4):
+        keys(fcurve(action, arm, base + ".rotation_quaternion", c, name), frames, [q[c] for q in rots])
+    if any(abs(s[c] - 1.0) > 1e-6 for s in scales for c in range(3)):
+        for c in range(3):
+            keys(fcurve(action, arm, base + ".scale", c, name), frames, [s[c] for s in scales])
+
+
 @contextlib.contextmanager
 def edit_mode(context, armature_object):
     """Edit mode on `armature_object` (made active and shown meanwhile), yielding its edit
@@ -143,38 +176,10 @@ def build(context, source, mesh, skinned, frame_of, name):
         arm.animation_data_create()
         arm.animation_data.action = action
         rest = [arm_data.bones[n].matrix_local.copy() for n in names]
-        rest_inv = [r.inverted() for r in rest]
-        # the rest of each bone relative to its parent's, inverted: (R_parent⁻¹ R_j)⁻¹
-        offset_inv = [
-            (rest_inv[p] @ rest[j]).inverted() if p >= 0 else rest_inv[j]
-            for j, p in enumerate(skinned.joint_parents)
-        ]
         frames = [frame_of(t) for t in skinned.times]
-        tracks = [([], [], []) for _ in names]
-        for k in range(len(skinned.times)):
-            posed = [skinned.skin_matrix(k, j) @ rest[j] for j in range(len(names))]
-            for j, p in enumerate(skinned.joint_parents):
-                local = offset_inv[j] @ (posed[p].inverted() @ posed[j] if p >= 0 else posed[j])
-                loc, rot, scale = local.decompose()
-                rotations = tracks[j][1]
-                if rotations and rotations[-1].dot(rot) < 0:
-                    rot.negate()  # the nearer of ±q, so that keys interpolate the short way
-                tracks[j][0].append(loc)
-                rotations.append(rot)
-                tracks[j][2].append(scale)
-        for n, (locs, rots, scales) in zip(names, tracks):
-            base = f'pose.bones["{bpy.utils.escape_identifier(n)}"]'
-            for c in range(3):
-                keys(fcurve(action, arm, base + ".location", c, n), frames, [v[c] for v in locs])
-            for c in range(4):
-                keys(
-                    fcurve(action, arm, base + ".rotation_quaternion", c, n),
-                    frames,
-                    [q[c] for q in rots],
-                )
-            if any(abs(s[c] - 1.0) > 1e-6 for s in scales for c in range(3)):
-                for c in range(3):
-                    keys(fcurve(action, arm, base + ".scale", c, n), frames, [s[c] for s in scales])
+        for j, p in enumerate(skinned.joint_parents):
+            parent = (p, rest[p]) if p >= 0 else ()
+            key_bone(action, arm, names[j], frames, *bone_keys(skinned, j, rest[j], *parent))
         return arm, obj, action
     except BaseException:
         stores = (
