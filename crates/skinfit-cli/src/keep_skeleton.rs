@@ -12,7 +12,7 @@ use crate::io::{self, ReadOptions};
 use crate::output::PendingFile;
 use crate::pipeline::{self, CompressOptions, Compressed, Observer};
 use crate::report::{Bandwidth, Bytes, GroupReport, KeptSkeletonReport, Report};
-use nalgebra::{Matrix4, Vector3};
+use nalgebra::Matrix4;
 use skinfit_core::extra_joints::{self, ExtraJoints, ExtraOptions};
 use skinfit_core::metrics::{ErrorAccumulator, ErrorReport};
 use skinfit_core::{BoneModel, BoneTransform, Init, Skinning};
@@ -198,20 +198,17 @@ fn world_error(
     acc.finish()
 }
 
-/// Frame p of `group` deformed by `s`, in world space (`world`) or its fit space.
+/// Frame p of `group` deformed by `s`, in world space (`world`) or its fit space, as f32.
 fn deformed(group: &AnimatedGroup, s: &Skinning, p: usize, world: bool) -> Vec<[f32; 3]> {
-    let rest = &group.animation.rest;
-    let mut out = vec![Vector3::zeros(); rest.len()];
-    s.deform_frame(p, rest, &mut out);
-    let m = if world {
-        group.to_world[p]
+    let mut fit = Vec::new();
+    group.deform(s, p, &mut fit);
+    if world {
+        group.world_points(p, &fit).collect()
     } else {
-        Matrix4::identity()
-    };
-    out.iter()
-        .map(|v| (m * v.push(1.0)).xyz())
-        .map(|v| [v.x as f32, v.y as f32, v.z as f32])
-        .collect()
+        fit.iter()
+            .map(|v| [v.x as f32, v.y as f32, v.z as f32])
+            .collect()
+    }
 }
 
 /// The fit of `n` joints onto group `g`.

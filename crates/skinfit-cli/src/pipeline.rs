@@ -28,7 +28,6 @@ use crate::report::{
     Bandwidth, Bytes, CurveEntry, GroupReport, HistoryEntry, PhaseStop, Report, SearchReport,
     SearchedSkeleton, SkeletonReport,
 };
-use nalgebra::Vector3;
 use skinfit_core::metrics::{ErrorAccumulator, ErrorReport};
 use skinfit_core::skeleton::{self, RefitOptions};
 use skinfit_core::{BoneModel, Bound, FitOptions, IterationRecord, Skeleton, Skinning, Target};
@@ -449,15 +448,9 @@ fn fit_errors(src: &Source, world_diag: f64, fits: &[Skinning]) -> (Vec<ErrorRep
     for p in 0..src.num_frames() {
         let mut approx = Vec::with_capacity(src.num_vertices());
         for ((g, s), acc) in src.groups.iter().zip(fits).zip(&mut per_group) {
-            let rest = &g.animation.rest;
-            deformed.resize(rest.len(), Vector3::zeros());
-            s.deform_frame(p, rest, &mut deformed);
+            g.deform(s, p, &mut deformed);
             acc.add_frame(g.animation.frame(p), &deformed);
-            let m = g.to_world[p];
-            approx.extend(deformed.iter().map(|v| {
-                let v = m * v.push(1.0);
-                [v.x as f32, v.y as f32, v.z as f32]
-            }));
+            approx.extend(g.world_points(p, &deformed));
         }
         world.add_frame(&src.world_frame(p), &approx);
     }

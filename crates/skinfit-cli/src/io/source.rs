@@ -2,7 +2,7 @@
 //! as a core `Animation`, plus the document they came from.
 
 use crate::io::gltf::doc::GltfFile;
-use nalgebra::Matrix4;
+use nalgebra::{Matrix4, Vector3};
 use skinfit_core::{Animation, Skinning};
 
 /// One primitive's share of a group's vertices: vertices `offset .. offset + count` of the
@@ -78,12 +78,33 @@ impl AnimatedGroup {
         self.animation
             .frame(p)
             .iter()
-            .map(|v| {
-                let w = m * nalgebra::Vector4::new(v[0] as f64, v[1] as f64, v[2] as f64, 1.0);
-                [w.x as f32, w.y as f32, w.z as f32]
-            })
+            .map(|v| world_point(m, &Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64)))
             .collect()
     }
+
+    /// Frame p as `s` deforms the rest pose, in the fit space, into `fit`.
+    pub fn deform(&self, s: &Skinning, p: usize, fit: &mut Vec<Vector3<f64>>) {
+        let rest = &self.animation.rest;
+        fit.resize(rest.len(), Vector3::zeros());
+        s.deform_frame(p, rest, fit);
+    }
+
+    /// `fit`, fit-space positions of frame p (as [`Self::deform`] leaves them), in world
+    /// space: what a viewer shows.
+    pub fn world_points<'a>(
+        &'a self,
+        p: usize,
+        fit: &'a [Vector3<f64>],
+    ) -> impl Iterator<Item = [f32; 3]> + 'a {
+        let m = &self.to_world[p];
+        fit.iter().map(move |v| world_point(m, v))
+    }
+}
+
+/// `v` mapped by `m` (fit space → world), as f32.
+fn world_point(m: &Matrix4<f64>, v: &Vector3<f64>) -> [f32; 3] {
+    let w = m * v.push(1.0);
+    [w.x as f32, w.y as f32, w.z as f32]
 }
 
 /// The sampling of one input clip: every group's animation has the same clips in the same
