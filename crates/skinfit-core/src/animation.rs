@@ -129,9 +129,8 @@ impl Animation {
     /// at least about that many of each, or all), as one clip without triangles; with the
     /// indices taken.
     pub fn sample(&self, vertices: usize, frames: usize) -> Sample {
-        let (n, pc) = (self.num_vertices(), self.num_frames());
-        let kept: Vec<usize> = (0..n).step_by((n / vertices.max(1)).max(1)).collect();
-        let times: Vec<usize> = (0..pc).step_by((pc / frames.max(1)).max(1)).collect();
+        let kept = strided(self.num_vertices(), vertices);
+        let times = strided(self.num_frames(), frames);
         let anim = Animation {
             rest: kept.iter().map(|&i| self.rest[i]).collect(),
             frames: times
@@ -147,6 +146,11 @@ impl Animation {
             frames: times,
         }
     }
+}
+
+/// Every (n/`wanted`)-th of 0..n (stride at least 1): the indices [`Animation::sample`] keeps.
+pub(crate) fn strided(n: usize, wanted: usize) -> Vec<usize> {
+    (0..n).step_by((n / wanted.max(1)).max(1)).collect()
 }
 
 /// A strided sample of an animation ([`Animation::sample`]).

@@ -6,10 +6,10 @@
 //! plain fixed point ([`seed_options`]: no pruning, relocation or swaps) misses some of the
 //! model's own bones and its rig reaches 0.44, while on horse-gallop (B 20) the plain start's
 //! rig is the better one, 2.23 against 2.47. Both are cheap next to the re-fit, so both run:
-//! each gets its own skeleton ([`super::find`]) and [`RACE`] iterations of the alternation,
-//! and the one with the lower error goes on. The order in which a rig's starts rank after a
-//! few iterations is the order they end in (horse-gallop, seeds 0–4: the same ranking after
-//! 20 iterations as after 200 and L-BFGS).
+//! each gets its own skeleton ([`super::find`], the rest pose's share made once) and [`RACE`]
+//! iterations of the alternation, and the one with the lower error goes on. The order in which
+//! a rig's starts rank after a few iterations is the order they end in (horse-gallop, seeds
+//! 0–4: the same ranking after 20 iterations as after 200 and L-BFGS).
 //!
 //! The race and the winner's descent run on a strided sample of [`SAMPLE_VERTICES`] vertices
 //! and every frame (a rotation per frame is what the rig solves), to a test [`SAMPLE_TOLERANCE`]
@@ -21,14 +21,16 @@
 //! the time.
 
 use super::refit::{self, Anchor, RefitOptions, Refitted};
-use super::{find, Skeleton};
-use crate::animation::Animation;
+use super::topology::RestShape;
+use super::Skeleton;
+use crate::animation::{strided, Animation};
 use crate::error::Result;
 use crate::fit;
 use crate::options::{FitOptions, Method};
 use crate::record::{IterationRecord, Phase, Stop};
 use crate::skinning::{Skinning, Weights};
 use crate::weights;
+use std::borrow::Cow;
 
 /// Iterations of the alternation each start gets before the lower one is chosen.
 pub const RACE: usize = 5;
@@ -96,20 +98,27 @@ pub fn rig(
         starts.push(plain.skinning);
     }
     // the race and the descent run on a vertex sample (every frame: the rotations are per
-    // frame), then the whole mesh takes its weights for those bones and goes on
-    let sample = anim.sample(SAMPLE_VERTICES, anim.num_frames());
-    let whole = sample.vertices.len() == anim.num_vertices();
+    // frame), then the whole mesh takes its weights for those bones and goes on; a sample of
+    // every vertex is the mesh itself, borrowed (the alternation reads no triangles or clips)
+    let vertices = strided(anim.num_vertices(), SAMPLE_VERTICES);
+    let whole = vertices.len() == anim.num_vertices();
+    let sample: Cow<Animation> = if whole {
+        Cow::Borrowed(anim)
+    } else {
+        Cow::Owned(anim.sample(SAMPLE_VERTICES, anim.num_frames()).anim)
+    };
+    let shape = RestShape::new(anim);
     let short = RefitOptions {
         iterations: RACE.min(refit.iterations),
         ..*refit
     };
     let mut best: Option<(f64, Skinning, Skeleton, Anchor, Skinning)> = None;
     for start in starts {
-        let skeleton = find(anim, &start);
-        let anchor = Anchor::new(anim, &start, &skeleton);
-        let sub = restricted(&start, &sample.vertices);
+        let (skeleton, balls) = shape.find(&start);
+        let anchor = Anchor::with_balls(&start, &skeleton, balls);
+        let sub = restricted(&start, &vertices);
         let (s, sk, e, _) = refit::alternate(
-            &sample.anim,
+            &sample,
             sub,
             &skeleton,
             &anchor,
@@ -133,15 +142,8 @@ pub fn rig(
             tolerance: rest.tolerance * SAMPLE_TOLERANCE,
             ..rest
         };
-        let (on_sample, sk, _, _) = refit::alternate(
-            &sample.anim,
-            s,
-            &sk,
-            &anchor,
-            opts,
-            &fine,
-            &mut start_record,
-        )?;
+        let (on_sample, sk, _, _) =
+            refit::alternate(&sample, s, &sk, &anchor, opts, &fine, &mut start_record)?;
         let mut s = Skinning {
             transforms: on_sample.transforms,
             ..start

@@ -241,6 +241,11 @@ impl Anchor {
     /// The anchor of `skeleton`'s joints, found on the fit `s` of `anim` (bones beyond `s` get
     /// the identity and no ball; [`solve`] refuses such a skeleton anyway).
     pub fn new(anim: &Animation, s: &Skinning, skeleton: &Skeleton) -> Self {
+        Self::with_balls(s, skeleton, seam_balls(anim, s, skeleton))
+    }
+
+    /// [`Anchor::new`] with the balls given (as [`seam_balls`] makes them).
+    pub fn with_balls(s: &Skinning, skeleton: &Skeleton, balls: Vec<(Vector3<f64>, f64)>) -> Self {
         let hold = (0..skeleton.num_bones())
             .map(|b| match skeleton.parents[b] {
                 Some(q) if b < s.num_bones && q < s.num_bones => joint::hold(s, b, q),
@@ -250,7 +255,7 @@ impl Anchor {
         Self {
             joints: skeleton.joints.clone(),
             hold,
-            balls: seam_balls(anim, s, skeleton),
+            balls,
         }
     }
 
