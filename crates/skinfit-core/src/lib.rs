@@ -56,6 +56,7 @@ pub mod lbfgs;
 pub mod linear;
 pub mod metrics;
 pub mod moments;
+mod nearest;
 pub mod options;
 pub mod procrustes;
 pub mod prune;

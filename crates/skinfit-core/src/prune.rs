@@ -35,6 +35,7 @@
 use crate::animation::{Animation, Sample};
 use crate::basis::Basis;
 use crate::error::Result;
+use crate::nearest::Grid;
 use crate::options::{FitOptions, Init, Method};
 use crate::record::{IterationRecord, Phase, Stop};
 use crate::skinning::{Skinning, Weights};
@@ -204,9 +205,9 @@ fn grow(
 }
 
 /// The model `s` fitted on `sample` carried over to the whole of `anim` (`basis` its basis):
-/// each vertex takes the weights of the sample vertex nearest it at rest, each frame starts
-/// from the bones of the nearest sampled frame, then the bones are solved for those weights
-/// and the weights for those bones.
+/// each vertex takes the weights of the sample vertex nearest it at rest (a [`Grid`] search,
+/// brute force's answer), each frame starts from the bones of the nearest sampled frame, then
+/// the bones are solved for those weights and the weights for those bones.
 fn carry_over(
     anim: &Animation,
     basis: &Basis,
@@ -214,19 +215,12 @@ fn carry_over(
     s: &Skinning,
     opts: &FitOptions,
 ) -> Result<Skinning> {
-    let rest = &sample.anim.rest;
+    let grid = Grid::new(&sample.anim.rest);
     let nearest: Vec<usize> = anim
         .rest
         .par_iter()
         .with_min_len(crate::CHUNK)
-        .map(|v| {
-            (0..rest.len())
-                .min_by(|&a, &b| {
-                    let (da, db) = ((rest[a] - v).norm_squared(), (rest[b] - v).norm_squared());
-                    da.total_cmp(&db).then(a.cmp(&b))
-                })
-                .unwrap_or(0)
-        })
+        .map(|v| grid.nearest(v))
         .collect();
     let mut w = Weights::zeros(anim.num_vertices(), s.weights.max_influences);
     let mut pairs = Vec::new();
