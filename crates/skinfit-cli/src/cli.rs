@@ -186,6 +186,26 @@ pub struct CompressArgs {
     /// [range: 0 ≤ x ≤ 4]
     #[arg(verbatim_doc_comment, long, value_name = "SHARE", default_value_t = FitOptions::default().prune, value_parser = real(FitOptions::PRUNE_RANGE), help_heading = REDUCED)]
     pub prune: f64,
+    /// The pruning start runs on a strided sample of about this many vertices (all when fewer).
+    /// [range: n ≥ 1]
+    #[arg(verbatim_doc_comment, long, default_value_t = FitOptions::default().prune_sample_vertices, value_parser = count(FitOptions::PRUNE_SAMPLE_RANGE), help_heading = REDUCED)]
+    pub prune_sample_vertices: usize,
+    /// The pruning start runs on a strided sample of about this many frames (all when fewer).
+    /// [range: n ≥ 1]
+    #[arg(verbatim_doc_comment, long, default_value_t = FitOptions::default().prune_sample_frames, value_parser = count(FitOptions::PRUNE_SAMPLE_RANGE), help_heading = REDUCED)]
+    pub prune_sample_frames: usize,
+    /// Most trades the pruning start tries: each adds --trade-bones bones where the error is
+    /// largest, converges, removes as many and is kept if it pays --trade-gain (0 = none).
+    /// [range: 0 ≤ n ≤ 16]
+    #[arg(verbatim_doc_comment, long, default_value_t = FitOptions::default().trades, value_parser = count(FitOptions::TRADES_RANGE), help_heading = REDUCED)]
+    pub trades: usize,
+    /// Bones one trade adds and removes. [range: n ≥ 1]
+    #[arg(verbatim_doc_comment, long, default_value_t = FitOptions::default().trade_bones, value_parser = count(FitOptions::TRADE_BONES_RANGE), help_heading = REDUCED)]
+    pub trade_bones: usize,
+    /// A trade is kept if it lowers the squared error by more than this share.
+    /// [range: 0 ≤ x ≤ 1]
+    #[arg(verbatim_doc_comment, long, value_name = "SHARE", allow_negative_numbers = true, default_value_t = FitOptions::default().trade_gain, value_parser = real(FitOptions::TRADE_GAIN_RANGE), help_heading = REDUCED)]
+    pub trade_gain: f64,
     /// L-BFGS stops when (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ FTOL. [range: 0 < x < 1]
     #[arg(verbatim_doc_comment, long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().ftol, value_parser = real(LbfgsOptions::FTOL_RANGE), help_heading = LBFGS)]
     pub ftol: f64,
@@ -370,6 +390,11 @@ impl CompressArgs {
             swap_stage: FitOptions::default().swap_stage,
             relocations: self.relocations,
             prune: self.prune,
+            prune_sample_vertices: self.prune_sample_vertices,
+            prune_sample_frames: self.prune_sample_frames,
+            trades: self.trades,
+            trade_bones: self.trade_bones,
+            trade_gain: self.trade_gain,
             seed: self.seed,
             smooth: self.smooth,
             lbfgs: LbfgsOptions {
@@ -528,6 +553,17 @@ mod tests {
             ),
             ("relocations", FitOptions::RELOCATIONS_RANGE.to_string()),
             ("prune", FitOptions::PRUNE_RANGE.to_string()),
+            (
+                "prune-sample-vertices",
+                FitOptions::PRUNE_SAMPLE_RANGE.to_string(),
+            ),
+            (
+                "prune-sample-frames",
+                FitOptions::PRUNE_SAMPLE_RANGE.to_string(),
+            ),
+            ("trades", FitOptions::TRADES_RANGE.to_string()),
+            ("trade-bones", FitOptions::TRADE_BONES_RANGE.to_string()),
+            ("trade-gain", FitOptions::TRADE_GAIN_RANGE.to_string()),
             ("ftol", LbfgsOptions::FTOL_RANGE.to_string()),
             ("lambda", LbfgsOptions::LAMBDA_RANGE.to_string()),
             (
@@ -600,6 +636,11 @@ mod tests {
             (&["--patience", "0"], "--patience"),
             (&["--relocations", "17"], "--relocations"),
             (&["--prune", "4.5"], "--prune"),
+            (&["--prune-sample-vertices", "0"], "--prune-sample-vertices"),
+            (&["--prune-sample-frames", "0"], "--prune-sample-frames"),
+            (&["--trades", "17"], "--trades"),
+            (&["--trade-bones", "0"], "--trade-bones"),
+            (&["--trade-gain", "1.5"], "--trade-gain"),
             (&["--max-influences", "9"], "--max-influences"),
             (&["--bones", "0"], "--bones"),
             (&["--max-bones", "0"], "--max-bones"),
@@ -635,6 +676,8 @@ mod tests {
             &["--lambda", "0"],
             &["--relocations", "16"],
             &["--prune", "4"],
+            &["--trades", "0"],
+            &["--trade-gain", "0"],
             &["--max-influences", "8"],
             &["--iterations", "0"],
         ] {

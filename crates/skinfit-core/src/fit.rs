@@ -247,8 +247,28 @@ fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) 
     if let Err(why) = FitOptions::RELOCATIONS_RANGE.check(opts.relocations) {
         return bad("relocations", why);
     }
-    if let Err(why) = FitOptions::PATIENCE_RANGE.check(opts.patience) {
-        return bad("patience", why);
+    for (name, range, n) in [
+        ("patience", FitOptions::PATIENCE_RANGE, opts.patience),
+        (
+            "prune_sample_vertices",
+            FitOptions::PRUNE_SAMPLE_RANGE,
+            opts.prune_sample_vertices,
+        ),
+        (
+            "prune_sample_frames",
+            FitOptions::PRUNE_SAMPLE_RANGE,
+            opts.prune_sample_frames,
+        ),
+        ("trades", FitOptions::TRADES_RANGE, opts.trades),
+        (
+            "trade_bones",
+            FitOptions::TRADE_BONES_RANGE,
+            opts.trade_bones,
+        ),
+    ] {
+        if let Err(why) = range.check(n) {
+            return bad(name, why);
+        }
     }
     if opts.max_influences > bones {
         return bad(
@@ -276,6 +296,7 @@ fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) 
         ),
         ("smooth", FitOptions::SMOOTH_RANGE, opts.smooth),
         ("prune", FitOptions::PRUNE_RANGE, opts.prune),
+        ("trade_gain", FitOptions::TRADE_GAIN_RANGE, opts.trade_gain),
     ] {
         if let Err(why) = range.check(x) {
             return bad(name, format!("{x} {why}"));

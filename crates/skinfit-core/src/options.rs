@@ -133,6 +133,17 @@ pub struct FitOptions {
     /// ⌈(1 + prune)·B⌉ bones, then removes the cheapest one at a time until B are left
     /// (default 0.3; 0 = off: cluster B bones).
     pub prune: f64,
+    /// The pruning start runs on a strided sample of about this many vertices, all when fewer
+    /// ([`crate::animation::Animation::sample`]; default 2048) …
+    pub prune_sample_vertices: usize,
+    /// … and of about this many frames (default 40).
+    pub prune_sample_frames: usize,
+    /// Most trades the pruning start tries after pruning (default 3; 0 = none).
+    pub trades: usize,
+    /// Bones one trade adds where the error is largest and then removes (default 2).
+    pub trade_bones: usize,
+    /// A trade is kept if it lowers the squared error by more than this share (default 1e-3).
+    pub trade_gain: f64,
     /// Seed of every random choice (default 0).
     pub seed: u64,
     /// Weight smoothness: λ of a Laplacian term over mesh neighbours, 0 = off (default).
@@ -157,6 +168,11 @@ impl Default for FitOptions {
             swap_stage: true,
             relocations: 1,
             prune: 0.3,
+            prune_sample_vertices: 2048,
+            prune_sample_frames: 40,
+            trades: 3,
+            trade_bones: 2,
+            trade_gain: 1e-3,
             seed: 0,
             smooth: 0.0,
             lbfgs: LbfgsOptions::default(),
@@ -188,6 +204,17 @@ impl FitOptions {
     pub const SEED_RANGE: CountRange = CountRange { min: 0, max: None };
     /// The values of `prune`: the start clusters at most 5·B bones.
     pub const PRUNE_RANGE: RealRange = RealRange::Between(0, 4);
+    /// The values of `prune_sample_vertices` and `prune_sample_frames`.
+    pub const PRUNE_SAMPLE_RANGE: CountRange = CountRange { min: 1, max: None };
+    /// The values of `trades` (each costs about two more descents).
+    pub const TRADES_RANGE: CountRange = CountRange {
+        min: 0,
+        max: Some(16),
+    };
+    /// The values of `trade_bones`.
+    pub const TRADE_BONES_RANGE: CountRange = CountRange { min: 1, max: None };
+    /// The values of `trade_gain` (a share of the squared error).
+    pub const TRADE_GAIN_RANGE: RealRange = RealRange::Between(0, 1);
     /// The values of `smooth`.
     pub const SMOOTH_RANGE: RealRange = RealRange::NonNegative;
     /// The values of `relocations` (each costs about one more descent).
@@ -369,7 +396,7 @@ mod tests {
             max_influences: 2,
             ..FitOptions::default()
         };
-        let cases: [(&str, FitOptions); 6] = [
+        let cases: [(&str, FitOptions); 11] = [
             (
                 "basis_tolerance",
                 FitOptions {
@@ -406,6 +433,41 @@ mod tests {
                 },
             ),
             (
+                "prune_sample_vertices",
+                FitOptions {
+                    prune_sample_vertices: 0,
+                    ..base.clone()
+                },
+            ),
+            (
+                "prune_sample_frames",
+                FitOptions {
+                    prune_sample_frames: 0,
+                    ..base.clone()
+                },
+            ),
+            (
+                "trades",
+                FitOptions {
+                    trades: 17,
+                    ..base.clone()
+                },
+            ),
+            (
+                "trade_bones",
+                FitOptions {
+                    trade_bones: 0,
+                    ..base.clone()
+                },
+            ),
+            (
+                "trade_gain",
+                FitOptions {
+                    trade_gain: 1.5,
+                    ..base.clone()
+                },
+            ),
+            (
                 "lbfgs.ftol",
                 FitOptions {
                     lbfgs: LbfgsOptions {
@@ -436,6 +498,17 @@ mod tests {
             e.to_string(),
             "invalid option basis_tolerance: 2 must be a number between 0 and 1 (0 < x < 1)"
         );
+        let e = crate::fit(
+            &anim,
+            &FitOptions {
+                trades: 17,
+                ..base.clone()
+            },
+            None,
+            &|_| {},
+        )
+        .unwrap_err();
+        assert_eq!(e.to_string(), "invalid option trades: 17 is not in 0..=16");
         let given = FitOptions {
             init: Init::GivenBones,
             ..base.clone()

@@ -19,14 +19,15 @@
 //! part of its own costs that part's error. Halving the excess each round takes
 //! ⌈log₂(B′ − B)⌉ + 1 descents instead of B′ − B + 1, at the same error on the inputs measured.
 //!
-//! Then trades: [`TRADE_BONES`] bones are added where the error is largest
-//! ([`crate::linear::seed_bone`]), the alternation converges on B + [`TRADE_BONES`], the
-//! [`TRADE_BONES`] cheapest are removed and it converges on B again; the trade is kept if the
-//! error fell by more than [`TRADE_GAIN`], and the next is tried, up to [`TRADES`]. A trade is
-//! a relocation of several bones at once that lets the others settle before it is judged.
+//! Then trades ([`FitOptions`]' `trades`, `trade_bones`, `trade_gain`): `trade_bones` bones
+//! are added where the error is largest ([`crate::linear::seed_bone`]), the alternation
+//! converges on B + `trade_bones`, the `trade_bones` cheapest are removed and it converges on
+//! B again; the trade is kept if the error fell by more than `trade_gain`, and the next is
+//! tried, up to `trades`. A trade is a relocation of several bones at once that lets the
+//! others settle before it is judged.
 //!
-//! All of this runs on a strided sample of the animation ([`SAMPLE_VERTICES`],
-//! [`SAMPLE_FRAMES`]: where bones go is decided on far fewer points than the fit needs), with
+//! All of this runs on a strided sample of the animation (`prune_sample_vertices`,
+//! `prune_sample_frames`: where bones go is decided on far fewer points than the fit needs), with
 //! its own basis; the result is carried over to the whole animation (each vertex takes the
 //! weights of the sample vertex nearest it at rest, each frame's bones are solved for those
 //! weights starting from the nearest sampled frame's, then the weights once more) for the
@@ -40,17 +41,6 @@ use crate::record::{IterationRecord, Phase, Stop};
 use crate::skinning::{Skinning, Weights};
 use crate::{init, reduced, weights};
 use rayon::prelude::*;
-
-/// The stage runs on a sample of at least about this many vertices …
-pub const SAMPLE_VERTICES: usize = 2048;
-/// … and this many frames (all of them when there are fewer).
-pub const SAMPLE_FRAMES: usize = 40;
-/// Bones one trade adds and removes.
-pub const TRADE_BONES: usize = 2;
-/// Most trades tried.
-pub const TRADES: usize = 3;
-/// A trade is kept if it lowers the squared error by more than this share.
-pub const TRADE_GAIN: f64 = 1e-3;
 
 /// The bones the start clusters for `opts` on `anim` (at most one a vertex), when the pruning
 /// start applies: the reduced method from clustering, `prune` > 0, and more than B to start
@@ -89,7 +79,7 @@ pub fn solve(
             count += 1;
         }
     };
-    let sample = anim.sample(SAMPLE_VERTICES, SAMPLE_FRAMES);
+    let sample = anim.sample(opts.prune_sample_vertices, opts.prune_sample_frames);
     let whole =
         sample.vertices.len() == anim.num_vertices() && sample.frames.len() == anim.num_frames();
     if whole {
@@ -116,12 +106,12 @@ fn on(
     let s = prune_to(anim, basis, s, opts, record)?;
     let first = reduced::solve(anim, basis, s, &descent, record)?;
     let (mut best, mut error) = (first.skinning, first.sq_error);
-    for _ in 0..TRADES {
-        let grown = grow(anim, basis, &best, TRADE_BONES, opts)?;
+    for _ in 0..opts.trades {
+        let grown = grow(anim, basis, &best, opts.trade_bones, opts)?;
         let traded = prune_to(anim, basis, grown, opts, record)?;
         let traded = reduced::solve(anim, basis, traded, &descent, record)?;
         let (mut traded, e) = (traded.skinning, traded.sq_error);
-        if e >= error * (1.0 - TRADE_GAIN) {
+        if e >= error * (1.0 - opts.trade_gain) {
             break;
         }
         std::mem::swap(&mut best, &mut traded);
@@ -340,11 +330,52 @@ mod tests {
     }
 
     #[test]
+    fn the_trades_and_the_sample_are_the_options() {
+        // 8 bones for a rig of 12 (no exact fit, so every descent iterates): `trades: 0` runs
+        // no trade, so fewer descents of the stage, and a fit of B bones all the same; a sample
+        // of every vertex and frame gives another fit than the default's
+        let (anim, _) = synthetic(21, 1500, 12, 100, 3, false);
+        let opts = FitOptions {
+            bones: 8,
+            max_influences: 3,
+            ..FitOptions::default()
+        };
+        let run = |o: &FitOptions| {
+            let r = crate::fit(&anim, o, None, &|_| {}).unwrap();
+            assert_eq!(r.skinning.num_bones, 8);
+            let e = crate::metrics::measure_fit(&anim, &r.skinning)
+                .metrics
+                .erms_diag;
+            let stage = r.history.iter().filter(|h| h.phase == Phase::Prune).count();
+            (r.skinning, stage, e)
+        };
+        let (default, traded, e) = run(&opts);
+        let (_, untraded, e0) = run(&FitOptions {
+            trades: 0,
+            ..opts.clone()
+        });
+        assert!(
+            untraded < traded,
+            "{untraded} records without trades, {traded} with"
+        );
+        let (whole, _, e1) = run(&FitOptions {
+            prune_sample_vertices: 1500,
+            prune_sample_frames: 100,
+            ..opts.clone()
+        });
+        assert_ne!(whole, default);
+        for x in [e0, e1] {
+            assert!(x < 1.5 * e, "erms_diag {x} against the default's {e}");
+        }
+    }
+
+    #[test]
     fn carrying_over_from_every_other_frame_keeps_an_exact_model_exact() {
         // the true model fitted on the sample is carried over to all frames: the bones solved
         // for its weights are the true ones again
         let (anim, truth) = synthetic(9, 400, 5, 100, 2, false);
-        let sample = anim.sample(SAMPLE_VERTICES, SAMPLE_FRAMES);
+        let d = FitOptions::default();
+        let sample = anim.sample(d.prune_sample_vertices, d.prune_sample_frames);
         assert_eq!(sample.frames.len(), 50);
         let on_sample = Skinning {
             num_bones: 5,

@@ -407,6 +407,11 @@ fn set_fit_option(o: &mut FitOptions, name: &str, v: &Bound<'_, PyAny>) -> PyRes
         "swap_stage" => o.swap_stage = flag(name, v)?,
         "relocations" => o.relocations = whole(name, v)?,
         "prune" => o.prune = real(name, v)?,
+        "prune_sample_vertices" => o.prune_sample_vertices = whole(name, v)?,
+        "prune_sample_frames" => o.prune_sample_frames = whole(name, v)?,
+        "trades" => o.trades = whole(name, v)?,
+        "trade_bones" => o.trade_bones = whole(name, v)?,
+        "trade_gain" => o.trade_gain = real(name, v)?,
         "seed" => {
             o.seed = v.extract::<u64>().map_err(|_| {
                 value_error(format!(
@@ -986,6 +991,11 @@ fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     d.set_item("swap_stage", f.swap_stage)?;
     d.set_item("relocations", f.relocations)?;
     d.set_item("prune", f.prune)?;
+    d.set_item("prune_sample_vertices", f.prune_sample_vertices)?;
+    d.set_item("prune_sample_frames", f.prune_sample_frames)?;
+    d.set_item("trades", f.trades)?;
+    d.set_item("trade_bones", f.trade_bones)?;
+    d.set_item("trade_gain", f.trade_gain)?;
     d.set_item("seed", f.seed)?;
     d.set_item("smooth", f.smooth)?;
     d.set_item("lbfgs_ftol", f.lbfgs.ftol)?;

@@ -6,13 +6,13 @@
 //! plain fixed point ([`seed_options`]: no pruning, relocation or swaps) misses some of the
 //! model's own bones and its rig reaches 0.44, while on horse-gallop (B 20) the plain start's
 //! rig is the better one, 2.23 against 2.47. Both are cheap next to the re-fit, so both run:
-//! each gets its own skeleton ([`super::find`]) and [`RACE`] iterations of the alternation,
-//! and the one with the lower error goes on. The order in which a rig's starts rank after a
+//! each gets its own skeleton ([`super::find`]) and `race_iterations` ([`RefitOptions`])
+//! iterations of the alternation, and the one with the lower error goes on. The order in which a rig's starts rank after a
 //! few iterations is the order they end in (horse-gallop, seeds 0–4: the same ranking after
 //! 20 iterations as after 200 and L-BFGS).
 //!
-//! The race and the winner's descent run on a strided sample of [`SAMPLE_VERTICES`] vertices
-//! and every frame (a rotation per frame is what the rig solves), to a test [`SAMPLE_TOLERANCE`]
+//! The race and the winner's descent run on a strided sample of `sample_vertices` vertices
+//! and every frame (a rotation per frame is what the rig solves), to a test `sample_tolerance`
 //! times finer; then every vertex's weights are solved for the sample's bones and the re-fit
 //! goes on on the whole mesh to its own test. On horse-gallop (B 20, seed 0, before L-BFGS on
 //! the rig) that is E_RMS_r 2.222 in 6.7 s against 2.257 in 8–11 s on the whole mesh
@@ -29,14 +29,6 @@ use crate::options::{FitOptions, Method};
 use crate::record::{IterationRecord, Phase, Stop};
 use crate::skinning::{Skinning, Weights};
 use crate::weights;
-
-/// Iterations of the alternation each start gets before the lower one is chosen.
-pub const RACE: usize = 5;
-/// The race and the winner's descent run on a strided sample of about this many vertices.
-pub const SAMPLE_VERTICES: usize = 2048;
-/// The descent on the sample stops at this share of the re-fit's tolerance: its iterations
-/// cost a fraction of the whole mesh's.
-pub const SAMPLE_TOLERANCE: f64 = 0.25;
 
 /// `s` on the vertices `kept` only (its transforms, their weights).
 fn restricted(s: &Skinning, kept: &[usize]) -> Skinning {
@@ -76,6 +68,7 @@ pub fn rig(
     refit: &RefitOptions,
     record: &mut dyn FnMut(IterationRecord),
 ) -> Result<Refitted> {
+    refit.check()?;
     let plain_opts = FitOptions {
         bones: free.num_bones,
         ..seed_options(opts)
@@ -97,10 +90,10 @@ pub fn rig(
     }
     // the race and the descent run on a vertex sample (every frame: the rotations are per
     // frame), then the whole mesh takes its weights for those bones and goes on
-    let sample = anim.sample(SAMPLE_VERTICES, anim.num_frames());
+    let sample = anim.sample(refit.sample_vertices, anim.num_frames());
     let whole = sample.vertices.len() == anim.num_vertices();
     let short = RefitOptions {
-        iterations: RACE.min(refit.iterations),
+        iterations: refit.race_iterations.min(refit.iterations),
         ..*refit
     };
     let mut best: Option<(f64, Skinning, Skeleton, Anchor, Skinning)> = None;
@@ -123,14 +116,14 @@ pub fn rig(
     }
     let (_, s, sk, anchor, start) = best.expect("a start ran");
     let rest = RefitOptions {
-        iterations: refit.iterations.saturating_sub(RACE),
+        iterations: refit.iterations.saturating_sub(refit.race_iterations),
         ..*refit
     };
     let (s, sk) = if whole {
         (s, sk)
     } else {
         let fine = RefitOptions {
-            tolerance: rest.tolerance * SAMPLE_TOLERANCE,
+            tolerance: rest.tolerance * refit.sample_tolerance,
             ..rest
         };
         let (on_sample, sk, _, _) = refit::alternate(

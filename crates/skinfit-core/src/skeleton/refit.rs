@@ -51,7 +51,7 @@ use crate::animation::Animation;
 use crate::error::{Error, Result};
 use crate::lbfgs;
 use crate::linear::RMS_FLOOR;
-use crate::options::{FitOptions, LbfgsOptions};
+use crate::options::{CountRange, FitOptions, LbfgsOptions, RealRange};
 use crate::procrustes::rotation_near;
 use crate::record::{squared_error, IterationRecord, Phase, Stop};
 use crate::skinning::Skinning;
@@ -89,6 +89,14 @@ pub struct RefitOptions {
     /// (default 10⁻⁴: horse-gallop B 20 stops after 12 iterations, dembones-bone B 10 after
     /// 30 at seed 0; at 10⁻⁵ they take 146 and the cap of 300 for 0.5 % and 8 % less error).
     pub lbfgs_tolerance: f64,
+    /// Iterations of the alternation each of the rig's starts gets before the one of lower
+    /// error goes on (default 5; see [`super::race`]).
+    pub race_iterations: usize,
+    /// The race and the winner's descent run on a strided sample of about this many vertices
+    /// and every frame (all vertices when fewer; default 2048).
+    pub sample_vertices: usize,
+    /// The descent on that sample stops at this share of `tolerance` (default 0.25).
+    pub sample_tolerance: f64,
 }
 
 impl Default for RefitOptions {
@@ -98,7 +106,30 @@ impl Default for RefitOptions {
             tolerance: 1e-3,
             lbfgs_iterations: 300,
             lbfgs_tolerance: 1e-4,
+            race_iterations: 5,
+            sample_vertices: 2048,
+            sample_tolerance: 0.25,
         }
+    }
+}
+
+impl RefitOptions {
+    /// The values of `sample_vertices`.
+    pub const SAMPLE_VERTICES_RANGE: CountRange = CountRange { min: 1, max: None };
+    /// The values of `sample_tolerance` (a share).
+    pub const SAMPLE_TOLERANCE_RANGE: RealRange = RealRange::Between(0, 1);
+
+    /// Rejects options out of range, naming the option (`skeleton.` and the field).
+    pub fn check(&self) -> Result<()> {
+        let bad = |name, reason| Err(Error::InvalidOption { name, reason });
+        if let Err(why) = Self::SAMPLE_VERTICES_RANGE.check(self.sample_vertices) {
+            return bad("skeleton.sample_vertices", why);
+        }
+        let x = self.sample_tolerance;
+        if let Err(why) = Self::SAMPLE_TOLERANCE_RANGE.check(x) {
+            return bad("skeleton.sample_tolerance", format!("{x} {why}"));
+        }
+        Ok(())
     }
 }
 

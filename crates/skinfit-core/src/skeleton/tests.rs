@@ -519,7 +519,7 @@ fn the_rig_refit_is_the_same_on_one_or_two_threads() {
         ..FitOptions::default()
     };
     let refit = RefitOptions {
-        iterations: 3 + super::race::RACE,
+        iterations: 3 + RefitOptions::default().race_iterations,
         lbfgs_iterations: 20,
         ..RefitOptions::default()
     };
@@ -542,6 +542,60 @@ fn the_rig_refit_is_the_same_on_one_or_two_threads() {
     let (a, b) = (run(1), run(2));
     assert!(a.1.iter().any(|r| r.phase == Phase::SkeletonLbfgs));
     assert_eq!(a, b);
+}
+
+#[test]
+fn the_race_is_as_long_as_its_option_and_its_options_are_checked() {
+    let truth = branching(9);
+    let opts = FitOptions {
+        bones: truth.parents.len(),
+        max_influences: 3,
+        ..FitOptions::default()
+    };
+    let free = fit(&truth.anim, &opts, None, &|_| {}).unwrap().skinning;
+    let run = |refit: &RefitOptions| {
+        let mut starts = 0;
+        let out = super::rig(&truth.anim, free.clone(), &opts, None, refit, &mut |r| {
+            starts += usize::from(r.phase == Phase::SkeletonStart)
+        });
+        out.map(|_| starts)
+    };
+    let refit = RefitOptions {
+        iterations: 10,
+        lbfgs_iterations: 0,
+        ..RefitOptions::default()
+    };
+    let five = run(&refit).unwrap();
+    let none = run(&RefitOptions {
+        race_iterations: 0,
+        ..refit
+    })
+    .unwrap();
+    assert!(
+        none < five,
+        "{none} start records with no race, {five} with 5"
+    );
+    for (bad, name) in [
+        (
+            RefitOptions {
+                sample_vertices: 0,
+                ..refit
+            },
+            "skeleton.sample_vertices",
+        ),
+        (
+            RefitOptions {
+                sample_tolerance: -1.0,
+                ..refit
+            },
+            "skeleton.sample_tolerance",
+        ),
+    ] {
+        match run(&bad) {
+            Err(crate::Error::InvalidOption { name: n, .. }) => assert_eq!(n, name),
+            other => panic!("{name}: {other:?}"),
+        }
+    }
 }
 
 #[test]

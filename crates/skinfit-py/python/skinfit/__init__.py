@@ -50,6 +50,11 @@ def fit(
     swap_stage: bool = True,
     relocations: int = 1,
     prune: float = 0.3,
+    prune_sample_vertices: int = 2048,
+    prune_sample_frames: int = 40,
+    trades: int = 3,
+    trade_bones: int = 2,
+    trade_gain: float = 1e-3,
     smooth: float = 0.0,
     lbfgs_ftol: float = 1e-9,
     lbfgs_lambda: float = 100.0,
@@ -89,6 +94,13 @@ def fit(
         prune: the pruning start of the reduced method: cluster ceil((1 + prune)·B) bones,
             remove the cheapest until B are left, then trade bones while a trade pays
             (0..4; 0 = cluster B bones).
+        prune_sample_vertices, prune_sample_frames: the pruning start runs on a strided sample
+            of about this many vertices and frames (all when fewer; 1 or more).
+        trades: most trades the pruning start tries: each adds ``trade_bones`` bones where
+            the error is largest, converges, removes as many and keeps the result if it
+            lowers the squared error by more than the share ``trade_gain`` (0..16; 0 = none).
+        trade_bones: bones one trade adds and removes (1 or more).
+        trade_gain: the share a trade must lower the squared error by to be kept (0..1).
         smooth: weight smoothness over mesh neighbours (needs ``triangles``; 0 = off).
         lbfgs_ftol, lbfgs_lambda, lbfgs_max_iterations, lbfgs_memory: the L-BFGS method's
             stopping tolerance, affinity penalty, iteration cap and memory.
