@@ -7,13 +7,15 @@
 #   benches/seeds_table.sh            (about five minutes on 2 cores)
 #
 # Needs a release build (cargo build --release -p skinfit-cli) and ../shared (data, tools);
-# SKINFIT_BIN picks another binary, PY a Python with numpy (default the peers' venv).
+# SKINFIT_BIN picks another binary, PY a Python with numpy (default the peers' venv), EXTRA
+# adds options to every run (EXTRA="--splits 4").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 T=../shared/tools
 D=../shared/data
 PY=${PY:-$HOME/.cache/skinfit-peers/venv/bin/python}
 export SKINFIT_BIN=${SKINFIT_BIN:-$PWD/target/release/skinfit}
+EXTRA=${EXTRA:-}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 # NAME|B|INPUT AND READ FLAGS
@@ -44,7 +46,7 @@ for row in "${rows[@]}"; do
   IFS='|' read -r name b input <<<"$row"
   read -r file flags <<<"$input"
   # shellcheck disable=SC2086
-  out=$(bash "$T/seeds.sh" "$file" "$b" "0 1 2 3 4" $flags -j 2)
+  out=$(bash "$T/seeds.sh" "$file" "$b" "0 1 2 3 4" $flags -j 2 $EXTRA)
   five=$(awk '/^seed/ {printf "%s%s", sep, $4; sep=" "}' <<<"$out")
   read -r median worst < <(awk '/^min/ {print $4, $6}' <<<"$out")
   printf '| %s | %s | %s | **%.3f** | %.3f |\n' "$name" "$b" "$five" "$median" "$worst"

@@ -202,10 +202,16 @@ pub struct CompressArgs {
     /// Bones one trade adds and removes. [range: n ≥ 1]
     #[arg(verbatim_doc_comment, long, default_value_t = FitOptions::default().trade_bones, value_parser = count(FitOptions::TRADE_BONES_RANGE), help_heading = REDUCED)]
     pub trade_bones: usize,
-    /// A trade is kept if it lowers the squared error by more than this share.
+    /// A trade (or a split) is kept if it lowers the squared error by more than this share.
     /// [range: 0 ≤ x ≤ 1]
     #[arg(verbatim_doc_comment, long, value_name = "SHARE", allow_negative_numbers = true, default_value_t = FitOptions::default().trade_gain, value_parser = real(FitOptions::TRADE_GAIN_RANGE), help_heading = REDUCED)]
     pub trade_gain: f64,
+    /// Most splits the pruning start tries after its trades: the bone with the most error
+    /// gives half its vertices to the most redundant bone, converges and is kept if it pays
+    /// --trade-gain (0 = none; on exact LBS data 2–4 recover most rigs, at a descent each).
+    /// [range: 0 ≤ n ≤ 16]
+    #[arg(verbatim_doc_comment, long, default_value_t = FitOptions::default().splits, value_parser = count(FitOptions::SPLITS_RANGE), help_heading = REDUCED)]
+    pub splits: usize,
     /// L-BFGS stops when (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ FTOL. [range: 0 < x < 1]
     #[arg(verbatim_doc_comment, long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().ftol, value_parser = real(LbfgsOptions::FTOL_RANGE), help_heading = LBFGS)]
     pub ftol: f64,
@@ -395,6 +401,7 @@ impl CompressArgs {
             trades: self.trades,
             trade_bones: self.trade_bones,
             trade_gain: self.trade_gain,
+            splits: self.splits,
             seed: self.seed,
             smooth: self.smooth,
             lbfgs: LbfgsOptions {
@@ -564,6 +571,7 @@ mod tests {
             ("trades", FitOptions::TRADES_RANGE.to_string()),
             ("trade-bones", FitOptions::TRADE_BONES_RANGE.to_string()),
             ("trade-gain", FitOptions::TRADE_GAIN_RANGE.to_string()),
+            ("splits", FitOptions::SPLITS_RANGE.to_string()),
             ("ftol", LbfgsOptions::FTOL_RANGE.to_string()),
             ("lambda", LbfgsOptions::LAMBDA_RANGE.to_string()),
             (
@@ -635,6 +643,7 @@ mod tests {
             (&["--smooth", "-0.5"], "--smooth"),
             (&["--patience", "0"], "--patience"),
             (&["--relocations", "17"], "--relocations"),
+            (&["--splits", "17"], "--splits"),
             (&["--prune", "4.5"], "--prune"),
             (&["--prune-sample-vertices", "0"], "--prune-sample-vertices"),
             (&["--prune-sample-frames", "0"], "--prune-sample-frames"),

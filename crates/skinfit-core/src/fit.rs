@@ -25,7 +25,8 @@ pub struct FitResult {
 ///
 /// 1. the start: `opts.init` ([`init`]); for the reduced method from clustering, the pruning
 ///    start ([`prune`]: more bones clustered on a sample, the cheapest removed half the excess
-///    a round down to B, then trades of bones; the final descent then runs no relocation);
+///    a round down to B, then trades of bones and, with `opts.splits`, splits ([`crate::split`]); the
+///    final descent then runs no relocation);
 /// 2. the method ([`fit_shared`]): the reduced alternation with its relocation and swap stage
 ///    ([`reduced`]), handing over to the linear method at the basis' floor; or the linear
 ///    method; then L-BFGS for `both` and `lbfgs` ([`lbfgs`]).
@@ -260,6 +261,7 @@ fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) 
             opts.prune_sample_frames,
         ),
         ("trades", FitOptions::TRADES_RANGE, opts.trades),
+        ("splits", FitOptions::SPLITS_RANGE, opts.splits),
         (
             "trade_bones",
             FitOptions::TRADE_BONES_RANGE,

@@ -66,6 +66,7 @@ pub mod relocation;
 pub mod search;
 pub mod skeleton;
 pub mod skinning;
+pub mod split;
 pub mod transform;
 pub mod weights;
 

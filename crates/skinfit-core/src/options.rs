@@ -142,8 +142,12 @@ pub struct FitOptions {
     pub trades: usize,
     /// Bones one trade adds where the error is largest and then removes (default 2).
     pub trade_bones: usize,
-    /// A trade is kept if it lowers the squared error by more than this share (default 1e-3).
+    /// A trade is kept if it lowers the squared error by more than this share (default 1e-3);
+    /// so is a split.
     pub trade_gain: f64,
+    /// Most splits the pruning start tries after its trades ([`crate::split`]: the bone with
+    /// the most error gives half its vertices to the most redundant bone; default 0 = none).
+    pub splits: usize,
     /// Seed of every random choice (default 0).
     pub seed: u64,
     /// Weight smoothness: λ of a Laplacian term over mesh neighbours, 0 = off (default).
@@ -173,6 +177,7 @@ impl Default for FitOptions {
             trades: 3,
             trade_bones: 2,
             trade_gain: 1e-3,
+            splits: 0,
             seed: 0,
             smooth: 0.0,
             lbfgs: LbfgsOptions::default(),
@@ -208,6 +213,11 @@ impl FitOptions {
     pub const PRUNE_SAMPLE_RANGE: CountRange = CountRange { min: 1, max: None };
     /// The values of `trades` (each costs about two more descents).
     pub const TRADES_RANGE: CountRange = CountRange {
+        min: 0,
+        max: Some(16),
+    };
+    /// The values of `splits` (each costs a descent).
+    pub const SPLITS_RANGE: CountRange = CountRange {
         min: 0,
         max: Some(16),
     };
@@ -396,7 +406,7 @@ mod tests {
             max_influences: 2,
             ..FitOptions::default()
         };
-        let cases: [(&str, FitOptions); 11] = [
+        let cases: [(&str, FitOptions); 12] = [
             (
                 "basis_tolerance",
                 FitOptions {
@@ -436,6 +446,13 @@ mod tests {
                 "prune_sample_vertices",
                 FitOptions {
                     prune_sample_vertices: 0,
+                    ..base.clone()
+                },
+            ),
+            (
+                "splits",
+                FitOptions {
+                    splits: 17,
                     ..base.clone()
                 },
             ),

@@ -26,6 +26,9 @@
 //! tried, up to `trades`. A trade is a relocation of several bones at once that lets the
 //! others settle before it is judged.
 //!
+//! With [`FitOptions`]' `splits`, [`crate::split`] then splits the bone carrying the most
+//! error while a split pays.
+//!
 //! All of this runs on a strided sample of the animation (`prune_sample_vertices`,
 //! `prune_sample_frames`: where bones go is decided on far fewer points than the fit needs), with
 //! its own basis; the result is carried over to the whole animation (each vertex takes the
@@ -40,7 +43,7 @@ use crate::nearest::Grid;
 use crate::options::{FitOptions, Init, Method};
 use crate::record::{IterationRecord, Phase, Stop};
 use crate::skinning::{Skinning, Weights};
-use crate::{init, reduced, weights};
+use crate::{init, reduced, split, weights};
 use rayon::prelude::*;
 
 /// The bones the start clusters for `opts` on `anim` (at most one a vertex), when the pruning
@@ -118,6 +121,7 @@ fn on(
         std::mem::swap(&mut best, &mut traded);
         error = e;
     }
+    let (best, _) = split::relocate(anim, basis, best, error, opts, &descent, record)?;
     Ok(best)
 }
 

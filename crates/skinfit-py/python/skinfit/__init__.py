@@ -55,6 +55,7 @@ def fit(
     trades: int = 3,
     trade_bones: int = 2,
     trade_gain: float = 1e-3,
+    splits: int = 0,
     smooth: float = 0.0,
     lbfgs_ftol: float = 1e-9,
     lbfgs_lambda: float = 100.0,
@@ -100,7 +101,11 @@ def fit(
             the error is largest, converges, removes as many and keeps the result if it
             lowers the squared error by more than the share ``trade_gain`` (0..16; 0 = none).
         trade_bones: bones one trade adds and removes (1 or more).
-        trade_gain: the share a trade must lower the squared error by to be kept (0..1).
+        trade_gain: the share a trade (or a split) must lower the squared error by to be
+            kept (0..1).
+        splits: most splits the pruning start tries after its trades: the bone with the most
+            error gives half its vertices to the most redundant bone, kept if it pays
+            ``trade_gain`` (0..16; 0 = none).
         smooth: weight smoothness over mesh neighbours (needs ``triangles``; 0 = off).
         lbfgs_ftol, lbfgs_lambda, lbfgs_max_iterations, lbfgs_memory: the L-BFGS method's
             stopping tolerance, affinity penalty, iteration cap and memory.
