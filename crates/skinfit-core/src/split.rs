@@ -63,18 +63,14 @@ pub fn relocate(
 /// `err` the vertices' squared errors); the weights are not solved again. `false` when no
 /// other bone dominates two vertices.
 pub fn split_bone(anim: &Animation, s: &mut Skinning, r: usize, err: &[f64]) -> bool {
-    let (n, nb) = (anim.num_vertices(), s.num_bones);
+    let (n, nb, k) = (anim.num_vertices(), s.num_bones, s.weights.max_influences);
+    // slots hold a vertex's weights largest first: slot 0 is its dominant bone
+    let dominant = |i: usize| s.weights.bones[i * k] as usize;
     let mut load = vec![0.0; nb];
-    let mut dominant = vec![0usize; n];
-    for (i, d) in dominant.iter_mut().enumerate() {
-        let mut top = (0, f64::NEG_INFINITY);
+    for (i, e) in err.iter().enumerate() {
         for (b, w) in s.weights.vertex(i) {
-            load[b] += w * err[i];
-            if w > top.1 {
-                top = (b, w);
-            }
+            load[b] += w * e;
         }
-        *d = top.0;
     }
     // the most load, the lower index on ties
     let Some(split) = (0..nb)
@@ -83,7 +79,7 @@ pub fn split_bone(anim: &Animation, s: &mut Skinning, r: usize, err: &[f64]) -> 
     else {
         return false;
     };
-    let region: Vec<usize> = (0..n).filter(|&i| dominant[i] == split).collect();
+    let region: Vec<usize> = (0..n).filter(|&i| dominant(i) == split).collect();
     if region.len() < 2 {
         return false;
     }
@@ -110,22 +106,13 @@ pub fn split_bone(anim: &Animation, s: &mut Skinning, r: usize, err: &[f64]) -> 
     }
     let mut pairs = Vec::new();
     for &i in region.iter().filter(|&&i| side(i) == (ahead >= behind)) {
-        // split's weight goes to r (added to r's own, if the vertex has r already)
-        let given: f64 = s
-            .weights
-            .vertex(i)
-            .filter(|&(b, _)| b == split)
-            .map(|p| p.1)
-            .sum();
+        // split's weight (slot 0) goes to r, added to r's own if the vertex has r already
         pairs.clear();
-        pairs.extend(s.weights.vertex(i).filter(|&(b, _)| b != split && b != r));
-        let own: f64 = s
-            .weights
-            .vertex(i)
-            .filter(|&(b, _)| b == r)
-            .map(|p| p.1)
-            .sum();
-        pairs.push((r, own + given));
+        pairs.extend(s.weights.vertex(i));
+        pairs[0].0 = r;
+        if let Some(j) = (1..pairs.len()).find(|&j| pairs[j].0 == r && pairs[j].1 > 0.0) {
+            pairs[0].1 += pairs.swap_remove(j).1;
+        }
         s.weights.set_vertex(i, &pairs);
     }
     true
