@@ -262,7 +262,8 @@ pub struct CompressArgs {
     /// No progress and no summary.
     #[arg(verbatim_doc_comment, short, long, help_heading = OUTPUT)]
     pub quiet: bool,
-    /// More detail (the error after every iteration).
+    /// More detail: the error after every iteration, and each stage of the fit
+    /// (prunings, trades, splits, relocations, the swap stage) as it ends.
     #[arg(verbatim_doc_comment, short, long, help_heading = OUTPUT)]
     pub verbose: bool,
     #[command(flatten)]

@@ -1,5 +1,6 @@
 //! Progress on stderr: a spinner with the current phase and error, drawn only when stderr is a
-//! terminal; `-q` silences it, `-v` also prints every iteration as a line.
+//! terminal; `-q` silences it, `-v` also prints every iteration and every stage the core
+//! names (its `log` messages: prunings, trades, splits, relocations, the swap stage) as a line.
 
 use crate::pipeline::Observer;
 use crate::report::phase_name;
@@ -26,10 +27,15 @@ impl Progress {
             bar.enable_steady_tick(Duration::from_millis(120));
             bar
         };
-        Self {
-            bar,
-            verbose: verbose && !quiet,
+        let verbose = verbose && !quiet;
+        if verbose {
+            // the first Progress of the process takes the core's messages (there is one)
+            let stages = Box::new(StageLines { bar: bar.clone() });
+            if log::set_boxed_logger(stages).is_ok() {
+                log::set_max_level(log::LevelFilter::Info);
+            }
         }
+        Self { bar, verbose }
     }
 
     /// Removes the spinner.
@@ -60,4 +66,23 @@ impl Observer for Progress {
             self.bar.suspend(|| eprintln!("skinfit:   {line}"));
         }
     }
+}
+
+/// The core's stage messages as `-v` lines, printed past the spinner.
+struct StageLines {
+    bar: ProgressBar,
+}
+
+impl log::Log for StageLines {
+    fn enabled(&self, m: &log::Metadata) -> bool {
+        m.level() <= log::Level::Info && m.target().starts_with("skinfit")
+    }
+
+    fn log(&self, r: &log::Record) {
+        if self.enabled(r.metadata()) {
+            self.bar.suspend(|| eprintln!("skinfit:   {}", r.args()));
+        }
+    }
+
+    fn flush(&self) {}
 }

@@ -241,6 +241,42 @@ fn bake_and_inspect_run_on_the_samples() {
     assert!(text.contains("754 vertices"), "{text}");
 }
 
+/// `-v` names the default's stages as they end: the pruning start's clustering and each of its
+/// rounds with the bone count falling to B, every trade tried (the last one tried is the one
+/// not kept, unless all three were), and the carry-over from its sample; without `-v` none of
+/// it is printed.
+#[test]
+fn verbose_names_the_stages() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o.glb");
+    let input = samples().join("dembones-bone.glb");
+    let run = |verbose: bool| {
+        let mut args = vec!["compress", s(&input), s(&out), "--bones", "6", "--force"];
+        if verbose {
+            args.push("-v");
+        }
+        let r = skinfit(&args);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        String::from_utf8_lossy(&r.stderr).into_owned()
+    };
+    let stderr = run(true);
+    let stage = |what: &str| stderr.lines().filter(|l| l.contains(what)).count();
+    assert_eq!(stage("pruning start: 8 bones clustered"), 1, "{stderr}");
+    assert!(stage("pruning: ") >= 1, "{stderr}");
+    let rounds: Vec<&str> = stderr.lines().filter(|l| l.contains("pruning: ")).collect();
+    assert!(rounds[0].contains("pruning: 8 → 7 bones"), "{stderr}");
+    assert!(rounds
+        .iter()
+        .all(|l| l.contains(" → 6 bones") || l.contains(" → 7 bones")));
+    let trades: Vec<&str> = stderr.lines().filter(|l| l.contains("trade ")).collect();
+    assert!(!trades.is_empty() && trades.len() <= 3, "{stderr}");
+    let kept = trades.iter().filter(|l| l.ends_with(", kept")).count();
+    assert!(kept == trades.len() || kept + 1 == trades.len(), "{stderr}");
+    assert_eq!(stage("pruning start: carried over to"), 1, "{stderr}");
+    let quiet = run(false);
+    assert!(!quiet.contains("pruning"), "{quiet}");
+}
+
 /// `-v` prints every L-BFGS iteration with f, the relative decrease of the stopping test and
 /// the ERMS, and the JSON history carries the same numbers: f never increases over an
 /// L-BFGS step, and the decrease of each step is the one of its f values. The report says

@@ -166,6 +166,9 @@ pub fn fit_shared(
         // at the basis' floor (a near-exact LBS input, e.g. a skinned model re-fitted) the rest
         // of the way is the linear method's, against the frames themselves, to its own test
         if out.at_basis_floor {
+            log::info!(
+                "reduced: at the basis' floor; the linear method goes on against the frames"
+            );
             let (s, stop) = linear::solve(anim, skinning, opts, &mut record)?;
             stops.push((Phase::Linear, stop));
             skinning = s;

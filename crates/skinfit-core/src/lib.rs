@@ -58,6 +58,7 @@ pub mod metrics;
 pub mod moments;
 mod nearest;
 pub mod options;
+pub mod pays;
 pub mod procrustes;
 pub mod prune;
 pub mod record;

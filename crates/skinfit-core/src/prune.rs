@@ -43,7 +43,7 @@ use crate::nearest::Grid;
 use crate::options::{FitOptions, Init, Method};
 use crate::record::{IterationRecord, Phase, Stop};
 use crate::skinning::{Skinning, Weights};
-use crate::{init, reduced, split, weights};
+use crate::{init, pays, reduced, split, weights};
 use rayon::prelude::*;
 
 /// The bones the start clusters for `opts` on `anim` (at most one a vertex), when the pruning
@@ -87,13 +87,25 @@ pub fn solve(
     let whole =
         sample.vertices.len() == anim.num_vertices() && sample.frames.len() == anim.num_frames();
     if whole {
+        log::info!("pruning start: {start} bones clustered on the whole animation");
         let s = on(anim, basis, start, opts, &mut relabel)?;
         return Ok((s, Stop::Converged));
     }
     let sample_basis = Basis::new(&sample.anim, opts.basis_tolerance, opts.seed);
     let b = start.min(sample.anim.num_vertices());
+    log::info!(
+        "pruning start: {b} bones clustered on a sample of {} vertices × {} frames (its \
+         records' ERMS is the sample's)",
+        sample.vertices.len(),
+        sample.frames.len()
+    );
     let s = on(&sample.anim, &sample_basis, b, opts, &mut relabel)?;
     let s = carry_over(anim, basis, &sample, &s, opts)?;
+    log::info!(
+        "pruning start: carried over to {} vertices × {} frames",
+        anim.num_vertices(),
+        anim.num_frames()
+    );
     Ok((s, Stop::Converged))
 }
 
@@ -109,19 +121,27 @@ fn on(
     let s = init::cluster(anim, start, opts.max_influences, opts.seed);
     let s = prune_to(anim, basis, s, opts, record)?;
     let first = reduced::solve(anim, basis, s, &descent, record)?;
-    let (mut best, mut error) = (first.skinning, first.sq_error);
-    for _ in 0..opts.trades {
-        let grown = grow(anim, basis, &best, opts.trade_bones, opts)?;
-        let traded = prune_to(anim, basis, grown, opts, record)?;
-        let traded = reduced::solve(anim, basis, traded, &descent, record)?;
-        let (mut traded, e) = (traded.skinning, traded.sq_error);
-        if e >= error * (1.0 - opts.trade_gain) {
-            break;
-        }
-        std::mem::swap(&mut best, &mut traded);
-        error = e;
-    }
-    let (best, _) = split::relocate(anim, basis, best, error, opts, &descent, record)?;
+    let (best, error) = pays::while_it_pays(
+        "trade",
+        first.skinning,
+        first.sq_error,
+        opts.trades,
+        opts.trade_gain,
+        &mut |best| {
+            let grown = grow(anim, basis, best, opts.trade_bones, opts)?;
+            let traded = prune_to(anim, basis, grown, opts, record)?;
+            let traded = reduced::solve(anim, basis, traded, &descent, record)?;
+            Ok(Some((traded.skinning, traded.sq_error)))
+        },
+    )?;
+    let (best, _) = pays::while_it_pays(
+        "split",
+        best,
+        error,
+        opts.splits,
+        opts.trade_gain,
+        &mut |best| split::attempt(anim, basis, best, opts, &descent, record),
+    )?;
     Ok(best)
 }
 
@@ -153,6 +173,11 @@ fn prune_to(
         let mut gone = order[..(s.num_bones - opts.bones).div_ceil(2)].to_vec();
         // from the highest index down, so that each removal leaves the others' numbers valid
         gone.sort_unstable_by(|a, b| b.cmp(a));
+        log::info!(
+            "pruning: {} → {} bones (removed {gone:?}, the cheapest to lose)",
+            s.num_bones,
+            s.num_bones - gone.len()
+        );
         for b in gone {
             s = without_bone(&s, b);
         }

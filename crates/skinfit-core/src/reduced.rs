@@ -185,6 +185,12 @@ pub fn solve(
                 .then(|| relocation::most_redundant_bone(anim, &best.1))
                 .flatten();
             if let Some(bone) = bone {
+                log::info!(
+                    "reduced: converged at iteration {it}; relocation {}: bone {bone} moved to \
+                     the largest error (given up unless below this fixed point within \
+                     {RELOCATION_TRIAL} iterations)",
+                    relocated + 1
+                );
                 relocated += 1;
                 fallback = Some(Fallback {
                     best: best.clone(),
@@ -201,6 +207,7 @@ pub fn solve(
             }
             if opts.swap_stage {
                 // converged without swaps: the swap stage goes on from the best state
+                log::info!("reduced: converged at iteration {it}; the swap stage begins");
                 swapping = Some(0);
                 s = best.1.clone();
                 restart(&mut bests, &mut accel, &mut from_best, best.0);
@@ -252,7 +259,11 @@ impl Fallback {
     /// `best` becomes the better of itself and the fixed point left (the latter on a tie).
     fn keep_better(self, best: &mut (f64, Skinning)) {
         if self.best.0 <= best.0 {
+            log::info!("reduced: the relocation given up, on from the fixed point it left");
             *best = self.best;
+        } else {
+            let change = 100.0 * (best.0 / self.best.0 - 1.0);
+            log::info!("reduced: the relocation kept (squared error {change:+.2} %)");
         }
     }
 }

@@ -28,41 +28,35 @@ use crate::skinning::Skinning;
 use crate::{reduced, relocation, weights};
 use nalgebra::{Matrix3, Vector3};
 
-/// Up to `opts.splits` splits of `s` (squared error `sq_error`), each kept while it pays (see
-/// the module); `descent` are the options of the alternation that follows each. Returns the
-/// model and its squared error.
-pub fn relocate(
+/// One split of `s` (see the module), the weights solved again and the alternation converged
+/// (`descent` its options): the model and its squared error, for [`crate::pays`] to keep if it
+/// pays. `None` when there is no bone to move or none to split.
+pub fn attempt(
     anim: &Animation,
     basis: &Basis,
-    mut s: Skinning,
-    mut sq_error: f64,
+    s: &Skinning,
     opts: &FitOptions,
     descent: &FitOptions,
     record: &mut dyn FnMut(IterationRecord),
-) -> Result<(Skinning, f64)> {
-    for _ in 0..opts.splits {
-        let Some(moved) = relocation::most_redundant_bone(anim, &s) else {
-            break;
-        };
-        let mut split = s.clone();
-        let err = vertex_squared_errors(anim, &split);
-        if !split_bone(anim, &mut split, moved, &err) {
-            break;
-        }
-        weights::update_reduced(anim, basis, &mut split, opts.max_influences, None, false);
-        let split = reduced::solve(anim, basis, split, descent, record)?;
-        if split.sq_error >= sq_error * (1.0 - opts.trade_gain) {
-            break;
-        }
-        (s, sq_error) = (split.skinning, split.sq_error);
-    }
-    Ok((s, sq_error))
+) -> Result<Option<(Skinning, f64)>> {
+    let Some(moved) = relocation::most_redundant_bone(anim, s) else {
+        return Ok(None);
+    };
+    let mut split = s.clone();
+    let err = vertex_squared_errors(anim, &split);
+    let Some(halved) = split_bone(anim, &mut split, moved, &err) else {
+        return Ok(None);
+    };
+    log::info!("split: bone {halved} halved, bone {moved} moved to its half with more error");
+    weights::update_reduced(anim, basis, &mut split, opts.max_influences, None, false);
+    let split = reduced::solve(anim, basis, split, descent, record)?;
+    Ok(Some((split.skinning, split.sq_error)))
 }
 
 /// Moves bone `r` to half of the region of the bone with the most error on it (see the module;
-/// `err` the vertices' squared errors); the weights are not solved again. `false` when no
-/// other bone dominates two vertices.
-pub fn split_bone(anim: &Animation, s: &mut Skinning, r: usize, err: &[f64]) -> bool {
+/// `err` the vertices' squared errors); the weights are not solved again. Returns the bone
+/// split, `None` when no other bone dominates two vertices.
+pub fn split_bone(anim: &Animation, s: &mut Skinning, r: usize, err: &[f64]) -> Option<usize> {
     let (n, nb, k) = (anim.num_vertices(), s.num_bones, s.weights.max_influences);
     // slots hold a vertex's weights largest first: slot 0 is its dominant bone
     let dominant = |i: usize| s.weights.bones[i * k] as usize;
@@ -73,15 +67,12 @@ pub fn split_bone(anim: &Animation, s: &mut Skinning, r: usize, err: &[f64]) -> 
         }
     }
     // the most load, the lower index on ties
-    let Some(split) = (0..nb)
+    let split = (0..nb)
         .filter(|&b| b != r)
-        .max_by(|&a, &b| load[a].total_cmp(&load[b]).then(b.cmp(&a)))
-    else {
-        return false;
-    };
+        .max_by(|&a, &b| load[a].total_cmp(&load[b]).then(b.cmp(&a)))?;
     let region: Vec<usize> = (0..n).filter(|&i| dominant(i) == split).collect();
     if region.len() < 2 {
-        return false;
+        return None;
     }
     let centre = region.iter().map(|&i| anim.rest[i]).sum::<Vector3<f64>>() / region.len() as f64;
     let spread: Matrix3<f64> = region
@@ -115,7 +106,7 @@ pub fn split_bone(anim: &Animation, s: &mut Skinning, r: usize, err: &[f64]) -> 
         }
         s.weights.set_vertex(i, &pairs);
     }
-    true
+    Some(split)
 }
 
 #[cfg(test)]
@@ -143,7 +134,7 @@ mod tests {
             .map(|i| f64::from(u8::from(dominant(&truth, i) == 1)) * (1.0 + anim.rest[i].x))
             .collect();
         let mut s = truth.clone();
-        assert!(split_bone(&anim, &mut s, 3, &err));
+        assert_eq!(split_bone(&anim, &mut s, 3, &err), Some(1));
         for p in 0..s.num_frames() {
             assert_eq!(s.transform(p, 3), truth.transform(p, 1));
             for b in 0..3 {
@@ -203,14 +194,13 @@ mod tests {
         let start = reduced::solve(&anim, &basis, start, &descent, &mut |_| {}).unwrap();
         let e0 = squared_error(&anim, &start.skinning);
         let mut records = 0;
-        let (s, e) = relocate(
-            &anim,
-            &basis,
+        let (s, e) = crate::pays::while_it_pays(
+            "split",
             start.skinning.clone(),
             start.sq_error,
-            &opts,
-            &descent,
-            &mut |_| records += 1,
+            opts.splits,
+            opts.trade_gain,
+            &mut |m| attempt(&anim, &basis, m, &opts, &descent, &mut |_| records += 1),
         )
         .unwrap();
         assert!(records > 0, "no split was tried");
@@ -221,16 +211,5 @@ mod tests {
         );
         assert!(squared_error(&anim, &s) <= e0 * (1.0 + 1e-9));
         assert_eq!(s.num_bones, 6);
-        let none = relocate(
-            &anim,
-            &basis,
-            start.skinning.clone(),
-            start.sq_error,
-            &FitOptions { splits: 0, ..opts },
-            &descent,
-            &mut |_| panic!("no split is tried at splits: 0"),
-        )
-        .unwrap();
-        assert_eq!(none.0, start.skinning);
     }
 }
