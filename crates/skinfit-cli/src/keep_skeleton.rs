@@ -181,34 +181,43 @@ fn bind_frames(file: &Path, group: &AnimatedGroup) -> Result<Vec<BoneTransform>>
         .collect()
 }
 
-/// The error (world space, against `diag`) of showing each group as `show(g, p)` gives it
-/// (None: as the input plays it).
-fn world_error(
+/// The error (world space, against `diag`) of showing each group deformed by `model(g)`
+/// (None: as the input plays it). One deformation buffer serves every group and frame.
+fn world_error<'a>(
     src: &Source,
     diag: f64,
-    show: &dyn Fn(usize, usize) -> Option<Vec<[f32; 3]>>,
+    model: &dyn Fn(usize) -> Option<&'a Skinning>,
 ) -> ErrorReport {
     let mut acc = ErrorAccumulator::new(src.num_vertices(), diag);
+    let (mut fit, mut shown) = (Vec::new(), Vec::with_capacity(src.num_vertices()));
     for p in 0..src.num_frames() {
-        let shown: Vec<[f32; 3]> = (0..src.groups.len())
-            .flat_map(|g| show(g, p).unwrap_or_else(|| src.groups[g].world_frame(p)))
-            .collect();
+        shown.clear();
+        for (g, group) in src.groups.iter().enumerate() {
+            match model(g) {
+                Some(s) => {
+                    group.deform(s, p, &mut fit);
+                    shown.extend(group.world_points(p, &fit));
+                }
+                None => shown.extend(group.world_frame(p)),
+            }
+        }
         acc.add_frame(&src.world_frame(p), &shown);
     }
     acc.finish()
 }
 
-/// Frame p of `group` deformed by `s`, in world space (`world`) or its fit space, as f32.
-fn deformed(group: &AnimatedGroup, s: &Skinning, p: usize, world: bool) -> Vec<[f32; 3]> {
-    let mut fit = Vec::new();
-    group.deform(s, p, &mut fit);
-    if world {
-        group.world_points(p, &fit).collect()
-    } else {
-        fit.iter()
-            .map(|v| [v.x as f32, v.y as f32, v.z as f32])
-            .collect()
+/// The error (its fit space, against `diag`) of `group` deformed by `s`, the positions as
+/// f32; the buffers made once for all frames.
+fn group_error(group: &AnimatedGroup, s: &Skinning, diag: f64) -> ErrorReport {
+    let mut acc = ErrorAccumulator::new(group.animation.num_vertices(), diag);
+    let (mut fit, mut shown) = (Vec::new(), Vec::new());
+    for p in 0..group.animation.num_frames() {
+        group.deform(s, p, &mut fit);
+        shown.clear();
+        shown.extend(fit.iter().map(|v| [v.x as f32, v.y as f32, v.z as f32]));
+        acc.add_frame(group.animation.frame(p), &shown);
     }
+    acc.finish()
 }
 
 /// The fit of `n` joints onto group `g`.
@@ -251,16 +260,8 @@ fn search_group(
     let moved = locked.moved.iter().filter(|&&m| m).count();
     let most = search.max_bones.min(moved).max(1);
     let k = opts.fit.max_influences;
-    let meets = |fit: &ExtraJoints| {
-        let mut acc = ErrorAccumulator::new(group.animation.num_vertices(), world_diag);
-        for p in 0..group.animation.num_frames() {
-            acc.add_frame(
-                group.animation.frame(p),
-                &deformed(group, &fit.skinning, p, false),
-            );
-        }
-        target.met_by(&acc.finish().metrics)
-    };
+    let meets =
+        |fit: &ExtraJoints| target.met_by(&group_error(group, &fit.skinning, world_diag).metrics);
     let (mut lo, mut hi) = (0, 1);
     let mut best = fit_group(file, group, locked, 1, k)?;
     while !meets(&best) && hi < most {
@@ -317,12 +318,10 @@ pub(crate) fn compress(
         .map(|(&group, fit)| KeptGroup { group, fit })
         .collect();
     let model_of = |g: usize| converted.iter().position(|&c| c == g).map(|k| &fits[k]);
-    let fit_error = world_error(&src, world_diag, &|g, p| {
-        model_of(g).map(|f| deformed(&src.groups[g], &f.skinning, p, true))
-    });
-    let dropped = world_error(&src, world_diag, &|g, p| {
+    let fit_error = world_error(&src, world_diag, &|g| model_of(g).map(|f| &f.skinning));
+    let dropped = world_error(&src, world_diag, &|g| {
         let k = converted.iter().position(|&c| c == g)?;
-        Some(deformed(&src.groups[g], &to_convert[k].1.skinning, p, true))
+        Some(&to_convert[k].1.skinning)
     });
 
     let bytes = keep::write_kept(&src, &kept, format)?;
@@ -343,19 +342,12 @@ pub(crate) fn compress(
         .iter()
         .map(|k| {
             let g = &src.groups[k.group];
-            let mut acc =
-                ErrorAccumulator::new(g.animation.num_vertices(), g.animation.rest_diagonal());
-            for p in 0..g.animation.num_frames() {
-                acc.add_frame(
-                    g.animation.frame(p),
-                    &deformed(g, &k.fit.skinning, p, false),
-                );
-            }
+            let error = group_error(g, &k.fit.skinning, g.animation.rest_diagonal());
             GroupReport {
                 name: g.name.clone(),
                 vertices: g.animation.num_vertices(),
                 bones: k.fit.skinning.num_bones,
-                fit_error: acc.finish().metrics.into(),
+                fit_error: error.metrics.into(),
                 stopped: Vec::new(),
                 history: Vec::new(),
                 skeleton: None,
