@@ -968,7 +968,6 @@ fn drop_unused(json: &mut Value, key: &str, node_key: &str, candidates: &BTreeSe
     }
 }
 
-/// Drops samplers no channel uses and animations left without channels.
 /// Moves every skinned mesh node that hangs below another node, has no children and is no
 /// skin's joint to the root of the scenes that show it. glTF ignores a skinned mesh's parents
 /// (the validator warns of them: NODE_SKINNED_MESH_NON_ROOT), so the file plays as before; a
@@ -1010,6 +1009,7 @@ pub(super) fn skinned_leaves_to_root(json: &mut Value) {
     }
 }
 
+/// Drops samplers no channel uses and animations left without channels.
 pub(super) fn drop_empty_animations(json: &mut Value) {
     let Some(Value::Array(anims)) = json.get_mut("animations") else {
         return;
