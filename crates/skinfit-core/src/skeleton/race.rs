@@ -6,11 +6,10 @@
 //! plain fixed point ([`seed_options`]: no pruning, relocation or swaps) misses some of the
 //! model's own bones and its rig reaches 0.44, while on horse-gallop (B 20) the plain start's
 //! rig is the better one, 2.23 against 2.47. Both are cheap next to the re-fit, so both run:
-//! each gets its own skeleton ([`super::find`], the rest pose's share made once) and
-//! `race_iterations` ([`RefitOptions`]) iterations of the alternation, and the one with the
-//! lower error goes on. The order in which a rig's starts rank after a few iterations is the
-//! order they end in (horse-gallop, seeds 0–4: the same ranking after 20 iterations as after
-//! 200 and L-BFGS).
+//! each gets its own skeleton ([`super::find`]) and `race_iterations` ([`RefitOptions`])
+//! iterations of the alternation, and the one with the lower error goes on. The order in
+//! which a rig's starts rank after a few iterations is the order they end in (horse-gallop,
+//! seeds 0–4: the same ranking after 20 iterations as after 200 and L-BFGS).
 //!
 //! The race and the winner's descent run on a strided sample of `sample_vertices` vertices
 //! and every frame (a rotation per frame is what the rig solves), to a test `sample_tolerance`
@@ -22,7 +21,7 @@
 //! the time.
 
 use super::refit::{self, Anchor, RefitOptions, Refitted};
-use super::topology::RestShape;
+use super::topology;
 use super::Skeleton;
 use crate::animation::{strided, Animation};
 use crate::error::Result;
@@ -101,14 +100,13 @@ pub fn rig(
     } else {
         Cow::Owned(anim.sample(refit.sample_vertices, anim.num_frames()).anim)
     };
-    let shape = RestShape::new(anim);
     let short = RefitOptions {
         iterations: refit.race_iterations.min(refit.iterations),
         ..*refit
     };
     let mut best: Option<(f64, Skinning, Skeleton, Anchor, Skinning)> = None;
     for start in starts {
-        let (skeleton, balls) = shape.find(&start);
+        let (skeleton, balls) = topology::find_with_balls(anim, &start);
         let anchor = Anchor::with_balls(&start, &skeleton, balls);
         let sub = restricted(&start, &vertices);
         let (s, sk, e, _) = refit::alternate(

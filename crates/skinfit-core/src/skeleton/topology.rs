@@ -31,95 +31,79 @@ pub const TURN_WEIGHT: f64 = 0.02;
 
 /// Finds the tree and the joints of the bones of `s` (a fit of `anim`).
 pub fn find(anim: &Animation, s: &Skinning) -> Skeleton {
-    RestShape::new(anim).find(s).0
+    find_with_balls(anim, s).0
 }
 
 /// Per bone, the ball its joint is kept in (centre, radius): for a bone b with parent q the
 /// seam of the two in `s` and its reach, as [`find`] solves their joint in; for the root its
 /// joint and an infinite radius.
 pub fn seam_balls(anim: &Animation, s: &Skinning, skeleton: &Skeleton) -> Vec<(Vector3<f64>, f64)> {
-    BoneMoments::new(anim, s, rest_centroid(anim)).balls(skeleton)
+    BoneMoments::new(anim, s).balls(skeleton)
 }
 
-/// The rest pose's share of [`find`], the same whatever the fit: made once where several fits
-/// get a skeleton ([`super::race::rig`]).
-pub struct RestShape<'a> {
-    anim: &'a Animation,
-    /// The rest bounding-box diagonal.
-    diag: f64,
-    /// The rest centroid of the whole mesh.
-    centroid: Vector3<f64>,
-}
-
-impl<'a> RestShape<'a> {
-    /// The rest shape of `anim`.
-    pub fn new(anim: &'a Animation) -> Self {
-        Self {
-            anim,
-            diag: anim.rest_diagonal(),
-            centroid: rest_centroid(anim),
-        }
-    }
-
-    /// [`find`], with the skeleton's balls as [`seam_balls`] gives them.
-    pub fn find(&self, s: &Skinning) -> (Skeleton, Vec<(Vector3<f64>, f64)>) {
-        let (anim, nb) = (self.anim, s.num_bones);
-        let moments = BoneMoments::new(anim, s, self.centroid);
-        if nb == 1 {
-            let skeleton = Skeleton {
-                parents: vec![None],
-                joints: vec![moments.centroid(0)],
-            };
-            let balls = moments.balls(&skeleton);
-            return (skeleton, balls);
-        }
-        let touching = touching_pairs(anim, s, &moments);
-        let pairs: Vec<(usize, usize)> = (0..nb)
-            .flat_map(|a| (a + 1..nb).map(move |b| (a, b)))
-            .collect();
-        let joints: Vec<PairJoint> = pairs
-            .par_iter()
-            .map(|&(a, b)| {
-                let (seam, reach) = moments.ball(a, b);
-                joint::solve(s, a, b, &seam, reach)
-            })
-            .collect();
-        let mut edges: Vec<(bool, f64, usize)> = pairs
-            .iter()
-            .zip(&joints)
-            .enumerate()
-            .map(|(k, (&(a, b), j))| {
-                let cost = j.gap + TURN_WEIGHT * j.turn * self.diag;
-                (!touching[a * nb + b], cost, k)
-            })
-            .collect();
-        edges.sort_by(|x, y| x.0.cmp(&y.0).then(x.1.total_cmp(&y.1)).then(x.2.cmp(&y.2)));
-        let mut sets = DisjointSets::new(nb);
-        let mut tree: Vec<Vec<(usize, usize)>> = vec![Vec::new(); nb];
-        for &(_, _, k) in &edges {
-            let (a, b) = pairs[k];
-            if sets.union(a, b) {
-                tree[a].push((b, k));
-                tree[b].push((a, k));
-            }
-        }
-        let root = median(&tree, &moments.mass);
-        let mut parents = vec![None; nb];
-        let mut positions = vec![Vector3::zeros(); nb];
-        positions[root] = moments.centroid(root);
-        for (b, from) in breadth_first(nb, root, |a| tree[a].iter().copied()) {
-            if let Some((a, e)) = from {
-                parents[b] = Some(a);
-                positions[b] = joints[e].position;
-            }
-        }
+/// [`find`], with the skeleton's balls as [`seam_balls`] gives them (from the same bone
+/// moments).
+pub(super) fn find_with_balls(
+    anim: &Animation,
+    s: &Skinning,
+) -> (Skeleton, Vec<(Vector3<f64>, f64)>) {
+    let nb = s.num_bones;
+    let moments = BoneMoments::new(anim, s);
+    if nb == 1 {
         let skeleton = Skeleton {
-            parents,
-            joints: positions,
+            parents: vec![None],
+            joints: vec![moments.centroid(0)],
         };
         let balls = moments.balls(&skeleton);
-        (skeleton, balls)
+        return (skeleton, balls);
     }
+    let diag = anim.rest_diagonal();
+    let touching = touching_pairs(anim, s, &moments);
+    let pairs: Vec<(usize, usize)> = (0..nb)
+        .flat_map(|a| (a + 1..nb).map(move |b| (a, b)))
+        .collect();
+    let joints: Vec<PairJoint> = pairs
+        .par_iter()
+        .map(|&(a, b)| {
+            let (seam, reach) = moments.ball(a, b);
+            joint::solve(s, a, b, &seam, reach)
+        })
+        .collect();
+    let mut edges: Vec<(bool, f64, usize)> = pairs
+        .iter()
+        .zip(&joints)
+        .enumerate()
+        .map(|(k, (&(a, b), j))| {
+            let cost = j.gap + TURN_WEIGHT * j.turn * diag;
+            (!touching[a * nb + b], cost, k)
+        })
+        .collect();
+    edges.sort_by(|x, y| x.0.cmp(&y.0).then(x.1.total_cmp(&y.1)).then(x.2.cmp(&y.2)));
+    let mut sets = DisjointSets::new(nb);
+    let mut tree: Vec<Vec<(usize, usize)>> = vec![Vec::new(); nb];
+    for &(_, _, k) in &edges {
+        let (a, b) = pairs[k];
+        if sets.union(a, b) {
+            tree[a].push((b, k));
+            tree[b].push((a, k));
+        }
+    }
+    let root = median(&tree, &moments.mass);
+    let mut parents = vec![None; nb];
+    let mut positions = vec![Vector3::zeros(); nb];
+    positions[root] = moments.centroid(root);
+    for (b, from) in breadth_first(nb, root, |a| tree[a].iter().copied()) {
+        if let Some((a, e)) = from {
+            parents[b] = Some(a);
+            positions[b] = joints[e].position;
+        }
+    }
+    let skeleton = Skeleton {
+        parents,
+        joints: positions,
+    };
+    let balls = moments.balls(&skeleton);
+    (skeleton, balls)
 }
 
 /// The rest centroid of the whole mesh.
@@ -196,8 +180,8 @@ struct BoneMoments {
 }
 
 impl BoneMoments {
-    /// The moments of `s` over `anim`'s rest pose, whose centroid is `mesh_centroid`.
-    fn new(anim: &Animation, s: &Skinning, mesh_centroid: Vector3<f64>) -> Self {
+    /// The moments of `s` over `anim`'s rest pose.
+    fn new(anim: &Animation, s: &Skinning) -> Self {
         let nb = s.num_bones;
         let mut mass = vec![0.0; nb];
         let mut first = vec![Vector3::zeros(); nb];
@@ -223,7 +207,7 @@ impl BoneMoments {
             mass,
             first,
             seams,
-            mesh_centroid,
+            mesh_centroid: rest_centroid(anim),
         }
     }
 
