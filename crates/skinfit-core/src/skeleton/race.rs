@@ -45,6 +45,18 @@ fn restricted(s: &Skinning, kept: &[usize]) -> Skinning {
     }
 }
 
+/// `refit`'s iterations split at the race: each start's (`race_iterations`, at most
+/// `iterations`) and the winner's, the iterations left (the sample's descent and the whole
+/// mesh's each get them).
+fn split(refit: &RefitOptions) -> (RefitOptions, RefitOptions) {
+    let race = refit.race_iterations.min(refit.iterations);
+    let with = |iterations| RefitOptions {
+        iterations,
+        ..*refit
+    };
+    (with(race), with(refit.iterations - race))
+}
+
 /// The options of the second start, the alternation's plain fixed point: `fit` without the
 /// reduced method's swap stage, relocation and pruning start.
 pub fn seed_options(fit: &FitOptions) -> FitOptions {
@@ -100,10 +112,7 @@ pub fn rig(
     } else {
         Cow::Owned(anim.sample(refit.sample_vertices, anim.num_frames()).anim)
     };
-    let short = RefitOptions {
-        iterations: refit.race_iterations.min(refit.iterations),
-        ..*refit
-    };
+    let (short, rest) = split(refit);
     let mut best: Option<(f64, Skinning, Skeleton, Anchor, Skinning)> = None;
     for start in starts {
         let (skeleton, balls) = topology::find_with_balls(anim, &start);
@@ -123,10 +132,6 @@ pub fn rig(
         }
     }
     let (_, s, sk, anchor, start) = best.expect("a start ran");
-    let rest = RefitOptions {
-        iterations: refit.iterations.saturating_sub(refit.race_iterations),
-        ..*refit
-    };
     let (s, sk) = if whole {
         (s, sk)
     } else {
