@@ -1019,6 +1019,11 @@ fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
 
 #[pymodule]
 fn _skinfit(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // the core's stages (prunings, trades, splits, relocations) as `logging` records at INFO;
+    // uncached, so a level set after import holds (a fit logs a few dozen at most)
+    let stages = pyo3_log::Logger::new(m.py(), pyo3_log::Caching::Nothing)?;
+    // a second import (another interpreter) finds the logger installed: that one serves
+    let _ = stages.install();
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<PyFit>()?;
     m.add_function(wrap_pyfunction!(fit, m)?)?;

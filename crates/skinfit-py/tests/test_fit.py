@@ -2,6 +2,7 @@
 
 import inspect
 import json
+import logging
 import os
 import shutil
 import subprocess
@@ -25,6 +26,24 @@ def test_defaults_are_the_cores():
     missing = [k for k in d if k not in sig and k != "max_bones"]
     assert not missing, f"fit lacks options {missing}"
     assert d["max_influences"] == 4 and sig["max_influences"].default is None
+
+
+def test_stages_are_logged(caplog):
+    """The pruning start and its trades are named through `logging` at INFO (loggers
+    skinfit_core.*), and nothing is at WARNING."""
+    rest, frames, _, _, faces = strip_lbs()
+
+    def stages(level):
+        caplog.clear()
+        with caplog.at_level(level, logger="skinfit_core"):
+            skinfit.fit(rest, frames, bones=4, max_influences=2, seed=0, triangles=faces)
+        return [r.getMessage() for r in caplog.records if r.name.startswith("skinfit_core.")]
+
+    said = stages(logging.INFO)
+    assert any(m.startswith("pruning start: 6 bones clustered") for m in said), said
+    assert any(m.startswith("pruning: 6 → 5 bones") for m in said), said
+    assert any(m.startswith("trade 1: squared error") for m in said), said
+    assert stages(logging.WARNING) == []
 
 
 def test_exact_lbs_is_recovered():
