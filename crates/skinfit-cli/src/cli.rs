@@ -212,6 +212,11 @@ pub struct CompressArgs {
     /// [range: 0 ≤ n ≤ 16]
     #[arg(verbatim_doc_comment, long, default_value_t = FitOptions::default().splits, value_parser = count(FitOptions::SPLITS_RANGE), help_heading = REDUCED)]
     pub splits: usize,
+    /// Runs of the pruning start from clusterings of different seeds (the first --seed's),
+    /// the one of least error going on: less dependence on the seed, at about one pruning
+    /// start's time each (they run in parallel). [range: 1 ≤ n ≤ 32]
+    #[arg(verbatim_doc_comment, long, default_value_t = FitOptions::default().restarts, value_parser = count(FitOptions::RESTARTS_RANGE), help_heading = REDUCED)]
+    pub restarts: usize,
     /// L-BFGS stops when (fᵏ − fᵏ⁺¹)/max(|fᵏ|, |fᵏ⁺¹|, 1) ≤ FTOL. [range: 0 < x < 1]
     #[arg(verbatim_doc_comment, long, allow_negative_numbers = true, default_value_t = LbfgsOptions::default().ftol, value_parser = real(LbfgsOptions::FTOL_RANGE), help_heading = LBFGS)]
     pub ftol: f64,
@@ -403,6 +408,7 @@ impl CompressArgs {
             trade_bones: self.trade_bones,
             trade_gain: self.trade_gain,
             splits: self.splits,
+            restarts: self.restarts,
             seed: self.seed,
             smooth: self.smooth,
             lbfgs: LbfgsOptions {
@@ -573,6 +579,7 @@ mod tests {
             ("trade-bones", FitOptions::TRADE_BONES_RANGE.to_string()),
             ("trade-gain", FitOptions::TRADE_GAIN_RANGE.to_string()),
             ("splits", FitOptions::SPLITS_RANGE.to_string()),
+            ("restarts", FitOptions::RESTARTS_RANGE.to_string()),
             ("ftol", LbfgsOptions::FTOL_RANGE.to_string()),
             ("lambda", LbfgsOptions::LAMBDA_RANGE.to_string()),
             (
@@ -645,6 +652,7 @@ mod tests {
             (&["--patience", "0"], "--patience"),
             (&["--relocations", "17"], "--relocations"),
             (&["--splits", "17"], "--splits"),
+            (&["--restarts", "0"], "--restarts"),
             (&["--prune", "4.5"], "--prune"),
             (&["--prune-sample-vertices", "0"], "--prune-sample-vertices"),
             (&["--prune-sample-frames", "0"], "--prune-sample-frames"),

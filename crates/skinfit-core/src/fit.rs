@@ -265,6 +265,7 @@ fn check_options(anim: &Animation, opts: &FitOptions, given: Option<&Skinning>) 
         ),
         ("trades", FitOptions::TRADES_RANGE, opts.trades),
         ("splits", FitOptions::SPLITS_RANGE, opts.splits),
+        ("restarts", FitOptions::RESTARTS_RANGE, opts.restarts),
         (
             "trade_bones",
             FitOptions::TRADE_BONES_RANGE,

@@ -148,6 +148,10 @@ pub struct FitOptions {
     /// Most splits the pruning start tries after its trades ([`crate::split`]: the bone with
     /// the most error gives half its vertices to the most redundant bone; default 0 = none).
     pub splits: usize,
+    /// Runs of the pruning start from clusterings of different seeds, on one shared sample and
+    /// basis, the one of least error going on (default 1; [`crate::prune`]). The first run's
+    /// seed is `seed`, the others are derived from it.
+    pub restarts: usize,
     /// Seed of every random choice (default 0).
     pub seed: u64,
     /// Weight smoothness: λ of a Laplacian term over mesh neighbours, 0 = off (default).
@@ -178,6 +182,7 @@ impl Default for FitOptions {
             trade_bones: 2,
             trade_gain: 1e-3,
             splits: 0,
+            restarts: 1,
             seed: 0,
             smooth: 0.0,
             lbfgs: LbfgsOptions::default(),
@@ -220,6 +225,11 @@ impl FitOptions {
     pub const SPLITS_RANGE: CountRange = CountRange {
         min: 0,
         max: Some(16),
+    };
+    /// The values of `restarts` (each costs about one more pruning start).
+    pub const RESTARTS_RANGE: CountRange = CountRange {
+        min: 1,
+        max: Some(32),
     };
     /// The values of `trade_bones`.
     pub const TRADE_BONES_RANGE: CountRange = CountRange { min: 1, max: None };

@@ -29,6 +29,12 @@
 //! With [`FitOptions`]' `splits`, [`crate::split`] then splits the bone carrying the most
 //! error while a split pays.
 //!
+//! With `restarts` = R > 1 all of this runs R times, from clusterings of R seeds (the first
+//! `seed` itself, the others mixed from it: [`restart_seeds`]), in parallel on one sample and
+//! one basis, and the run of least squared error on the sample goes on (docs/methods.md
+//! measures it: where the start lands decides more than any later stage, and which start
+//! lands well is the seed's luck).
+//!
 //! All of this runs on a strided sample of the animation (`prune_sample_vertices`,
 //! `prune_sample_frames`: where bones go is decided on far fewer points than the fit needs), with
 //! its own basis; the result is carried over to the whole animation (each vertex takes the
@@ -88,7 +94,7 @@ pub fn solve(
         sample.vertices.len() == anim.num_vertices() && sample.frames.len() == anim.num_frames();
     if whole {
         log::info!("pruning start: {start} bones clustered on the whole animation");
-        let s = on(anim, basis, start, opts, &mut relabel)?;
+        let s = best_of(anim, basis, start, opts, &mut relabel)?;
         return Ok((s, Stop::Converged));
     }
     let sample_basis = Basis::new(&sample.anim, opts.basis_tolerance, opts.seed);
@@ -99,7 +105,7 @@ pub fn solve(
         sample.vertices.len(),
         sample.frames.len()
     );
-    let s = on(&sample.anim, &sample_basis, b, opts, &mut relabel)?;
+    let s = best_of(&sample.anim, &sample_basis, b, opts, &mut relabel)?;
     let s = carry_over(anim, basis, &sample, &s, opts)?;
     log::info!(
         "pruning start: carried over to {} vertices × {} frames",
@@ -109,19 +115,80 @@ pub fn solve(
     Ok((s, Stop::Converged))
 }
 
-/// Cluster, prune and trade on `anim` (see the module).
-fn on(
+/// `opts.restarts` runs of [`on`] (see the module) from clusterings of the seeds
+/// [`restart_seeds`] derives, in parallel on the one `basis`; the model of least squared error
+/// (the earlier run on a tie). Each run's records follow the previous run's.
+fn best_of(
     anim: &Animation,
     basis: &Basis,
     start: usize,
     opts: &FitOptions,
     record: &mut dyn FnMut(IterationRecord),
 ) -> Result<Skinning> {
+    let seeds = restart_seeds(opts.seed, opts.restarts);
+    if seeds.len() == 1 {
+        return Ok(on("", anim, basis, start, opts, record)?.0);
+    }
+    let runs: Vec<Result<(Skinning, f64, Vec<IterationRecord>)>> = seeds
+        .par_iter()
+        .enumerate()
+        .map(|(j, &seed)| {
+            let mut records = Vec::new();
+            let label = format!("restart {}: ", j + 1);
+            let run = FitOptions {
+                seed,
+                ..opts.clone()
+            };
+            let (s, e) = on(&label, anim, basis, start, &run, &mut |r| records.push(r))?;
+            log::info!("{label}squared error {e:.6e} (seed {seed})");
+            Ok((s, e, records))
+        })
+        .collect();
+    let mut best: Option<(usize, Skinning, f64)> = None;
+    for (j, run) in runs.into_iter().enumerate() {
+        let (s, e, records) = run?;
+        records.into_iter().for_each(&mut *record);
+        if best.as_ref().is_none_or(|b| e < b.2) {
+            best = Some((j, s, e));
+        }
+    }
+    let (j, s, _) = best.expect("at least one restart");
+    log::info!("restart {} goes on", j + 1);
+    Ok(s)
+}
+
+/// The seeds of `restarts` runs: `seed` itself, then seeds mixed from it and the run's number
+/// (SplitMix64's finaliser), so that two seeds' runs share no clustering.
+pub fn restart_seeds(seed: u64, restarts: usize) -> Vec<u64> {
+    (0..restarts.max(1) as u64)
+        .map(|j| {
+            if j == 0 {
+                return seed;
+            }
+            let mut z = seed.wrapping_add(j.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            z ^ (z >> 31)
+        })
+        .collect()
+}
+
+/// Cluster, prune, trade and split on `anim` (see the module), its stages logged after
+/// `label`: the model and its squared error.
+fn on(
+    label: &str,
+    anim: &Animation,
+    basis: &Basis,
+    start: usize,
+    opts: &FitOptions,
+    record: &mut dyn FnMut(IterationRecord),
+) -> Result<(Skinning, f64)> {
     let descent = descent_options(opts);
     let s = init::cluster(anim, start, opts.max_influences, opts.seed);
-    let s = prune_to(anim, basis, s, opts, record)?;
+    let s = prune_to(label, anim, basis, s, opts, record)?;
     let first = reduced::solve(anim, basis, s, &descent, record)?;
     let (best, error) = pays::while_it_pays(
+        label,
         "trade",
         first.skinning,
         first.sq_error,
@@ -129,20 +196,20 @@ fn on(
         opts.trade_gain,
         &mut |best| {
             let grown = grow(anim, basis, best, opts.trade_bones, opts)?;
-            let traded = prune_to(anim, basis, grown, opts, record)?;
+            let traded = prune_to(label, anim, basis, grown, opts, record)?;
             let traded = reduced::solve(anim, basis, traded, &descent, record)?;
             Ok(Some((traded.skinning, traded.sq_error)))
         },
     )?;
-    let (best, _) = pays::while_it_pays(
+    pays::while_it_pays(
+        label,
         "split",
         best,
         error,
         opts.splits,
         opts.trade_gain,
-        &mut |best| split::attempt(anim, basis, best, opts, &descent, record),
-    )?;
-    Ok(best)
+        &mut |best| split::attempt(label, anim, basis, best, opts, &descent, record),
+    )
 }
 
 /// The options of the stage's descents: the reduced method without relocation or swap stage.
@@ -155,8 +222,10 @@ fn descent_options(opts: &FitOptions) -> FitOptions {
 }
 
 /// Descends and removes bones from `s`, half the excess a round, until `opts.bones` are left
-/// (see the module); the weights are solved for the bones left, the bones are not.
+/// (see the module); the weights are solved for the bones left, the bones are not. Each
+/// round is logged after `label`.
 fn prune_to(
+    label: &str,
     anim: &Animation,
     basis: &Basis,
     mut s: Skinning,
@@ -174,7 +243,7 @@ fn prune_to(
         // from the highest index down, so that each removal leaves the others' numbers valid
         gone.sort_unstable_by(|a, b| b.cmp(a));
         log::info!(
-            "pruning: {} → {} bones (removed {gone:?}, the cheapest to lose)",
+            "{label}pruning: {} → {} bones (removed {gone:?}, the cheapest to lose)",
             s.num_bones,
             s.num_bones - gone.len()
         );
@@ -453,5 +522,58 @@ mod tests {
         for b in [0, 2, 3, 4] {
             assert!(cost[b] > 1e-4 * spread, "bone {b}: {cost:?}");
         }
+    }
+
+    #[test]
+    fn restart_seeds_start_at_the_seed_and_share_none_between_seeds() {
+        assert_eq!(restart_seeds(7, 1), vec![7]);
+        let (a, b) = (restart_seeds(0, 8), restart_seeds(1, 8));
+        assert_eq!((a[0], b[0]), (0, 1));
+        let all: std::collections::BTreeSet<u64> = a.iter().chain(&b).copied().collect();
+        assert_eq!(all.len(), 16, "{a:?} {b:?}");
+    }
+
+    #[test]
+    fn restarts_keep_the_run_of_least_error() {
+        // each of three restarts runs the whole stage from its own seed's clustering (their
+        // records follow each other); the model kept is the run of least error, and one
+        // restart is the plain stage bit for bit
+        let (anim, _) = synthetic(31, 900, 8, 12, 3, false);
+        let opts = FitOptions {
+            bones: 8,
+            max_influences: 3,
+            restarts: 3,
+            ..FitOptions::default()
+        };
+        let basis = Basis::new(&anim, opts.basis_tolerance, opts.seed);
+        let start = start_bones(&anim, &opts).unwrap();
+        let runs: Vec<(Skinning, f64)> = restart_seeds(opts.seed, 3)
+            .into_iter()
+            .map(|seed| {
+                let run = FitOptions {
+                    seed,
+                    ..opts.clone()
+                };
+                on("", &anim, &basis, start, &run, &mut |_| {}).unwrap()
+            })
+            .collect();
+        let errors: Vec<f64> = runs.iter().map(|r| r.1).collect();
+        assert!(
+            errors[1] != errors[0] || errors[2] != errors[0],
+            "{errors:?}"
+        );
+        let least = (0..3)
+            .min_by(|&a, &b| errors[a].total_cmp(&errors[b]))
+            .unwrap();
+        let (mut records, mut single) = (0, 0);
+        let best = best_of(&anim, &basis, start, &opts, &mut |_| records += 1).unwrap();
+        assert_eq!(best, runs[least].0, "{errors:?}");
+        let one = FitOptions {
+            restarts: 1,
+            ..opts
+        };
+        let plain = best_of(&anim, &basis, start, &one, &mut |_| single += 1).unwrap();
+        assert_eq!(plain, runs[0].0);
+        assert!(records > 2 * single, "{records} records against {single}");
     }
 }

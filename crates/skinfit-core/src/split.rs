@@ -30,8 +30,9 @@ use nalgebra::{Matrix3, Vector3};
 
 /// One split of `s` (see the module), the weights solved again and the alternation converged
 /// (`descent` its options): the model and its squared error, for [`crate::pays`] to keep if it
-/// pays. `None` when there is no bone to move or none to split.
+/// pays. `None` when there is no bone to move or none to split. Logged after `label`.
 pub fn attempt(
+    label: &str,
     anim: &Animation,
     basis: &Basis,
     s: &Skinning,
@@ -47,7 +48,9 @@ pub fn attempt(
     let Some(halved) = split_bone(anim, &mut split, moved, &err) else {
         return Ok(None);
     };
-    log::info!("split: bone {halved} halved, bone {moved} moved to its half with more error");
+    log::info!(
+        "{label}split: bone {halved} halved, bone {moved} moved to its half with more error"
+    );
     weights::update_reduced(anim, basis, &mut split, opts.max_influences, None, false);
     let split = reduced::solve(anim, basis, split, descent, record)?;
     Ok(Some((split.skinning, split.sq_error)))
@@ -195,12 +198,13 @@ mod tests {
         let e0 = squared_error(&anim, &start.skinning);
         let mut records = 0;
         let (s, e) = crate::pays::while_it_pays(
+            "",
             "split",
             start.skinning.clone(),
             start.sq_error,
             opts.splits,
             opts.trade_gain,
-            &mut |m| attempt(&anim, &basis, m, &opts, &descent, &mut |_| records += 1),
+            &mut |m| attempt("", &anim, &basis, m, &opts, &descent, &mut |_| records += 1),
         )
         .unwrap();
         assert!(records > 0, "no split was tried");

@@ -413,6 +413,7 @@ fn set_fit_option(o: &mut FitOptions, name: &str, v: &Bound<'_, PyAny>) -> PyRes
         "trade_bones" => o.trade_bones = whole(name, v)?,
         "trade_gain" => o.trade_gain = real(name, v)?,
         "splits" => o.splits = whole(name, v)?,
+        "restarts" => o.restarts = whole(name, v)?,
         "seed" => {
             o.seed = v.extract::<u64>().map_err(|_| {
                 value_error(format!(
@@ -998,6 +999,7 @@ fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     d.set_item("trade_bones", f.trade_bones)?;
     d.set_item("trade_gain", f.trade_gain)?;
     d.set_item("splits", f.splits)?;
+    d.set_item("restarts", f.restarts)?;
     d.set_item("seed", f.seed)?;
     d.set_item("smooth", f.smooth)?;
     d.set_item("lbfgs_ftol", f.lbfgs.ftol)?;

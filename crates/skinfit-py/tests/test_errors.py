@@ -48,6 +48,7 @@ def test_bad_arrays(anim, make, message):
         (dict(bones=2, tolerance=float("nan")), "invalid option tolerance"),
         (dict(bones=2, trades=17), "invalid option trades: 17 is not in 0..=16"),
         (dict(bones=2, splits=17), "invalid option splits: 17 is not in 0..=16"),
+        (dict(bones=2, restarts=0), "invalid option restarts: 0 is not in 1..=32"),
         (dict(bones=2, trade_gain=2.0), "invalid option trade_gain: 2 must be a number from 0 to 1"),
         (dict(bones=2, init="given-bones"), "needs a skinned input"),
         (dict(bones=2, threads=0), "threads must be at least 1"),

@@ -56,6 +56,7 @@ def fit(
     trade_bones: int = 2,
     trade_gain: float = 1e-3,
     splits: int = 0,
+    restarts: int = 1,
     smooth: float = 0.0,
     lbfgs_ftol: float = 1e-9,
     lbfgs_lambda: float = 100.0,
@@ -106,6 +107,9 @@ def fit(
         splits: most splits the pruning start tries after its trades: the bone with the most
             error gives half its vertices to the most redundant bone, kept if it pays
             ``trade_gain`` (0..16; 0 = none).
+        restarts: runs of the pruning start from clusterings of different seeds (the first
+            ``seed``'s), the one of least error going on: less dependence on the seed, at
+            about one pruning start's time each (1..32).
         smooth: weight smoothness over mesh neighbours (needs ``triangles``; 0 = off).
         lbfgs_ftol, lbfgs_lambda, lbfgs_max_iterations, lbfgs_memory: the L-BFGS method's
             stopping tolerance, affinity penalty, iteration cap and memory.
