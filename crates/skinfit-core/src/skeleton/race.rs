@@ -114,7 +114,9 @@ pub fn rig(
     };
     let (short, rest) = split(refit);
     let mut best: Option<(f64, Skinning, Skeleton, Anchor, Skinning)> = None;
-    for start in starts {
+    let names = ["the free fit's", "the plain fixed point's"];
+    let mut winner = names[0];
+    for (start, name) in starts.into_iter().zip(names) {
         let (skeleton, balls) = topology::find_with_balls(anim, &start);
         let anchor = Anchor::with_balls(&start, &skeleton, balls);
         let sub = restricted(&start, &vertices);
@@ -127,10 +129,16 @@ pub fn rig(
             &short,
             &mut start_record,
         )?;
+        log::info!(
+            "rig race: {name} rig, squared error {e:.6e} after {} iterations",
+            short.iterations
+        );
         if best.as_ref().is_none_or(|b| e < b.0) {
             best = Some((e, s, sk, anchor, start));
+            winner = name;
         }
     }
+    log::info!("rig race: {winner} rig goes on");
     let (_, s, sk, anchor, start) = best.expect("a start ran");
     let (s, sk) = if whole {
         (s, sk)
