@@ -403,6 +403,7 @@ pub(crate) fn compress(
             output: bytes.len() as u64,
         },
         seed: opts.fit.seed,
+        options: crate::report::options_of(&opts.fit),
         threads: rayon::current_num_threads(),
         groups,
         history: Vec::new(),

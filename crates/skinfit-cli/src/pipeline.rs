@@ -289,6 +289,7 @@ pub fn compress(
             output: bytes.len() as u64,
         },
         seed: fit_opts.seed,
+        options: crate::report::options_of(fit_opts),
         threads: rayon::current_num_threads(),
         groups,
         history,

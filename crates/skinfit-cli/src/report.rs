@@ -3,7 +3,7 @@
 use serde::Serialize;
 use skinfit_core::metrics::ErrorMetrics;
 use skinfit_core::search::{CurvePoint, Stage};
-use skinfit_core::{FitResult, IterationRecord, Phase, Skeleton, Stop};
+use skinfit_core::{FitOptions, FitResult, IterationRecord, Phase, Skeleton, Stop};
 use std::fmt::Write as _;
 
 /// Frames per second and bits per number of the streaming comparison (as in the original work).
@@ -229,6 +229,44 @@ pub struct PhaseStop {
 
 /// "converged" (the phase's own stopping test), "iteration cap" or "no progress" (L-BFGS: the
 /// line search found no lower point).
+/// Every field of `o` by the name Python's `skinfit.fit` gives it (`lbfgs_ftol` for
+/// `lbfgs.ftol`), enums as the command line spells them.
+pub fn options_of(o: &FitOptions) -> serde_json::Map<String, serde_json::Value> {
+    let lower = |x: &dyn std::fmt::Debug| format!("{x:?}").to_lowercase();
+    let fields = serde_json::json!({
+        "bones": o.bones,
+        "max_influences": o.max_influences,
+        "init": o.init.name(),
+        "bone_model": lower(&o.bone_model),
+        "method": lower(&o.method),
+        "iterations": o.iterations,
+        "tolerance": o.tolerance,
+        "patience": o.patience,
+        "reduced_tolerance": o.reduced_tolerance,
+        "basis_tolerance": o.basis_tolerance,
+        "swap_stage": o.swap_stage,
+        "relocations": o.relocations,
+        "prune": o.prune,
+        "prune_sample_vertices": o.prune_sample_vertices,
+        "prune_sample_frames": o.prune_sample_frames,
+        "trades": o.trades,
+        "trade_bones": o.trade_bones,
+        "trade_gain": o.trade_gain,
+        "splits": o.splits,
+        "restarts": o.restarts,
+        "seed": o.seed,
+        "smooth": o.smooth,
+        "lbfgs_ftol": o.lbfgs.ftol,
+        "lbfgs_lambda": o.lbfgs.lambda,
+        "lbfgs_max_iterations": o.lbfgs.max_iterations,
+        "lbfgs_memory": o.lbfgs.memory,
+    });
+    match fields {
+        serde_json::Value::Object(map) => map,
+        _ => unreachable!("a JSON object literal"),
+    }
+}
+
 pub fn stop_name(stop: Stop) -> &'static str {
     match stop {
         Stop::Converged => "converged",
@@ -280,6 +318,8 @@ pub struct Report {
     pub bandwidth: Bandwidth,
     pub bytes: Bytes,
     pub seed: u64,
+    /// Every fit option the run used ([`options_of`]): what reproduces it.
+    pub options: serde_json::Map<String, serde_json::Value>,
     pub threads: usize,
     pub groups: Vec<GroupReport>,
     /// Error after each iteration (all groups, in order).

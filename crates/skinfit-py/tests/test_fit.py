@@ -131,6 +131,18 @@ def test_compress_from_python_writes_the_clis_file(horse):
     assert (tmp / "py.glb").read_bytes() == (tmp / "out.glb").read_bytes()
 
 
+def test_the_report_names_every_fit_option(tmp_path):
+    """compress's report holds the fit options it ran with, by the names fit() takes them: the
+    defaults but for what the call set."""
+    r = skinfit.compress(ROOT / "samples" / "dembones-bone.glb", tmp_path / "o.glb",
+                         bones=6, restarts=2, splits=1, seed=3)
+    d = skinfit._skinfit.defaults()
+    for extra in ("max_bones", "skeleton_iterations", "skeleton_lbfgs_iterations"):
+        d.pop(extra)
+    d.update(bones=6, restarts=2, splits=1, seed=3)
+    assert r["options"] == d
+
+
 def test_reconstruct_agrees_with_three_js_playing_the_clis_file(horse):
     play = ROOT / "tests" / "e2e" / "play.mjs"
     three = ROOT / "tests" / "e2e" / "node_modules" / "three"
