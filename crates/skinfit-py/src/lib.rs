@@ -973,50 +973,23 @@ fn inspect(py: Python<'_>, path: PathBuf, options: Option<&Bound<'_, PyDict>>) -
         .map_err(cli_error)
 }
 
-/// The defaults of every option, by its Python name (from `FitOptions::default()` and the
-/// pipeline's): the Python signatures are tested against these.
+/// The defaults of every option, by its Python name: the fit options as a report names them
+/// ([`skinfit_cli::report::options_of`] of `FitOptions::default()`) and the pipeline's. The
+/// Python signatures are tested against these.
 #[pyfunction]
-fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
-    let f = FitOptions::default();
-    let d = PyDict::new(py);
-    let name = |v: &str| v.to_string();
-    d.set_item("bones", f.bones)?;
-    d.set_item("max_influences", f.max_influences)?;
-    d.set_item("init", name("auto"))?;
-    d.set_item("bone_model", name("rigid"))?;
-    d.set_item("method", name("reduced"))?;
-    d.set_item("iterations", f.iterations)?;
-    d.set_item("tolerance", f.tolerance)?;
-    d.set_item("patience", f.patience)?;
-    d.set_item("reduced_tolerance", f.reduced_tolerance)?;
-    d.set_item("basis_tolerance", f.basis_tolerance)?;
-    d.set_item("swap_stage", f.swap_stage)?;
-    d.set_item("relocations", f.relocations)?;
-    d.set_item("prune", f.prune)?;
-    d.set_item("prune_sample_vertices", f.prune_sample_vertices)?;
-    d.set_item("prune_sample_frames", f.prune_sample_frames)?;
-    d.set_item("trades", f.trades)?;
-    d.set_item("trade_bones", f.trade_bones)?;
-    d.set_item("trade_gain", f.trade_gain)?;
-    d.set_item("splits", f.splits)?;
-    d.set_item("restarts", f.restarts)?;
-    d.set_item("seed", f.seed)?;
-    d.set_item("smooth", f.smooth)?;
-    d.set_item("lbfgs_ftol", f.lbfgs.ftol)?;
-    d.set_item("lbfgs_lambda", f.lbfgs.lambda)?;
-    d.set_item("lbfgs_max_iterations", f.lbfgs.max_iterations)?;
-    d.set_item("lbfgs_memory", f.lbfgs.memory)?;
-    d.set_item("max_bones", skinfit_cli::pipeline::DEFAULT_MAX_BONES)?;
-    d.set_item("skeleton_iterations", RefitOptions::default().iterations)?;
-    d.set_item(
-        "skeleton_lbfgs_iterations",
-        RefitOptions::default().lbfgs_iterations,
-    )?;
-    // the names the defaults above give to enum values must be ones the parser takes
-    debug_assert_eq!(f.init, Init::Auto);
-    debug_assert_eq!(f.bone_model, BoneModel::Rigid);
-    debug_assert_eq!(f.method, Method::Reduced);
-    Ok(d)
+fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
+    let mut d = skinfit_cli::report::options_of(&FitOptions::default());
+    let refit = RefitOptions::default();
+    d.insert(
+        "max_bones".into(),
+        skinfit_cli::pipeline::DEFAULT_MAX_BONES.into(),
+    );
+    d.insert("skeleton_iterations".into(), refit.iterations.into());
+    d.insert(
+        "skeleton_lbfgs_iterations".into(),
+        refit.lbfgs_iterations.into(),
+    );
+    json_to_py(py, &d)
 }
 
 #[pymodule]
