@@ -61,6 +61,7 @@ _OPTIONS = (
     "iterations",
     "lbfgs_iterations",
     "seed",
+    "restarts",
 )
 # the error figures of skinfit's report kept on the converted objects
 _FIGURES = ("erms", "disper", "max_avg_dist", "max", "rms", "erms_diag")
@@ -143,6 +144,15 @@ def _option_properties(skip_save):
             **opts,
         ),
         "seed": IntProperty(name="Seed", description="Random seed (--seed)", default=0, min=0, **opts),
+        "restarts": IntProperty(
+            name="Restarts",
+            description="Runs of the fit's start from different seeds, the best going on: less "
+            "dependence on the seed, about one start's time each (--restarts)",
+            default=1,
+            min=1,
+            max=32,
+            **opts,
+        ),
     }
 
 
@@ -193,6 +203,8 @@ def _draw_options(layout, data, scene):
         col.prop(data, "iterations")
         col.prop(data, "lbfgs_iterations")
     col.prop(data, "seed")
+    if not data.keep_armature:  # the kept rig's joints are fitted without the pruning start
+        col.prop(data, "restarts")
 
 
 class SkinfitError(Exception):

@@ -73,6 +73,8 @@ def compress_args(binary, pc2, obj, glb, report, options):
         str(options["lbfgs_iterations"]),
         "--seed",
         str(options["seed"]),
+        "--restarts",
+        str(options["restarts"]),
         "--fps",
         repr(float(options["fps"])),
         "--force",

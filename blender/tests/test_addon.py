@@ -392,6 +392,16 @@ def main():
     print(f"{obj.name}: up to {most} bones on a vertex")
     check(4 < most <= 6, "with 6 influences some vertices have more than 4 bones, none more than 6")
 
+    # restarts reach the command line (and skinfit takes them)
+    runner = sys.modules[f"{ADDON}.runner"]
+    line = runner.compress_args("skinfit", "a.pc2", "a.obj", "a.glb", "r.json", dict(
+        budget="BONES", bones=6, max_influences=4, method="reduced", iterations=30,
+        lbfgs_iterations=300, seed=0, restarts=3, fps=24.0, smooth=0.0, skeleton=False))
+    at = line.index("--restarts")
+    check(line[at + 1] == "3", "the Restarts setting is passed as --restarts")
+    clear_scene()
+    convert_and_check(shape_key_sample(), bones=6, restarts=2)
+
     # --skeleton: a joint tree with fixed bone lengths, on the bending tube (a chain)
     clear_scene()
     conv = convert_and_check(modifier_sample(), bones=6, skeleton=True)
