@@ -270,9 +270,9 @@ pub fn compress(
             .map(|s| s.weights.max_influences)
             .max()
             .unwrap_or(fit_opts.max_influences),
-        method: format!("{:?}", fit_opts.method).to_lowercase(),
+        method: crate::report::variant_name(&fit_opts.method),
         init: init_name(fit_opts),
-        bone_model: format!("{:?}", fit_opts.bone_model).to_lowercase(),
+        bone_model: crate::report::variant_name(&fit_opts.bone_model),
         iterations: history.iter().filter(|h| h.iteration > 0).count(),
         seconds: started.elapsed().as_secs_f64(),
         error: error_detail.metrics.into(),

@@ -229,42 +229,48 @@ pub struct PhaseStop {
 
 /// "converged" (the phase's own stopping test), "iteration cap" or "no progress" (L-BFGS: the
 /// line search found no lower point).
+/// An option's enum value as reports spell it: its variant name in lower case (`reduced`,
+/// `rigid`).
+pub fn variant_name(x: &impl std::fmt::Debug) -> String {
+    format!("{x:?}").to_lowercase()
+}
+
 /// Every field of `o` by the name Python's `skinfit.fit` gives it (`lbfgs_ftol` for
 /// `lbfgs.ftol`), enums as the command line spells them.
 pub fn options_of(o: &FitOptions) -> serde_json::Map<String, serde_json::Value> {
-    let lower = |x: &dyn std::fmt::Debug| format!("{x:?}").to_lowercase();
-    let fields = serde_json::json!({
-        "bones": o.bones,
-        "max_influences": o.max_influences,
-        "init": o.init.name(),
-        "bone_model": lower(&o.bone_model),
-        "method": lower(&o.method),
-        "iterations": o.iterations,
-        "tolerance": o.tolerance,
-        "patience": o.patience,
-        "reduced_tolerance": o.reduced_tolerance,
-        "basis_tolerance": o.basis_tolerance,
-        "swap_stage": o.swap_stage,
-        "relocations": o.relocations,
-        "prune": o.prune,
-        "prune_sample_vertices": o.prune_sample_vertices,
-        "prune_sample_frames": o.prune_sample_frames,
-        "trades": o.trades,
-        "trade_bones": o.trade_bones,
-        "trade_gain": o.trade_gain,
-        "splits": o.splits,
-        "restarts": o.restarts,
-        "seed": o.seed,
-        "smooth": o.smooth,
-        "lbfgs_ftol": o.lbfgs.ftol,
-        "lbfgs_lambda": o.lbfgs.lambda,
-        "lbfgs_max_iterations": o.lbfgs.max_iterations,
-        "lbfgs_memory": o.lbfgs.memory,
-    });
-    match fields {
-        serde_json::Value::Object(map) => map,
-        _ => unreachable!("a JSON object literal"),
-    }
+    use serde_json::Value;
+    let fields: [(&str, Value); 26] = [
+        ("bones", o.bones.into()),
+        ("max_influences", o.max_influences.into()),
+        ("init", o.init.name().into()),
+        ("bone_model", variant_name(&o.bone_model).into()),
+        ("method", variant_name(&o.method).into()),
+        ("iterations", o.iterations.into()),
+        ("tolerance", o.tolerance.into()),
+        ("patience", o.patience.into()),
+        ("reduced_tolerance", o.reduced_tolerance.into()),
+        ("basis_tolerance", o.basis_tolerance.into()),
+        ("swap_stage", o.swap_stage.into()),
+        ("relocations", o.relocations.into()),
+        ("prune", o.prune.into()),
+        ("prune_sample_vertices", o.prune_sample_vertices.into()),
+        ("prune_sample_frames", o.prune_sample_frames.into()),
+        ("trades", o.trades.into()),
+        ("trade_bones", o.trade_bones.into()),
+        ("trade_gain", o.trade_gain.into()),
+        ("splits", o.splits.into()),
+        ("restarts", o.restarts.into()),
+        ("seed", o.seed.into()),
+        ("smooth", o.smooth.into()),
+        ("lbfgs_ftol", o.lbfgs.ftol.into()),
+        ("lbfgs_lambda", o.lbfgs.lambda.into()),
+        ("lbfgs_max_iterations", o.lbfgs.max_iterations.into()),
+        ("lbfgs_memory", o.lbfgs.memory.into()),
+    ];
+    fields
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect()
 }
 
 pub fn stop_name(stop: Stop) -> &'static str {

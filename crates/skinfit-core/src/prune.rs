@@ -208,7 +208,7 @@ fn on(
         error,
         opts.splits,
         opts.trade_gain,
-        &mut |best| split::attempt(label, anim, basis, best, opts, &descent, record),
+        &mut |best| split::attempt(label, anim, basis, best, &descent, record),
     )
 }
 

@@ -29,14 +29,13 @@ use crate::{reduced, relocation, weights};
 use nalgebra::{Matrix3, Vector3};
 
 /// One split of `s` (see the module), the weights solved again and the alternation converged
-/// (`descent` its options): the model and its squared error, for [`crate::pays`] to keep if it
+/// (`descent` its options, K among them): the model and its squared error, for [`crate::pays`] to keep if it
 /// pays. `None` when there is no bone to move or none to split. Logged after `label`.
 pub fn attempt(
     label: &str,
     anim: &Animation,
     basis: &Basis,
     s: &Skinning,
-    opts: &FitOptions,
     descent: &FitOptions,
     record: &mut dyn FnMut(IterationRecord),
 ) -> Result<Option<(Skinning, f64)>> {
@@ -51,7 +50,7 @@ pub fn attempt(
     log::info!(
         "{label}split: bone {halved} halved, bone {moved} moved to its half with more error"
     );
-    weights::update_reduced(anim, basis, &mut split, opts.max_influences, None, false);
+    weights::update_reduced(anim, basis, &mut split, descent.max_influences, None, false);
     let split = reduced::solve(anim, basis, split, descent, record)?;
     Ok(Some((split.skinning, split.sq_error)))
 }
@@ -204,7 +203,7 @@ mod tests {
             start.sq_error,
             opts.splits,
             opts.trade_gain,
-            &mut |m| attempt("", &anim, &basis, m, &opts, &descent, &mut |_| records += 1),
+            &mut |m| attempt("", &anim, &basis, m, &descent, &mut |_| records += 1),
         )
         .unwrap();
         assert!(records > 0, "no split was tried");

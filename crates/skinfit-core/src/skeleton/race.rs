@@ -113,9 +113,8 @@ pub fn rig(
         Cow::Owned(anim.sample(refit.sample_vertices, anim.num_frames()).anim)
     };
     let (short, rest) = split(refit);
-    let mut best: Option<(f64, Skinning, Skeleton, Anchor, Skinning)> = None;
+    let mut best: Option<(f64, Skinning, Skeleton, Anchor, Skinning, &str)> = None;
     let names = ["the free fit's", "the plain fixed point's"];
-    let mut winner = names[0];
     for (start, name) in starts.into_iter().zip(names) {
         let (skeleton, balls) = topology::find_with_balls(anim, &start);
         let anchor = Anchor::with_balls(&start, &skeleton, balls);
@@ -134,12 +133,11 @@ pub fn rig(
             short.iterations
         );
         if best.as_ref().is_none_or(|b| e < b.0) {
-            best = Some((e, s, sk, anchor, start));
-            winner = name;
+            best = Some((e, s, sk, anchor, start, name));
         }
     }
+    let (_, s, sk, anchor, start, winner) = best.expect("a start ran");
     log::info!("rig race: {winner} rig goes on");
-    let (_, s, sk, anchor, start) = best.expect("a start ran");
     let (s, sk) = if whole {
         (s, sk)
     } else {
