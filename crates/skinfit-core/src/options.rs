@@ -120,8 +120,9 @@ pub struct FitOptions {
     /// The reduced method's basis leaves out at most this share of the motion,
     /// ‖V − UC‖ ≤ ε ‖V − V̄‖ (default 1e-4; see [`crate::basis`]).
     pub basis_tolerance: f64,
-    /// Whether the reduced method ends a converged run with its swap stage (default true; see
-    /// [`crate::reduced`]). The rig's second start leaves it out
+    /// Whether the reduced method's weight updates add the swap search, in every iteration
+    /// and in the swap stage that ends a converged run (default true; see
+    /// [`crate::reduced`]). The pruning start's descents and the rig's second start leave it out
     /// ([`crate::skeleton::seed_options`]; [`crate::skeleton::race`] says why).
     pub swap_stage: bool,
     /// Bone relocations the reduced method tries once it has converged (default 1; 0 = none):

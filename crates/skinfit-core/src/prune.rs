@@ -250,7 +250,7 @@ fn prune_to(
         for b in gone {
             s = without_bone(&s, b);
         }
-        weights::update_reduced(anim, basis, &mut s, k, None, false);
+        weights::update_reduced(anim, basis, &mut s, k, None, 0);
     }
     Ok(s)
 }
@@ -288,7 +288,7 @@ fn grow(
         }
     }
     reduced::bone_update(anim, basis, &mut s, opts.bone_model, 4 * reduced::SWEEPS)?;
-    weights::update_reduced(anim, basis, &mut s, opts.max_influences, None, false);
+    weights::update_reduced(anim, basis, &mut s, opts.max_influences, None, 0);
     Ok(s)
 }
 
@@ -335,7 +335,7 @@ fn carry_over(
         weights: w,
     };
     reduced::bone_update(anim, basis, &mut full, opts.bone_model, 4 * reduced::SWEEPS)?;
-    weights::update_reduced(anim, basis, &mut full, opts.max_influences, None, false);
+    weights::update_reduced(anim, basis, &mut full, opts.max_influences, None, 0);
     Ok(full)
 }
 

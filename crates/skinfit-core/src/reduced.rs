@@ -45,14 +45,18 @@
 //! recovery costs a whole descent for an uncertain gain, so the trial bounds what a relocation
 //! that does not pay costs to 2 iterations (docs/methods.md).
 //!
-//! The swap stage: when the window or the fixed-point test says converged and no relocation
-//! is left to try, the run goes on from the best state for [`SWAP_ITERATIONS`] more iterations whose weight update adds the
-//! swap search of [`weights::update_reduced`] (a vertex cut to K bones may trade a kept bone for
-//! a dropped one). Cutting to the K largest weights is where most of a K-sparse fit's error
-//! comes from; the swaps lower it by a further 3–18 % on the ten sequences measured
-//! (docs/methods.md), for about three iterations' cost. Then the run stops as converged (or
-//! earlier, by the same tests). [`FitOptions::swap_stage`] leaves the stage out (a fit that
-//! seeds a skeleton).
+//! Swaps: cutting to the K largest weights is where most of a K-sparse fit's error comes
+//! from, so with [`FitOptions::swap_stage`] (the default) every weight update adds the swap
+//! search of [`weights::update_reduced`] (a vertex cut to K bones may trade a kept bone for a
+//! dropped one; [`DESCENT_SWAP_ROUNDS`] trade an update), and when the window or the
+//! fixed-point test says converged and no relocation is left to try, the run goes on from the
+//! best state for [`SWAP_ITERATIONS`] more iterations with a fresh acceleration and
+//! [`weights::SWAP_ROUNDS`] trades an update (the swap stage). Then the run stops as converged
+//! (or earlier, by the same tests). Swapping from the first iteration instead of in the stage
+//! alone lowers the median error over seeds 0–4 on every real input measured, for about 10 %
+//! more time (docs/methods.md). The pruning start's descents and the rig's second start leave
+//! the swaps out (`swap_stage` false): there they cost 1.5–2 × the time and moved the exact
+//! rigs' starts.
 
 use crate::anderson::Anderson;
 use crate::animation::Animation;
@@ -82,6 +86,10 @@ pub const DEPTH: usize = 4;
 pub const MAX_ITERATIONS: usize = 2000;
 /// Iterations of the swap stage that ends a converged run (see the module).
 pub const SWAP_ITERATIONS: usize = 3;
+/// Rounds of the swap search in each weight update before the swap stage (one trade a vertex
+/// an iteration: over the iterations a vertex makes as many as it needs; the stage's updates
+/// run [`weights::SWAP_ROUNDS`]).
+pub const DESCENT_SWAP_ROUNDS: usize = 1;
 /// Iterations a relocated run has to get below the fixed point it left before it is given up
 /// (see the module).
 pub const RELOCATION_TRIAL: usize = 2;
@@ -140,7 +148,13 @@ pub fn solve(
     let mut fallback: Option<Fallback> = None;
     for it in 1..=MAX_ITERATIONS {
         let x = frame.pack(&s.transforms);
-        weights::update_reduced(anim, basis, &mut s, k, None, swapping.is_some());
+        // the swap search: one round a weight update in the descent, more in the swap stage
+        let rounds = match swapping {
+            Some(_) => weights::SWAP_ROUNDS,
+            None if opts.swap_stage => DESCENT_SWAP_ROUNDS,
+            None => 0,
+        };
+        weights::update_reduced(anim, basis, &mut s, k, None, rounds);
         let sq_error = bone_update(anim, basis, &mut s, opts.bone_model, SWEEPS)?;
         let prev = *bests.last().unwrap_or(&first);
         let r = IterationRecord {
@@ -596,7 +610,7 @@ mod tests {
         let basis = Basis::new(&anim, 1e-9, 0);
         let mut s = truth.clone();
         s.weights = crate::skinning::Weights::zeros(400, 3);
-        weights::update_reduced(&anim, &basis, &mut s, 3, None, false);
+        weights::update_reduced(&anim, &basis, &mut s, 3, None, 0);
         let worst = (0..400)
             .map(|i| {
                 let mut d = [0.0f64; 5];
@@ -634,7 +648,10 @@ mod tests {
                 let mut s = truth.clone();
                 s.weights = crate::skinning::Weights::zeros(400, 2);
                 match (frames, swap) {
-                    (false, _) => weights::update_reduced(&anim, &basis, &mut s, 2, None, swap),
+                    (false, _) => {
+                        let rounds = if swap { weights::SWAP_ROUNDS } else { 0 };
+                        weights::update_reduced(&anim, &basis, &mut s, 2, None, rounds)
+                    }
                     (true, false) => weights::update(&anim, &mut s, 2, None),
                     (true, true) => weights::update_with_swaps(&anim, &mut s, 2),
                 }
@@ -642,6 +659,47 @@ mod tests {
             };
             swaps_reach_the_best_pair(&anim, &truth, &fit(false), &fit(true));
         }
+    }
+
+    #[test]
+    fn the_swaps_run_from_the_first_iteration() {
+        // exact LBS with 4 bones a vertex, fitted with K = 2 from the true bones cut to their 2
+        // largest weights: with the swaps the first weight update already trades for better
+        // pairs, so the first iteration's error is lower than the plain cut's, and so is the end
+        let (anim, truth) = synthetic(47, 400, 6, 8, 4, false);
+        let basis = Basis::new(&anim, 1e-9, 0);
+        let run = |swap_stage| {
+            let o = FitOptions {
+                swap_stage,
+                relocations: 0,
+                ..opts(6, 2)
+            };
+            let start = Skinning {
+                weights: crate::init::truncate_weights(&truth.weights, 2),
+                ..truth.clone()
+            };
+            let mut first = f64::NAN;
+            let out = solve(&anim, &basis, start, &o, &mut |r| {
+                if r.iteration == 1 {
+                    first = r.sq_error;
+                }
+            })
+            .unwrap();
+            (first, out.sq_error)
+        };
+        let (plain, swapped) = (run(false), run(true));
+        assert!(
+            swapped.0 < 0.99 * plain.0,
+            "first iteration: swaps {} against {}",
+            swapped.0,
+            plain.0
+        );
+        assert!(
+            swapped.1 < plain.1,
+            "end: swaps {} against {}",
+            swapped.1,
+            plain.1
+        );
     }
 
     /// Every vertex of `swapped` at least as good as in `cut`, and at the brute-force best pair.

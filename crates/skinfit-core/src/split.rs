@@ -50,7 +50,7 @@ pub fn attempt(
     log::info!(
         "{label}split: bone {halved} halved, bone {moved} moved to its half with more error"
     );
-    weights::update_reduced(anim, basis, &mut split, descent.max_influences, None, false);
+    weights::update_reduced(anim, basis, &mut split, descent.max_influences, None, 0);
     let split = reduced::solve(anim, basis, split, descent, record)?;
     Ok(Some((split.skinning, split.sq_error)))
 }

@@ -119,31 +119,31 @@ pub struct Smoothing<'a> {
 /// influences. The current weights warm-start each vertex. Deterministic, parallel.
 pub fn update(anim: &Animation, s: &mut Skinning, k: usize, smooth: Option<Smoothing>) {
     let rows = row_transforms(s);
-    solve_all(anim, s, k, smooth, &rows, Source::Frames(&rows), false);
+    solve_all(anim, s, k, smooth, &rows, Source::Frames(&rows), 0);
 }
 
 /// [`update`] with the swap search of [`update_reduced`]: a vertex cut to K bones may then trade
 /// a kept bone for one the cut dropped. The skeleton's re-fit solves its weights this way.
 pub fn update_with_swaps(anim: &Animation, s: &mut Skinning, k: usize) {
     let rows = row_transforms(s);
-    solve_all(anim, s, k, None, &rows, Source::Frames(&rows), true);
+    solve_all(anim, s, k, None, &rows, Source::Frames(&rows), SWAP_ROUNDS);
 }
 
 /// [`update`] against the trajectories in `basis` (vᵢ ≈ U cᵢ): u_b = Σ_p T̃_bᵖᵀ vᵢᵖ becomes
 /// (T_bᵀU) cᵢ, 4Br per vertex instead of 12BP, and ‖vᵢ‖² becomes ‖cᵢ‖² (the part of vᵢ outside
 /// the basis adds the same constant to every choice of weights).
 ///
-/// With `swap`, a vertex whose optimum uses more than K bones is not only cut to its K largest
-/// weights: a swap search then trades one kept bone for one the cut dropped, the swap that
-/// lowers the vertex's error most, for up to [`SWAP_ROUNDS`] rounds ([`crate::reduced`] runs
-/// its last iterations this way).
+/// With `swap_rounds` > 0, a vertex whose optimum uses more than K bones is not only cut to its
+/// K largest weights: a swap search then trades one kept bone for one the cut dropped, the swap
+/// that lowers the vertex's error most, for up to `swap_rounds` rounds ([`crate::reduced`]
+/// runs one a weight update in its final descent and [`SWAP_ROUNDS`] in its swap stage).
 pub fn update_reduced(
     anim: &Animation,
     basis: &Basis,
     s: &mut Skinning,
     k: usize,
     smooth: Option<Smoothing>,
-    swap: bool,
+    swap_rounds: usize,
 ) {
     let rows = row_transforms(s);
     let proj = projection(&rows, s.num_bones, basis);
@@ -154,7 +154,7 @@ pub fn update_reduced(
         smooth,
         &rows,
         Source::Basis { basis, proj },
-        swap,
+        swap_rounds,
     );
 }
 
@@ -165,7 +165,7 @@ fn solve_all(
     smooth: Option<Smoothing>,
     rows: &[f64],
     source: Source,
-    swap: bool,
+    swap_rounds: usize,
 ) {
     let nb = s.num_bones;
     let n = anim.num_vertices();
@@ -173,7 +173,7 @@ fn solve_all(
         Source::Frames(_) => None,
         Source::Basis { .. } => Some(CANDIDATES * k),
     };
-    let ctx = Context::new(anim, s, k, rows, candidates, smooth, swap);
+    let ctx = Context::new(anim, s, k, rows, candidates, smooth, swap_rounds);
     let mut out = Weights::zeros(n, k);
     out.bones
         .par_chunks_mut(CHUNK * k)
@@ -227,7 +227,7 @@ pub fn removal_costs(anim: &Animation, basis: &Basis, s: &Skinning, k: usize) ->
     let nb = s.num_bones;
     let rows = row_transforms(s);
     let proj = projection(&rows, nb, basis);
-    let ctx = Context::new(anim, s, k, &rows, Some(CANDIDATES * k), None, false);
+    let ctx = Context::new(anim, s, k, &rows, Some(CANDIDATES * k), None, 0);
     let n = anim.num_vertices();
     // per chunk of vertices, the bones' costs; summed in chunk order (deterministic)
     let partial: Vec<Vec<f64>> = (0..n.div_ceil(CHUNK))
@@ -415,8 +415,8 @@ struct Context<'a> {
     coef: Vec<[f64; 10]>,
     old: &'a Weights,
     smooth: Option<Smoothing<'a>>,
-    /// Whether a vertex cut to K bones goes on to the swap search ([`SWAP_ROUNDS`]).
-    swap: bool,
+    /// Rounds of the swap search a vertex cut to K bones goes on to (0: none).
+    swap_rounds: usize,
 }
 
 impl<'a> Context<'a> {
@@ -429,7 +429,7 @@ impl<'a> Context<'a> {
         rows: &[f64],
         candidates: Option<usize>,
         smooth: Option<Smoothing<'a>>,
-        swap: bool,
+        swap_rounds: usize,
     ) -> Self {
         Self {
             anim,
@@ -439,7 +439,7 @@ impl<'a> Context<'a> {
             coef: pair_moments(rows, s.num_bones, s.num_frames()),
             old: &s.weights,
             smooth,
-            swap,
+            swap_rounds,
         }
     }
 }
@@ -683,14 +683,14 @@ impl Context<'_> {
                 .solve(&sc.diag, &sc.c, &mut column, floor, &sc.keep, &sc.pairs);
             sc.pairs.clear();
             sc.pairs.extend(sc.qp.support());
-            if self.swap {
-                let sets = (&mut sc.keep[..], &mut sc.pool[..]);
+            if self.swap_rounds > 0 {
+                let search = (&mut sc.keep[..], &mut sc.pool[..], self.swap_rounds);
                 sc.qp
-                    .swap_search(&sc.diag, &sc.c, &mut column, floor, sets, &mut sc.pairs);
+                    .swap_search(&sc.diag, &sc.c, &mut column, floor, search, &mut sc.pairs);
             }
         }
         // the swap search leaves the solver on its last trial, whose value is not the result's
-        let value = (!self.swap).then(|| sc.qp.value(&sc.c));
+        let value = (self.swap_rounds == 0).then(|| sc.qp.value(&sc.c));
         write_slots(&mut sc.pairs, out_b, out_w);
         for b in sc.rows_for.drain(..) {
             sc.row_of[b] = usize::MAX;
@@ -897,7 +897,7 @@ impl SimplexQp {
     }
 
     /// The swap search after a [`Self::solve`] on `keep` (the K bones a cut kept; `pool` the
-    /// bones it dropped) whose support is in `pairs`: each of up to [`SWAP_ROUNDS`] rounds
+    /// bones it dropped) whose support is in `pairs`: each of up to `rounds` rounds
     /// makes the one trade of a kept bone for a dropped one that lowers the value most (by
     /// more than 1e-9 of it), a trial valued by [`Self::equality_value`] (its optimum under
     /// Σ w = 1 alone, counted only when all its weights are positive), solves again on the
@@ -909,12 +909,12 @@ impl SimplexQp {
         c: &[f64],
         column: &mut dyn FnMut(usize, &mut [f64]),
         ridge: f64,
-        (keep, pool): (&mut [usize], &mut [usize]),
+        (keep, pool, rounds): (&mut [usize], &mut [usize], usize),
         pairs: &mut Vec<(usize, f64)>,
     ) {
         let mut trial = std::mem::take(&mut self.trial);
         let mut value = self.value(c);
-        for _ in 0..SWAP_ROUNDS {
+        for _ in 0..rounds {
             let mut best = None;
             let mut lowest = value - 1e-9 * value.abs();
             for a in 0..keep.len() {
@@ -1151,7 +1151,7 @@ mod tests {
             ..truth.clone()
         };
         for _ in 0..3 {
-            update_reduced(&anim, &basis, &mut s, k, None, false);
+            update_reduced(&anim, &basis, &mut s, k, None, 0);
         }
         let rms = (crate::record::squared_error(&anim, &s) / (3 * n * p) as f64).sqrt();
         assert!(rms < 1e-5, "rms {rms}");

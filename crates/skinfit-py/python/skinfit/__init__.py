@@ -91,7 +91,8 @@ def fit(
             per iteration (mean over 5).
         basis_tolerance: the reduced method's basis leaves out at most this share of the
             motion.
-        swap_stage: end a converged reduced run with its swap stage.
+        swap_stage: the reduced method's swap search, in every weight update and in the
+            swap stage that ends a converged run.
         relocations: bone relocations the reduced method tries once converged (0..16).
         prune: the pruning start of the reduced method: cluster ceil((1 + prune)·B) bones,
             remove the cheapest until B are left, then trade bones while a trade pays
