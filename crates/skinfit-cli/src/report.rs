@@ -227,8 +227,6 @@ pub struct PhaseStop {
     pub iterations: usize,
 }
 
-/// "converged" (the phase's own stopping test), "iteration cap" or "no progress" (L-BFGS: the
-/// line search found no lower point).
 /// An option's enum value as reports spell it: its variant name in lower case (`reduced`,
 /// `rigid`).
 pub fn variant_name(x: &impl std::fmt::Debug) -> String {
@@ -273,6 +271,8 @@ pub fn options_of(o: &FitOptions) -> serde_json::Map<String, serde_json::Value> 
         .collect()
 }
 
+/// "converged" (the phase's own stopping test), "iteration cap" or "no progress" (L-BFGS: the
+/// line search found no lower point).
 pub fn stop_name(stop: Stop) -> &'static str {
     match stop {
         Stop::Converged => "converged",

@@ -212,7 +212,7 @@ fn on(
     )
 }
 
-/// The options of the stage's descents: the reduced method without relocation or swap stage.
+/// The options of the stage's descents: the reduced method without relocation or swaps.
 fn descent_options(opts: &FitOptions) -> FitOptions {
     FitOptions {
         relocations: 0,

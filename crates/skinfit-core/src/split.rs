@@ -29,8 +29,9 @@ use crate::{reduced, relocation, weights};
 use nalgebra::{Matrix3, Vector3};
 
 /// One split of `s` (see the module), the weights solved again and the alternation converged
-/// (`descent` its options, K among them): the model and its squared error, for [`crate::pays`] to keep if it
-/// pays. `None` when there is no bone to move or none to split. Logged after `label`.
+/// (`descent` its options, K among them): the model and its squared error, for
+/// [`crate::pays`] to keep if it pays. `None` when there is no bone to move or none to split.
+/// Logged after `label`.
 pub fn attempt(
     label: &str,
     anim: &Animation,
